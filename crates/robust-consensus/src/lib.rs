@@ -1,0 +1,29 @@
+//! # robust-consensus
+//!
+//! Mean-square consensus of linear multi-agent systems
+//! `x_i(k+1) = A x_i(k) + B u_i(k)` communicating over stochastic uncertain
+//! channels, after Li & Chen, "Robust consensus for multi-agent systems
+//! communicating over stochastic uncertain networks". Each link `i ← j`
+//! multiplies the relative state by `1 + Δ_ij(k)`, a white noise of variance
+//! `σ_ij²`, and the protocol is
+//! `u_i = α Σ_j a_ij (1 + Δ_ij) K (x_i − x_j)` (the paper's `signals`).
+//!
+//! The crate is organised after the mathematics:
+//!
+//! | module | contents |
+//! |---|---|
+//! | [`agent`] | agent dynamics, Mahler measure, stabilizability (Assumption 1) |
+//! | [`graph`] | topologies, generators, Laplacians, spectra of large sparse graphs |
+//! | [`channel`] | channel variances, coupling, the `σ²_max` of each theorem |
+//! | [`riccati`] | the MARE `ric` and DARE solvers, Stein equations |
+//! | [`conditions`] | Theorems 1–3 (`thm1`, `thm1lf`, `thm21`), margins, optimal α |
+//! | [`design`] | the protocol design: α, δ̆, `P`, `K` |
+//! | [`scenario`] | scenario files: raw TOML, validation into [`scenario::Scenario`] |
+//! | [`analysis`] | the full analysis report of a scenario |
+//!
+//! Linear algebra is done with [`faer`] (see [`linalg`]).
+#![deny(missing_docs)]
+
+pub mod agent;
+pub mod linalg;
+pub mod riccati;
