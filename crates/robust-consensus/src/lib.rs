@@ -26,4 +26,5 @@
 
 pub mod agent;
 pub mod linalg;
+pub mod graph;
 pub mod riccati;
