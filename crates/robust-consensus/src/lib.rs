@@ -25,6 +25,11 @@
 #![deny(missing_docs)]
 
 pub mod agent;
+pub mod analysis;
+pub mod channel;
+pub mod conditions;
+pub mod design;
 pub mod linalg;
 pub mod graph;
 pub mod riccati;
+pub mod scenario;

@@ -1,0 +1,128 @@
+//! `rcons`: the command-line front end of robust-consensus. It parses
+//! arguments, calls the library and prints; all numerics live in the library.
+//!
+//! Exit status: 0 on success (also when consensus is not guaranteed: that is
+//! a result), 2 on bad input (arguments, scenario files), 1 on an internal
+//! failure.
+
+mod report;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use robust_consensus::analysis::analyze;
+use robust_consensus::scenario::{PAPER_EXAMPLE, Scenario, riccati_problem};
+
+/// Mean-square consensus of multi-agent systems over stochastic uncertain
+/// channels (Li & Chen): analysis of the paper's Theorems 1–3 and MARE
+/// protocol design.
+#[derive(Parser)]
+#[command(name = "rcons", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Analyse a scenario: agents, graph spectrum, channels, the designed
+    /// protocol (α, δ̆, P, K) and the paper's sufficient condition with its
+    /// margins.
+    Analyze {
+        /// Scenario file (TOML). Without it, the paper's Section 6 example.
+        file: Option<PathBuf>,
+        /// Print one JSON object on stdout instead of the report.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Solve one modified algebraic Riccati equation
+    /// P = AᵀPA + Q − γ·AᵀPB(BᵀPB + R)⁻¹BᵀPA from a TOML file with keys A, B,
+    /// Q, optional R (default 0) and gamma (default 1) or delta (γ = 1 − δ²).
+    Riccati {
+        /// Problem file (TOML).
+        file: PathBuf,
+        /// Print one JSON object (P, K, residual, iterations) on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print a built-in scenario file.
+    Example {
+        /// Which example: `paper` (the paper's Section 6).
+        #[arg(value_parser = ["paper"])]
+        name: String,
+    },
+}
+
+/// An error with its exit status.
+struct Failure {
+    status: u8,
+    message: String,
+}
+
+fn bad_input(e: impl std::fmt::Display) -> Failure {
+    Failure { status: 2, message: e.to_string() }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("error: {}", f.message.trim_end());
+            ExitCode::from(f.status)
+        }
+    }
+}
+
+fn read_text(path: &Path) -> Result<String, Failure> {
+    let bytes = std::fs::read(path).map_err(|e| bad_input(format!("cannot read {}: {e}", path.display())))?;
+    String::from_utf8(bytes).map_err(|e| {
+        bad_input(format!("{} is not UTF-8 text (byte {} is invalid)", path.display(), e.utf8_error().valid_up_to()))
+    })
+}
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    match cli.command {
+        Command::Analyze { file, json } => {
+            let (scenario, source) = match &file {
+                Some(path) => (
+                    Scenario::from_file(path).map_err(|e| bad_input(format!("{}: {e}", path.display())))?,
+                    path.display().to_string(),
+                ),
+                None => (Scenario::paper(), "built-in paper example (rcons example paper)".to_string()),
+            };
+            let analysis = analyze(&scenario).map_err(bad_input)?;
+            if json {
+                let text = serde_json::to_string_pretty(&analysis)
+                    .map_err(|e| Failure { status: 1, message: e.to_string() })?;
+                println!("{text}");
+            } else {
+                print!("{}", report::analysis(&analysis, &source));
+            }
+        }
+        Command::Riccati { file, json } => {
+            let text = read_text(&file)?;
+            let mare = riccati_problem(&text).map_err(|e| bad_input(format!("{}: {e}", file.display())))?;
+            let sol = mare.solve().map_err(|e| bad_input(format!("{}: {e}", file.display())))?;
+            if json {
+                let out = serde_json::json!({
+                    "gamma": mare.gamma(),
+                    "P": robust_consensus::linalg::to_rows(sol.p.as_ref()),
+                    "K": robust_consensus::linalg::to_rows(sol.k.as_ref()),
+                    "residual": sol.residual,
+                    "residual_max": sol.residual_max,
+                    "iterations": sol.iterations,
+                });
+                println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+            } else {
+                print!("{}", report::riccati(&sol, mare.gamma()));
+            }
+        }
+        Command::Example { name } => {
+            debug_assert_eq!(name, "paper");
+            print!("{PAPER_EXAMPLE}");
+        }
+    }
+    Ok(())
+}

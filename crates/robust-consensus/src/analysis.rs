@@ -1,0 +1,250 @@
+//! The analysis of a scenario: agent and graph facts, the channels'
+//! `σ²_max`, the protocol design and the applicable theorem with its
+//! margins. [`Analysis`] serialises to the JSON of `rcons analyze --json`.
+//!
+//! # JSON fields
+//!
+//! * `agents`: `states`, `inputs`, `eigenvalues` (`re`, `im`),
+//!   `mahler_measure`, `topological_entropy`, `stabilizable`.
+//! * `graph`: `agents`, `topology`, `links` (directed links), `edges`
+//!   (undirected edges; follower edges for leader-follower), `pinned`
+//!   (1-based), `lambda_min`, `lambda_max`, `eigenratio`, `spectrum_method`,
+//!   `spectrum_error` (why λ is null), `noise_free` (`lhs`, `rhs`, `holds` of
+//!   `(1 − λ_min/λ_max)/(1 + λ_min/λ_max) < 1/M(A)`).
+//! * `channels`: `coupling`, `sigma2_max` (the theorem's; Theorem 1 form for
+//!   directed graphs), `link_variance_min`/`_max`, `input_variance_max`
+//!   (`ϱ²`), `link_noise`, `input_noise`.
+//! * `design`: `alpha`, `alpha_rule`, `delta`, `delta_rule`, `Q`, `P`, `K`
+//!   (arrays of rows), `mare_residual`, `mare_iterations`.
+//! * `sufficient`: `theorem` (1, 2, 3 or null), `reason` (why null),
+//!   `lhs`, `rhs`, `holds`, `certified`, `delta_interval` (`[√LHS, 1/M(A)]`,
+//!   empty when the first is not below the second), `max_sigma2_max`,
+//!   `max_sigma2_max_optimal_alpha` (null when unbounded), `max_sigma2_max_remark2`
+//!   (`concons1n`; null for Theorem 3 and when unbounded),
+//!   `certified_sigma2_max`, `optimal_alpha`, `remark2_alpha`.
+//! * `verdict`: one line.
+
+use serde::Serialize;
+
+use crate::agent::AgentFacts;
+use crate::channel::Channels;
+use crate::conditions::{Condition, Theorem, noise_free_lhs, theorem1, theorem2, theorem3};
+use crate::design::{self, DesignError, DesignReport};
+use crate::graph::{Spectrum, Topology};
+use crate::scenario::Scenario;
+
+/// Graph facts.
+#[derive(Debug, Clone, Serialize)]
+pub struct GraphReport {
+    /// `N`.
+    pub agents: usize,
+    /// Topology name.
+    pub topology: &'static str,
+    /// Number of directed links.
+    pub links: usize,
+    /// Number of undirected edges (followers' edges for leader-follower).
+    pub edges: usize,
+    /// Pinned followers, 1-based.
+    pub pinned: Vec<usize>,
+    /// `λ_min`.
+    pub lambda_min: Option<f64>,
+    /// `λ_max`.
+    pub lambda_max: Option<f64>,
+    /// `λ_min/λ_max`.
+    pub eigenratio: Option<f64>,
+    /// `"dense"` or `"lanczos"`.
+    pub spectrum_method: Option<&'static str>,
+    /// Why the spectrum is missing.
+    pub spectrum_error: Option<String>,
+    /// Noise-free consensusability (Remark 2).
+    pub noise_free: Option<NoiseFree>,
+}
+
+/// `(1 − λ_min/λ_max)/(1 + λ_min/λ_max) < 1/M(A)`.
+#[derive(Debug, Clone, Serialize)]
+pub struct NoiseFree {
+    /// Left-hand side.
+    pub lhs: f64,
+    /// `1/M(A)`.
+    pub rhs: f64,
+    /// Whether it holds.
+    pub holds: bool,
+}
+
+/// Channel facts.
+#[derive(Debug, Clone, Serialize)]
+pub struct ChannelReport {
+    /// `"independent"` or `"reciprocal"`.
+    pub coupling: &'static str,
+    /// The theorem's `σ²_max` (Theorem 3: of the links, which are then noise-free).
+    pub sigma2_max: f64,
+    /// Smallest `σ_ij²`.
+    pub link_variance_min: f64,
+    /// Largest `σ_ij²`.
+    pub link_variance_max: f64,
+    /// `ϱ² = max σ̃_i²`.
+    pub input_variance_max: f64,
+    /// Any link noise.
+    pub link_noise: bool,
+    /// Any input noise.
+    pub input_noise: bool,
+}
+
+/// The theorem's verdict and margins.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct SufficientReport {
+    /// 1, 2, 3 or null.
+    pub theorem: Option<u8>,
+    /// Why no theorem applies.
+    pub reason: Option<String>,
+    /// `max f(α, λ)`.
+    pub lhs: Option<f64>,
+    /// `1/M(A)²`.
+    pub rhs: Option<f64>,
+    /// LHS < RHS.
+    pub holds: Option<bool>,
+    /// `LHS ≤ δ̆² < 1/M(A)²`.
+    pub certified: Option<bool>,
+    /// `[√LHS, 1/M(A)]`.
+    pub delta_interval: Option<[f64; 2]>,
+    /// Largest σ²_max with α fixed.
+    pub max_sigma2_max: Option<f64>,
+    /// Largest σ²_max for some α (null: unbounded or no theorem).
+    pub max_sigma2_max_optimal_alpha: Option<f64>,
+    /// `concons1n`'s bound.
+    pub max_sigma2_max_remark2: Option<f64>,
+    /// Largest σ²_max this design is certified for.
+    pub certified_sigma2_max: Option<f64>,
+    /// The optimal α.
+    pub optimal_alpha: Option<f64>,
+    /// Remark 2's α.
+    pub remark2_alpha: Option<f64>,
+}
+
+/// The whole analysis.
+#[derive(Debug, Clone, Serialize)]
+pub struct Analysis {
+    /// Agent facts.
+    pub agents: AgentFacts,
+    /// Graph facts.
+    pub graph: GraphReport,
+    /// Channel facts.
+    pub channels: ChannelReport,
+    /// The design.
+    pub design: DesignReport,
+    /// The theorem.
+    pub sufficient: SufficientReport,
+    /// One-line verdict.
+    pub verdict: String,
+}
+
+/// The theorem that covers the scenario, or why none does.
+pub fn applicable_theorem(topology: Topology, channels: &Channels) -> Result<Theorem, String> {
+    let (link, input) = (channels.has_link_noise(), channels.has_input_noise());
+    match topology {
+        Topology::Directed => Err("the paper's theorems cover undirected and leader-follower graphs, not directed ones".into()),
+        _ if link && input => Err("link and input noise together are covered by no theorem (NOTES.md §8)".into()),
+        Topology::Undirected if input => Ok(Theorem::Three),
+        Topology::Undirected => Ok(Theorem::One),
+        Topology::LeaderFollower if input => Err("Theorem 3 (input channels) covers undirected graphs only".into()),
+        Topology::LeaderFollower => Ok(Theorem::Two),
+    }
+}
+
+/// Analyses a scenario.
+pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
+    let agents = s.agent.facts();
+    let mahler = agents.mahler_measure;
+    let spectrum: Result<Spectrum, String> = s.graph.spectrum().map_err(|e| e.to_string());
+    let sigma2_link = s.channels.sigma2_max(&s.graph);
+    let theorem = applicable_theorem(s.graph.topology(), &s.channels);
+    let condition: Option<Condition> = match (&theorem, &spectrum) {
+        (Ok(t), Ok(sp)) => Some(match t {
+            Theorem::One => theorem1::condition(sp.lambda_min, sp.lambda_max, sigma2_link, mahler),
+            Theorem::Two => theorem2::condition(sp.lambda_min, sp.lambda_max, sigma2_link, mahler),
+            Theorem::Three => theorem3::condition(sp.lambda_min, sp.lambda_max, s.channels.rho2(), mahler),
+        }),
+        _ => None,
+    };
+    // For α rules without a theorem: a Theorem 1-shaped surrogate.
+    let surrogate = spectrum
+        .as_ref()
+        .map(|sp| condition.unwrap_or_else(|| theorem1::condition(sp.lambda_min, sp.lambda_max, sigma2_link, mahler)))
+        .map_err(Clone::clone);
+    let alpha = design::choose_alpha(s.protocol.alpha, surrogate.as_ref().map_err(Clone::clone))?;
+    let delta = design::choose_delta(s.protocol.delta, condition.as_ref(), alpha.0, mahler);
+    let design = design::design(s, alpha, delta)?;
+
+    let graph = GraphReport {
+        agents: s.graph.agents(),
+        topology: s.graph.topology().name(),
+        links: s.graph.links().len(),
+        edges: s.graph.edges().len(),
+        pinned: s.graph.pinned().iter().map(|p| p + 1).collect(),
+        lambda_min: spectrum.as_ref().ok().map(|sp| sp.lambda_min),
+        lambda_max: spectrum.as_ref().ok().map(|sp| sp.lambda_max),
+        eigenratio: spectrum.as_ref().ok().map(|sp| sp.eigenratio),
+        spectrum_method: spectrum.as_ref().ok().map(|sp| sp.method),
+        spectrum_error: spectrum.as_ref().err().cloned(),
+        noise_free: spectrum.as_ref().ok().map(|sp| {
+            let lhs = noise_free_lhs(sp.lambda_min, sp.lambda_max);
+            NoiseFree { lhs, rhs: 1.0 / mahler, holds: lhs < 1.0 / mahler }
+        }),
+    };
+    let lv = s.channels.link_variance();
+    let channels = ChannelReport {
+        coupling: s.channels.coupling().name(),
+        sigma2_max: sigma2_link,
+        link_variance_min: lv.iter().copied().fold(f64::INFINITY, f64::min).min(f64::MAX),
+        link_variance_max: lv.iter().copied().fold(0.0, f64::max),
+        input_variance_max: s.channels.rho2(),
+        link_noise: s.channels.has_link_noise(),
+        input_noise: s.channels.has_input_noise(),
+    };
+    let (a, d) = (design.alpha, design.delta);
+    let sufficient = match (&condition, &theorem) {
+        (Some(c), _) => SufficientReport {
+            theorem: Some(c.theorem.number()),
+            reason: None,
+            lhs: Some(c.lhs(a)),
+            rhs: Some(c.rhs()),
+            holds: Some(c.holds(a)),
+            certified: Some(c.certifies(a, d)),
+            delta_interval: Some({
+                let (lo, hi) = c.delta_interval(a);
+                [lo, hi]
+            }),
+            max_sigma2_max: Some(c.max_sigma2(a)),
+            max_sigma2_max_optimal_alpha: c.max_sigma2_any_alpha(),
+            max_sigma2_max_remark2: c.remark2_bound(),
+            certified_sigma2_max: Some(c.certified_sigma2(a, d)),
+            optimal_alpha: Some(c.optimal_alpha()),
+            remark2_alpha: Some(c.remark2_alpha()),
+        },
+        (None, Err(reason)) => SufficientReport { reason: Some(reason.clone()), ..Default::default() },
+        (None, Ok(_)) => SufficientReport {
+            reason: Some(format!("no spectrum: {}", spectrum.as_ref().err().cloned().unwrap_or_default())),
+            ..Default::default()
+        },
+    };
+    let verdict = verdict(&sufficient, d);
+    Ok(Analysis { agents, graph, channels, design: design.report(), sufficient, verdict })
+}
+
+fn verdict(s: &SufficientReport, delta: f64) -> String {
+    let Some(t) = s.theorem else {
+        return format!(
+            "no theorem of the paper covers this scenario ({}); K was designed, consensus is not decided here",
+            s.reason.as_deref().unwrap_or("")
+        );
+    };
+    let (holds, certified) = (s.holds.unwrap_or(false), s.certified.unwrap_or(false));
+    let [lo, hi] = s.delta_interval.unwrap_or([f64::NAN; 2]);
+    match (holds, certified) {
+        (true, true) => format!("Theorem {t} guarantees mean-square consensus with this design (K certified for σ²_max up to {:.6})", s.certified_sigma2_max.unwrap_or(f64::NAN)),
+        (true, false) => format!(
+            "Theorem {t}'s condition holds, but δ̆ = {delta} is outside [{lo:.6}, {hi:.6}): this K is not certified; choose δ̆ in that interval"
+        ),
+        _ => format!("Theorem {t}'s condition fails (LHS {:.6} ≥ 1/M(A)² = {:.6}): consensus is not guaranteed (the condition is only sufficient)", s.lhs.unwrap_or(f64::NAN), s.rhs.unwrap_or(f64::NAN)),
+    }
+}
