@@ -41,7 +41,7 @@ impl Table {
         let _ = writeln!(self.out, "\n{title}");
     }
     fn row(&mut self, key: &str, value: impl AsRef<str>) {
-        let _ = writeln!(self.out, "  {key:<30} {}", value.as_ref());
+        let _ = writeln!(self.out, "  {key:<34} {}", value.as_ref());
     }
     fn rows(&mut self, key: &str, values: Vec<String>) {
         for (i, v) in values.iter().enumerate() {
@@ -57,7 +57,7 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
     t.section("Agents");
     t.row("states n, inputs m", format!("{}, {}", ag.states, ag.inputs));
     t.row("eigenvalues of A", ag.eigenvalues.iter().map(ToString::to_string).collect::<Vec<_>>().join(", "));
-    t.row("Mahler measure M(A)", format!("{}   (entropy log2 M(A) = {} bits)", num(ag.mahler_measure), num(ag.topological_entropy)));
+    t.row("Mahler measure M(A)", format!("{}   (entropy log₂ M(A) = {} bits)", num(ag.mahler_measure), num(ag.topological_entropy)));
     t.row("stabilizable (A, B)", yes(ag.stabilizable));
 
     let g = &a.graph;
@@ -66,54 +66,54 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
     if !g.pinned.is_empty() {
         t.row("pinned followers", g.pinned.iter().map(ToString::to_string).collect::<Vec<_>>().join(", "));
     }
-    let which = if g.topology == "leader-follower" { "of L1" } else { "of L" };
+    let which = if g.topology == "leader-follower" { "of L₁" } else { "of L" };
     match (g.lambda_min, g.lambda_max) {
         (Some(lo), Some(hi)) => {
-            t.row(&format!("lambda_min, lambda_max {which}"), format!("{}, {}", num(lo), num(hi)));
+            t.row(&format!("λ_min, λ_max {which}"), format!("{}, {}", num(lo), num(hi)));
             t.row("eigenratio", format!("{}   ({})", opt(g.eigenratio, "-"), g.spectrum_method.unwrap_or("")));
         }
         _ => t.row("spectrum", g.spectrum_error.as_deref().unwrap_or("not available")),
     }
     if let Some(nf) = &g.noise_free {
-        t.row("noise-free consensusable", format!("{}   ((1-r)/(1+r) = {} vs 1/M(A) = {})", yes(nf.holds), num(nf.lhs), num(nf.rhs)));
+        t.row("noise-free consensusable", format!("{}   ((1−r)/(1+r) = {} vs 1/M(A) = {}, r = λ_min/λ_max)", yes(nf.holds), num(nf.lhs), num(nf.rhs)));
     }
 
     let c = &a.channels;
     t.section("Channels");
     t.row("coupling", c.coupling);
-    t.row("link variance sigma_ij^2", format!("{} .. {}", num(c.link_variance_min), num(c.link_variance_max)));
-    t.row("sigma^2_max", num(c.sigma2_max));
-    t.row("input variance rho^2", num(c.input_variance_max));
+    t.row("link variances σ_ij²", format!("{} .. {}", num(c.link_variance_min), num(c.link_variance_max)));
+    t.row("σ²_max", num(c.sigma2_max));
+    t.row("input variance ϱ²", num(c.input_variance_max));
 
     let d = &a.design;
     t.section("Design");
-    t.row("alpha", format!("{}   ({})", num(d.alpha), d.alpha_rule));
-    t.row("delta", format!("{}   ({})", num(d.delta), d.delta_rule));
+    t.row("α", format!("{}   ({})", num(d.alpha), d.alpha_rule));
+    t.row("δ", format!("{}   ({})", num(d.delta), d.delta_rule));
     t.rows("Q", matrix(&d.q));
-    t.rows("P (MARE, R = 0, gamma = 1-delta^2)", matrix(&d.p));
-    t.rows("K = -(B'PB)^-1 B'PA", matrix(&d.k));
+    t.rows("P (MARE, R = 0, γ = 1 − δ²)", matrix(&d.p));
+    t.rows("K = −(BᵀPB)⁻¹BᵀPA", matrix(&d.k));
     t.row("MARE relative residual", format!("{}   ({} iterations)", num(d.mare_residual), d.mare_iterations));
 
     let s = &a.sufficient;
     match s.theorem {
         Some(n) => {
-            t.section(&format!("Sufficient condition (Theorem {n}{})", if n == 3 { ", corrected: lambda squared" } else { "" }));
-            t.row("LHS max f(alpha, lambda)", opt(s.lhs, "-"));
-            t.row("RHS 1/M(A)^2", opt(s.rhs, "-"));
+            t.section(&format!("Sufficient condition (Theorem {n}{})", if n == 3 { ", corrected: λ squared" } else { "" }));
+            t.row("LHS  max (αλ−1)² + α²σ²λ^p", opt(s.lhs, "-"));
+            t.row("RHS  1/M(A)²", opt(s.rhs, "-"));
             t.row("condition holds", yes(s.holds.unwrap_or(false)));
             if let Some([lo, hi]) = s.delta_interval {
                 let interval = if lo < hi { format!("[{}, {})", num(lo), num(hi)) } else { format!("empty ({} >= {})", num(lo), num(hi)) };
-                t.row("delta interval [sqrt LHS, 1/M)", interval);
+                t.row("δ interval [√LHS, 1/M(A))", interval);
             }
-            t.row("delta certifies K", yes(s.certified.unwrap_or(false)));
-            t.row("max sigma^2_max, this alpha", opt(s.max_sigma2_max, "-"));
-            t.row("max sigma^2_max, best alpha", opt(s.max_sigma2_max_optimal_alpha, "unbounded (M(A) = 1)"));
+            t.row("δ certifies K", yes(s.certified.unwrap_or(false)));
+            t.row("max σ²_max, this α", opt(s.max_sigma2_max, "-"));
+            t.row("max σ²_max, best α", opt(s.max_sigma2_max_optimal_alpha, "unbounded (M(A) = 1)"));
             t.row(
-                "max sigma^2_max, concons1n",
-                opt(s.max_sigma2_max_remark2, if n == 3 { "- (Theorems 1-2 only)" } else { "unbounded (M(A) = 1)" }),
+                "max σ²_max, concons1n",
+                opt(s.max_sigma2_max_remark2, if n == 3 { "— (Theorems 1–2 only)" } else { "unbounded (M(A) = 1)" }),
             );
-            t.row("certified sigma^2_max, this K", opt(s.certified_sigma2_max, "-"));
-            t.row("optimal alpha, Remark 2 alpha", format!("{}, {}", opt(s.optimal_alpha, "-"), opt(s.remark2_alpha, "-")));
+            t.row("certified σ²_max, this K", opt(s.certified_sigma2_max, "-"));
+            t.row("optimal α, Remark 2 α", format!("{}, {}", opt(s.optimal_alpha, "-"), opt(s.remark2_alpha, "-")));
         }
         None => {
             t.section("Sufficient condition");
@@ -127,9 +127,9 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
 /// The `rcons riccati` report.
 pub fn riccati(s: &MareSolution, gamma: f64) -> String {
     let mut t = Table { out: String::new() };
-    t.row("gamma", num(gamma));
+    t.row("γ", num(gamma));
     t.rows("P", matrix(&robust_consensus::linalg::to_rows(s.p.as_ref())));
-    t.rows("K = -(B'PB + R)^-1 B'PA", matrix(&robust_consensus::linalg::to_rows(s.k.as_ref())));
+    t.rows("K = −(BᵀPB + R)⁻¹BᵀPA", matrix(&robust_consensus::linalg::to_rows(s.k.as_ref())));
     t.row("relative residual", num(s.residual));
     t.row("max |residual entry|", num(s.residual_max));
     t.row("iterations", s.iterations.to_string());
