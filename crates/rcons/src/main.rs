@@ -61,7 +61,10 @@ struct Failure {
 }
 
 fn bad_input(e: impl std::fmt::Display) -> Failure {
-    Failure { status: 2, message: e.to_string() }
+    Failure {
+        status: 2,
+        message: e.to_string(),
+    }
 }
 
 fn main() -> ExitCode {
@@ -78,7 +81,11 @@ fn main() -> ExitCode {
 fn read_text(path: &Path) -> Result<String, Failure> {
     let bytes = std::fs::read(path).map_err(|e| bad_input(format!("cannot read {}: {e}", path.display())))?;
     String::from_utf8(bytes).map_err(|e| {
-        bad_input(format!("{} is not UTF-8 text (byte {} is invalid)", path.display(), e.utf8_error().valid_up_to()))
+        bad_input(format!(
+            "{} is not UTF-8 text (byte {} is invalid)",
+            path.display(),
+            e.utf8_error().valid_up_to()
+        ))
     })
 }
 
@@ -90,12 +97,17 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     Scenario::from_file(path).map_err(|e| bad_input(format!("{}: {e}", path.display())))?,
                     path.display().to_string(),
                 ),
-                None => (Scenario::paper(), "built-in paper example (rcons example paper)".to_string()),
+                None => (
+                    Scenario::paper(),
+                    "built-in paper example (rcons example paper)".to_string(),
+                ),
             };
             let analysis = analyze(&scenario).map_err(bad_input)?;
             if json {
-                let text = serde_json::to_string_pretty(&analysis)
-                    .map_err(|e| Failure { status: 1, message: e.to_string() })?;
+                let text = serde_json::to_string_pretty(&analysis).map_err(|e| Failure {
+                    status: 1,
+                    message: e.to_string(),
+                })?;
                 println!("{text}");
             } else {
                 print!("{}", report::analysis(&analysis, &source));
@@ -104,7 +116,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Riccati { file, json } => {
             let text = read_text(&file)?;
             let mare = riccati_problem(&text).map_err(|e| bad_input(format!("{}: {e}", file.display())))?;
-            let sol = mare.solve().map_err(|e| bad_input(format!("{}: {e}", file.display())))?;
+            let sol = mare
+                .solve()
+                .map_err(|e| bad_input(format!("{}: {e}", file.display())))?;
             if json {
                 let out = serde_json::json!({
                     "gamma": mare.gamma(),

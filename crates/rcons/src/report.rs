@@ -28,7 +28,15 @@ fn matrix(rows: &[Vec<f64>]) -> Vec<String> {
     let width = cells.iter().flatten().map(String::len).max().unwrap_or(1);
     cells
         .iter()
-        .map(|r| format!("[ {} ]", r.iter().map(|c| format!("{c:>width$}")).collect::<Vec<_>>().join("  ")))
+        .map(|r| {
+            format!(
+                "[ {} ]",
+                r.iter()
+                    .map(|c| format!("{c:>width$}"))
+                    .collect::<Vec<_>>()
+                    .join("  ")
+            )
+        })
         .collect()
 }
 
@@ -52,36 +60,90 @@ impl Table {
 
 /// The `rcons analyze` report.
 pub fn analysis(a: &Analysis, source: &str) -> String {
-    let mut t = Table { out: format!("rcons analyze: {source}\n") };
+    let mut t = Table {
+        out: format!("rcons analyze: {source}\n"),
+    };
     let ag = &a.agents;
     t.section("Agents");
     t.row("states n, inputs m", format!("{}, {}", ag.states, ag.inputs));
-    t.row("eigenvalues of A", ag.eigenvalues.iter().map(ToString::to_string).collect::<Vec<_>>().join(", "));
-    t.row("Mahler measure M(A)", format!("{}   (entropy log₂ M(A) = {} bits)", num(ag.mahler_measure), num(ag.topological_entropy)));
+    t.row(
+        "eigenvalues of A",
+        ag.eigenvalues
+            .iter()
+            .map(ToString::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
+    t.row(
+        "Mahler measure M(A)",
+        format!(
+            "{}   (entropy log₂ M(A) = {} bits)",
+            num(ag.mahler_measure),
+            num(ag.topological_entropy)
+        ),
+    );
     t.row("stabilizable (A, B)", yes(ag.stabilizable));
 
     let g = &a.graph;
     t.section("Graph");
-    t.row("topology", format!("{}, {} agents, {} edges, {} directed links", g.topology, g.agents, g.edges, g.links));
+    t.row(
+        "topology",
+        format!(
+            "{}, {} agents, {} edges, {} directed links",
+            g.topology, g.agents, g.edges, g.links
+        ),
+    );
     if !g.pinned.is_empty() {
-        t.row("pinned followers", g.pinned.iter().map(ToString::to_string).collect::<Vec<_>>().join(", "));
+        t.row(
+            "pinned followers",
+            g.pinned
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", "),
+        );
     }
-    let which = if g.topology == "leader-follower" { "of L₁" } else { "of L" };
+    let which = if g.topology == "leader-follower" {
+        "of L₁"
+    } else {
+        "of L"
+    };
     match (g.lambda_min, g.lambda_max) {
         (Some(lo), Some(hi)) => {
-            t.row(&format!("λ_min, λ_max {which}"), format!("{}, {}", num(lo), num(hi)));
-            t.row("eigenratio", format!("{}   ({})", opt(g.eigenratio, "-"), g.spectrum_method.unwrap_or("")));
+            t.row(
+                &format!("λ_min, λ_max {which}"),
+                format!("{}, {}", num(lo), num(hi)),
+            );
+            t.row(
+                "eigenratio",
+                format!(
+                    "{}   ({})",
+                    opt(g.eigenratio, "-"),
+                    g.spectrum_method.unwrap_or("")
+                ),
+            );
         }
         _ => t.row("spectrum", g.spectrum_error.as_deref().unwrap_or("not available")),
     }
     if let Some(nf) = &g.noise_free {
-        t.row("noise-free consensusable", format!("{}   ((1−r)/(1+r) = {} vs 1/M(A) = {}, r = λ_min/λ_max)", yes(nf.holds), num(nf.lhs), num(nf.rhs)));
+        t.row(
+            "noise-free consensusable",
+            format!(
+                "{}   ((1−r)/(1+r) = {} vs 1/M(A) = {}, r = λ_min/λ_max)",
+                yes(nf.holds),
+                num(nf.lhs),
+                num(nf.rhs)
+            ),
+        );
     }
 
     let c = &a.channels;
     t.section("Channels");
     t.row("coupling", c.coupling);
-    t.row("link variances σ_ij²", format!("{} .. {}", num(c.link_variance_min), num(c.link_variance_max)));
+    t.row(
+        "link variances σ_ij²",
+        format!("{} .. {}", num(c.link_variance_min), num(c.link_variance_max)),
+    );
     t.row("σ²_max", num(c.sigma2_max));
     t.row("input variance ϱ²", num(c.input_variance_max));
 
@@ -92,28 +154,51 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
     t.rows("Q", matrix(&d.q));
     t.rows("P (MARE, R = 0, γ = 1 − δ²)", matrix(&d.p));
     t.rows("K = −(BᵀPB)⁻¹BᵀPA", matrix(&d.k));
-    t.row("MARE relative residual", format!("{}   ({} iterations)", num(d.mare_residual), d.mare_iterations));
+    t.row(
+        "MARE relative residual",
+        format!("{}   ({} iterations)", num(d.mare_residual), d.mare_iterations),
+    );
 
     let s = &a.sufficient;
     match s.theorem {
         Some(n) => {
-            t.section(&format!("Sufficient condition (Theorem {n}{})", if n == 3 { ", corrected: λ squared" } else { "" }));
+            t.section(&format!(
+                "Sufficient condition (Theorem {n}{})",
+                if n == 3 { ", corrected: λ squared" } else { "" }
+            ));
             t.row("LHS  max (αλ−1)² + α²σ²λ^p", opt(s.lhs, "-"));
             t.row("RHS  1/M(A)²", opt(s.rhs, "-"));
             t.row("condition holds", yes(s.holds.unwrap_or(false)));
             if let Some([lo, hi]) = s.delta_interval {
-                let interval = if lo < hi { format!("[{}, {})", num(lo), num(hi)) } else { format!("empty ({} >= {})", num(lo), num(hi)) };
+                let interval = if lo < hi {
+                    format!("[{}, {})", num(lo), num(hi))
+                } else {
+                    format!("empty ({} >= {})", num(lo), num(hi))
+                };
                 t.row("δ interval [√LHS, 1/M(A))", interval);
             }
             t.row("δ certifies K", yes(s.certified.unwrap_or(false)));
             t.row("max σ²_max, this α", opt(s.max_sigma2_max, "-"));
-            t.row("max σ²_max, best α", opt(s.max_sigma2_max_optimal_alpha, "unbounded (M(A) = 1)"));
+            t.row(
+                "max σ²_max, best α",
+                opt(s.max_sigma2_max_optimal_alpha, "unbounded (M(A) = 1)"),
+            );
             t.row(
                 "max σ²_max, concons1n",
-                opt(s.max_sigma2_max_remark2, if n == 3 { "— (Theorems 1–2 only)" } else { "unbounded (M(A) = 1)" }),
+                opt(
+                    s.max_sigma2_max_remark2,
+                    if n == 3 {
+                        "— (Theorems 1–2 only)"
+                    } else {
+                        "unbounded (M(A) = 1)"
+                    },
+                ),
             );
             t.row("certified σ²_max, this K", opt(s.certified_sigma2_max, "-"));
-            t.row("optimal α, Remark 2 α", format!("{}, {}", opt(s.optimal_alpha, "-"), opt(s.remark2_alpha, "-")));
+            t.row(
+                "optimal α, Remark 2 α",
+                format!("{}, {}", opt(s.optimal_alpha, "-"), opt(s.remark2_alpha, "-")),
+            );
         }
         None => {
             t.section("Sufficient condition");
@@ -129,7 +214,10 @@ pub fn riccati(s: &MareSolution, gamma: f64) -> String {
     let mut t = Table { out: String::new() };
     t.row("γ", num(gamma));
     t.rows("P", matrix(&robust_consensus::linalg::to_rows(s.p.as_ref())));
-    t.rows("K = −(BᵀPB + R)⁻¹BᵀPA", matrix(&robust_consensus::linalg::to_rows(s.k.as_ref())));
+    t.rows(
+        "K = −(BᵀPB + R)⁻¹BᵀPA",
+        matrix(&robust_consensus::linalg::to_rows(s.k.as_ref())),
+    );
     t.row("relative residual", num(s.residual));
     t.row("max |residual entry|", num(s.residual_max));
     t.row("iterations", s.iterations.to_string());

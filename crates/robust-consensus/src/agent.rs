@@ -114,10 +114,7 @@ pub fn eigenvalues(a: &Matrix) -> Vec<Eigenvalue> {
 /// Mahler measure `M(A) = ∏ᵢ max(1, |λᵢ(A)|)`: the absolute value of the
 /// product of the unstable eigenvalues (Lemma `lric`).
 pub fn mahler_measure(a: &Matrix) -> f64 {
-    eigenvalues(a)
-        .iter()
-        .map(|l| l.modulus().max(1.0))
-        .product()
+    eigenvalues(a).iter().map(|l| l.modulus().max(1.0)).product()
 }
 
 /// PBH test of stabilizability: `(A, B)` is stabilizable iff
@@ -174,11 +171,7 @@ mod tests {
     #[test]
     fn mahler_of_triangular_matrix_is_product_of_unstable_diagonal() {
         // Eigenvalues 2, -3, 0.5: M = 6.
-        let a = from_rows(&[
-            vec![2.0, 1.0, 4.0],
-            vec![0.0, -3.0, 1.0],
-            vec![0.0, 0.0, 0.5],
-        ]);
+        let a = from_rows(&[vec![2.0, 1.0, 4.0], vec![0.0, -3.0, 1.0], vec![0.0, 0.0, 0.5]]);
         assert!((mahler_measure(&a) - 6.0).abs() < 1e-12);
     }
 

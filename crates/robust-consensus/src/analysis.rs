@@ -142,11 +142,17 @@ pub struct Analysis {
 pub fn applicable_theorem(topology: Topology, channels: &Channels) -> Result<Theorem, String> {
     let (link, input) = (channels.has_link_noise(), channels.has_input_noise());
     match topology {
-        Topology::Directed => Err("the paper's theorems cover undirected and leader-follower graphs, not directed ones".into()),
-        _ if link && input => Err("link and input noise together are covered by no theorem (NOTES.md §8)".into()),
+        Topology::Directed => {
+            Err("the paper's theorems cover undirected and leader-follower graphs, not directed ones".into())
+        }
+        _ if link && input => {
+            Err("link and input noise together are covered by no theorem (NOTES.md §8)".into())
+        }
         Topology::Undirected if input => Ok(Theorem::Three),
         Topology::Undirected => Ok(Theorem::One),
-        Topology::LeaderFollower if input => Err("Theorem 3 (input channels) covers undirected graphs only".into()),
+        Topology::LeaderFollower if input => {
+            Err("Theorem 3 (input channels) covers undirected graphs only".into())
+        }
         Topology::LeaderFollower => Ok(Theorem::Two),
     }
 }
@@ -169,7 +175,10 @@ pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
     // For α rules without a theorem: a Theorem 1-shaped surrogate.
     let surrogate = spectrum
         .as_ref()
-        .map(|sp| condition.unwrap_or_else(|| theorem1::condition(sp.lambda_min, sp.lambda_max, sigma2_link, mahler)))
+        .map(|sp| {
+            condition
+                .unwrap_or_else(|| theorem1::condition(sp.lambda_min, sp.lambda_max, sigma2_link, mahler))
+        })
         .map_err(Clone::clone);
     let alpha = design::choose_alpha(s.protocol.alpha, surrogate.as_ref().map_err(Clone::clone))?;
     let delta = design::choose_delta(s.protocol.delta, condition.as_ref(), alpha.0, mahler);
@@ -188,7 +197,11 @@ pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
         spectrum_error: spectrum.as_ref().err().cloned(),
         noise_free: spectrum.as_ref().ok().map(|sp| {
             let lhs = noise_free_lhs(sp.lambda_min, sp.lambda_max);
-            NoiseFree { lhs, rhs: 1.0 / mahler, holds: lhs < 1.0 / mahler }
+            NoiseFree {
+                lhs,
+                rhs: 1.0 / mahler,
+                holds: lhs < 1.0 / mahler,
+            }
         }),
     };
     let lv = s.channels.link_variance();
@@ -221,14 +234,27 @@ pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
             optimal_alpha: Some(c.optimal_alpha()),
             remark2_alpha: Some(c.remark2_alpha()),
         },
-        (None, Err(reason)) => SufficientReport { reason: Some(reason.clone()), ..Default::default() },
+        (None, Err(reason)) => SufficientReport {
+            reason: Some(reason.clone()),
+            ..Default::default()
+        },
         (None, Ok(_)) => SufficientReport {
-            reason: Some(format!("no spectrum: {}", spectrum.as_ref().err().cloned().unwrap_or_default())),
+            reason: Some(format!(
+                "no spectrum: {}",
+                spectrum.as_ref().err().cloned().unwrap_or_default()
+            )),
             ..Default::default()
         },
     };
     let verdict = verdict(&sufficient, d);
-    Ok(Analysis { agents, graph, channels, design: design.report(), sufficient, verdict })
+    Ok(Analysis {
+        agents,
+        graph,
+        channels,
+        design: design.report(),
+        sufficient,
+        verdict,
+    })
 }
 
 fn verdict(s: &SufficientReport, delta: f64) -> String {
@@ -241,10 +267,17 @@ fn verdict(s: &SufficientReport, delta: f64) -> String {
     let (holds, certified) = (s.holds.unwrap_or(false), s.certified.unwrap_or(false));
     let [lo, hi] = s.delta_interval.unwrap_or([f64::NAN; 2]);
     match (holds, certified) {
-        (true, true) => format!("Theorem {t} guarantees mean-square consensus with this design (K certified for σ²_max up to {:.6})", s.certified_sigma2_max.unwrap_or(f64::NAN)),
+        (true, true) => format!(
+            "Theorem {t} guarantees mean-square consensus with this design (K certified for σ²_max up to {:.6})",
+            s.certified_sigma2_max.unwrap_or(f64::NAN)
+        ),
         (true, false) => format!(
             "Theorem {t}'s condition holds, but δ̆ = {delta} is outside [{lo:.6}, {hi:.6}): this K is not certified; choose δ̆ in that interval"
         ),
-        _ => format!("Theorem {t}'s condition fails (LHS {:.6} ≥ 1/M(A)² = {:.6}): consensus is not guaranteed (the condition is only sufficient)", s.lhs.unwrap_or(f64::NAN), s.rhs.unwrap_or(f64::NAN)),
+        _ => format!(
+            "Theorem {t}'s condition fails (LHS {:.6} ≥ 1/M(A)² = {:.6}): consensus is not guaranteed (the condition is only sufficient)",
+            s.lhs.unwrap_or(f64::NAN),
+            s.rhs.unwrap_or(f64::NAN)
+        ),
     }
 }

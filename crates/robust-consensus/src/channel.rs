@@ -58,7 +58,11 @@ impl Channels {
     /// [`Graph::links`] and the agents); the caller has validated signs and
     /// the reciprocal symmetry.
     pub fn new(coupling: Coupling, link_variance: Vec<f64>, input_variance: Vec<f64>) -> Self {
-        Channels { coupling, link_variance, input_variance }
+        Channels {
+            coupling,
+            link_variance,
+            input_variance,
+        }
     }
 
     /// The coupling.

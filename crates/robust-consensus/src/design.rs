@@ -40,7 +40,9 @@ pub struct Design {
 #[non_exhaustive]
 pub enum DesignError {
     /// α is a rule but there is no spectrum to apply it to.
-    #[error("protocol.alpha = \"{rule}\" needs λ_min and λ_max, which are not available for this graph ({why}); give a number")]
+    #[error(
+        "protocol.alpha = \"{rule}\" needs λ_min and λ_max, which are not available for this graph ({why}); give a number"
+    )]
     NoSpectrumForAlpha {
         /// The rule.
         rule: &'static str,
@@ -102,7 +104,10 @@ impl Design {
 
 /// Chooses α by the scenario's rule. `shape` is the theorem's condition, or
 /// (no theorem) a Theorem 1-shaped surrogate on the available spectrum.
-pub fn choose_alpha(rule: AlphaRule, shape: Result<&Condition, String>) -> Result<(f64, &'static str), DesignError> {
+pub fn choose_alpha(
+    rule: AlphaRule,
+    shape: Result<&Condition, String>,
+) -> Result<(f64, &'static str), DesignError> {
     let name = match rule {
         AlphaRule::Fixed(a) => return Ok((a, "given")),
         AlphaRule::Optimal => "optimal",
@@ -119,7 +124,12 @@ pub fn choose_alpha(rule: AlphaRule, shape: Result<&Condition, String>) -> Resul
 }
 
 /// Chooses δ̆: given, or the module rule of [`crate::scenario`] ("auto").
-pub fn choose_delta(rule: DeltaRule, condition: Option<&Condition>, alpha: f64, mahler: f64) -> (f64, &'static str) {
+pub fn choose_delta(
+    rule: DeltaRule,
+    condition: Option<&Condition>,
+    alpha: f64,
+    mahler: f64,
+) -> (f64, &'static str) {
     match rule {
         DeltaRule::Fixed(d) => (d, "given"),
         DeltaRule::Auto => {
@@ -136,11 +146,26 @@ pub fn choose_delta(rule: DeltaRule, condition: Option<&Condition>, alpha: f64, 
 }
 
 /// Solves the MARE for the chosen α and δ̆.
-pub fn design(scenario: &Scenario, alpha: (f64, &'static str), delta: (f64, &'static str)) -> Result<Design, DesignError> {
+pub fn design(
+    scenario: &Scenario,
+    alpha: (f64, &'static str),
+    delta: (f64, &'static str),
+) -> Result<Design, DesignError> {
     let agent = &scenario.agent;
-    let mare = Mare::paper(agent.a.clone(), agent.b.clone(), scenario.protocol.q.clone(), delta.0)
-        .map_err(|source| DesignError::Mare { delta: delta.0, source })?;
-    let sol = mare.solve().map_err(|source| DesignError::Mare { delta: delta.0, source })?;
+    let mare = Mare::paper(
+        agent.a.clone(),
+        agent.b.clone(),
+        scenario.protocol.q.clone(),
+        delta.0,
+    )
+    .map_err(|source| DesignError::Mare {
+        delta: delta.0,
+        source,
+    })?;
+    let sol = mare.solve().map_err(|source| DesignError::Mare {
+        delta: delta.0,
+        source,
+    })?;
     Ok(Design {
         alpha: alpha.0,
         alpha_rule: alpha.1,

@@ -29,7 +29,7 @@ pub mod analysis;
 pub mod channel;
 pub mod conditions;
 pub mod design;
-pub mod linalg;
 pub mod graph;
+pub mod linalg;
 pub mod riccati;
 pub mod scenario;

@@ -47,7 +47,9 @@ fn complete_and_star_spectra() {
 #[test]
 fn grid_spectrum_is_analytic() {
     let (r, c) = (4, 6);
-    let s = undirected(Family::Grid { rows: r, cols: c }, r * c).spectrum().unwrap();
+    let s = undirected(Family::Grid { rows: r, cols: c }, r * c)
+        .spectrum()
+        .unwrap();
     let path = |k: usize, n: usize| 2.0 - 2.0 * (PI * k as f64 / n as f64).cos();
     assert!(rel(s.lambda_min, path(1, c)) < 1e-12);
     assert!(rel(s.lambda_max, path(r - 1, r) + path(c - 1, c)) < 1e-12);
@@ -74,7 +76,11 @@ fn large_ring_and_leader_follower_by_lanczos() {
     let n = 3000;
     let g = undirected(Family::RingLattice { neighbors: 3 }, n);
     let s = g.spectrum().unwrap();
-    let ring = |k: usize| (1..=3).map(|d| 2.0 - 2.0 * (2.0 * PI * (d * k) as f64 / n as f64).cos()).sum::<f64>();
+    let ring = |k: usize| {
+        (1..=3)
+            .map(|d| 2.0 - 2.0 * (2.0 * PI * (d * k) as f64 / n as f64).cos())
+            .sum::<f64>()
+    };
     let exact_max = (0..n).map(ring).fold(0.0, f64::max);
     assert!(rel(s.lambda_min, ring(1)) < 1e-6);
     assert!(rel(s.lambda_max, exact_max) < 1e-6);
@@ -91,15 +97,33 @@ fn large_ring_and_leader_follower_by_lanczos() {
 
 #[test]
 fn graph_errors() {
-    assert!(matches!(Graph::undirected(4, &[(0, 1), (2, 3)]), Err(GraphError::Disconnected { components: 2, .. })));
-    assert!(matches!(Graph::undirected(3, &[(0, 1), (1, 0)]), Err(GraphError::Repeated { index: 1, .. })));
-    assert!(matches!(Graph::undirected(3, &[(0, 0)]), Err(GraphError::SelfLoop { .. })));
-    assert!(matches!(Graph::undirected(3, &[(0, 5)]), Err(GraphError::AgentOutOfRange { agent: 6, .. })));
+    assert!(matches!(
+        Graph::undirected(4, &[(0, 1), (2, 3)]),
+        Err(GraphError::Disconnected { components: 2, .. })
+    ));
+    assert!(matches!(
+        Graph::undirected(3, &[(0, 1), (1, 0)]),
+        Err(GraphError::Repeated { index: 1, .. })
+    ));
+    assert!(matches!(
+        Graph::undirected(3, &[(0, 0)]),
+        Err(GraphError::SelfLoop { .. })
+    ));
+    assert!(matches!(
+        Graph::undirected(3, &[(0, 5)]),
+        Err(GraphError::AgentOutOfRange { agent: 6, .. })
+    ));
     // Followers 2–3 and 4–5; only 2 is pinned: 4 and 5 never hear the leader.
-    assert!(matches!(Graph::leader_follower(5, &[(1, 2), (3, 4)], &[1]), Err(GraphError::LeaderNotRoot { .. })));
+    assert!(matches!(
+        Graph::leader_follower(5, &[(1, 2), (3, 4)], &[1]),
+        Err(GraphError::LeaderNotRoot { .. })
+    ));
     assert!(Graph::leader_follower(5, &[(1, 2), (3, 4)], &[1, 3]).is_ok());
     // Directed: 1→2, 3→2 has no root reaching everyone; 1→2→3 does.
-    assert!(matches!(Graph::directed(3, &[(0, 1), (2, 1)]), Err(GraphError::NoSpanningTree)));
+    assert!(matches!(
+        Graph::directed(3, &[(0, 1), (2, 1)]),
+        Err(GraphError::NoSpanningTree)
+    ));
     assert!(Graph::directed(3, &[(0, 1), (1, 2)]).is_ok());
 }
 
@@ -116,9 +140,15 @@ fn directed_cycle_spectrum() {
 
 #[test]
 fn random_regular_is_regular_and_reproducible() {
-    let e1 = Family::RandomRegular { degree: 6, seed: 3 }.generate(200).unwrap();
-    let e2 = Family::RandomRegular { degree: 6, seed: 3 }.generate(200).unwrap();
-    let e3 = Family::RandomRegular { degree: 6, seed: 4 }.generate(200).unwrap();
+    let e1 = Family::RandomRegular { degree: 6, seed: 3 }
+        .generate(200)
+        .unwrap();
+    let e2 = Family::RandomRegular { degree: 6, seed: 3 }
+        .generate(200)
+        .unwrap();
+    let e3 = Family::RandomRegular { degree: 6, seed: 4 }
+        .generate(200)
+        .unwrap();
     assert_eq!(e1, e2);
     assert_ne!(e1, e3);
     let mut deg = vec![0; 200];
@@ -146,7 +176,11 @@ fn arb_family() -> impl Strategy<Value = Family> {
         (1usize..3).prop_map(|k| Family::RingLattice { neighbors: k }),
         (0u64..1000).prop_map(|seed| Family::RandomRegular { degree: 4, seed }),
         (0u64..1000, 0.05f64..0.6).prop_map(|(seed, p)| Family::ErdosRenyi { p, seed }),
-        (0u64..1000, 0.0f64..1.0).prop_map(|(seed, rewire)| Family::WattsStrogatz { neighbors: 2, rewire, seed }),
+        (0u64..1000, 0.0f64..1.0).prop_map(|(seed, rewire)| Family::WattsStrogatz {
+            neighbors: 2,
+            rewire,
+            seed
+        }),
         (0u64..1000, 0.1f64..0.6).prop_map(|(seed, radius)| Family::RandomGeometric { radius, seed }),
     ]
 }

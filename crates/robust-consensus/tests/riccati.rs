@@ -45,7 +45,11 @@ fn paper_section6_values() {
     let p_printed = [[31.9, 152.1], [152.1, 1464.3]];
     for i in 0..2 {
         for j in 0..2 {
-            assert!((sol.p[(i, j)] - p_printed[i][j]).abs() <= 0.05 + 1e-9, "P = {:?}", sol.p);
+            assert!(
+                (sol.p[(i, j)] - p_printed[i][j]).abs() <= 0.05 + 1e-9,
+                "P = {:?}",
+                sol.p
+            );
         }
     }
     assert!((sol.k[(0, 0)] + 0.1038).abs() < 5e-5, "K = {:?}", sol.k);
@@ -77,8 +81,17 @@ fn darex_cases_meet_scipy_tolerance() {
         let sol = mare.solve().unwrap_or_else(|e| panic!("{}: {e}", case.name));
         let x_norm = robust_consensus::linalg::fro(sol.p.as_ref());
         let tol = case.residual_tolerance.max(1e-14 * x_norm.max(1.0));
-        println!("{}: max residual {:e} (tolerance {:e}), relative {:e}", case.name, sol.residual_max, tol, sol.residual);
-        assert!(sol.residual_max <= tol, "{}: residual {:e} > {:e}", case.name, sol.residual_max, tol);
+        println!(
+            "{}: max residual {:e} (tolerance {:e}), relative {:e}",
+            case.name, sol.residual_max, tol, sol.residual
+        );
+        assert!(
+            sol.residual_max <= tol,
+            "{}: residual {:e} > {:e}",
+            case.name,
+            sol.residual_max,
+            tol
+        );
     }
 }
 
@@ -107,7 +120,10 @@ fn delta_beyond_inverse_mahler_is_refused_for_single_input() {
     let err = Mare::paper(a.clone(), b.clone(), q.clone(), 0.5).unwrap_err();
     assert!(matches!(err, RiccatiError::DeltaTooLarge { .. }), "{err:?}");
     // Just below the limit a solution exists, and it grows without bound as δ̆ → 1/M(A).
-    let p1 = Mare::paper(a.clone(), b.clone(), q.clone(), 0.45).unwrap().solve().unwrap();
+    let p1 = Mare::paper(a.clone(), b.clone(), q.clone(), 0.45)
+        .unwrap()
+        .solve()
+        .unwrap();
     let p2 = Mare::paper(a, b, q, 0.49).unwrap().solve().unwrap();
     assert!(p2.p[(0, 0)] > p1.p[(0, 0)]);
     assert!(p1.residual < 1e-12 && p2.residual < 1e-12);
@@ -119,10 +135,21 @@ fn delta_beyond_inverse_mahler_is_refused_for_single_input() {
 fn scalar_mare_closed_form() {
     for (a, gamma) in [(1.5f64, 0.7f64), (0.5, 0.3), (3.0, 0.95)] {
         let q = 2.0;
-        let mare = Mare::new(from_rows(&[vec![a]]), from_rows(&[vec![1.0]]), from_rows(&[vec![q]]), from_rows(&[vec![0.0]]), gamma).unwrap();
+        let mare = Mare::new(
+            from_rows(&[vec![a]]),
+            from_rows(&[vec![1.0]]),
+            from_rows(&[vec![q]]),
+            from_rows(&[vec![0.0]]),
+            gamma,
+        )
+        .unwrap();
         let sol = mare.solve().unwrap();
         let p = q / (1.0 - (1.0 - gamma) * a * a);
-        assert!((sol.p[(0, 0)] - p).abs() < 1e-12 * p, "a={a} γ={gamma}: {} vs {p}", sol.p[(0, 0)]);
+        assert!(
+            (sol.p[(0, 0)] - p).abs() < 1e-12 * p,
+            "a={a} γ={gamma}: {} vs {p}",
+            sol.p[(0, 0)]
+        );
         assert!((sol.k[(0, 0)] + a).abs() < 1e-12);
     }
 }

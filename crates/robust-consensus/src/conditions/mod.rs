@@ -104,7 +104,10 @@ impl Condition {
 
     /// The left-hand side `max_{λ ∈ {λ_min, λ_max}} f(α, λ)`.
     pub fn lhs(&self, alpha: f64) -> f64 {
-        self.lambdas().iter().map(|&l| self.f(alpha, l)).fold(f64::NEG_INFINITY, f64::max)
+        self.lambdas()
+            .iter()
+            .map(|&l| self.f(alpha, l))
+            .fold(f64::NEG_INFINITY, f64::max)
     }
 
     /// The right-hand side `1/M(A)²`.
@@ -121,8 +124,11 @@ impl Condition {
     pub fn optimal_alpha(&self) -> f64 {
         let p = self.power();
         let [l1, l2] = self.lambdas();
-        let mut candidates: Vec<f64> =
-            self.lambdas().iter().map(|&l| l / (l * l + self.sigma2 * l.powi(p))).collect();
+        let mut candidates: Vec<f64> = self
+            .lambdas()
+            .iter()
+            .map(|&l| l / (l * l + self.sigma2 * l.powi(p)))
+            .collect();
         let den = l1 * l1 - l2 * l2 + self.sigma2 * (l1.powi(p) - l2.powi(p));
         if den.abs() > 0.0 && (l1 - l2).abs() > 0.0 {
             candidates.push(2.0 * (l1 - l2) / den);
@@ -178,7 +184,8 @@ impl Condition {
         let qa = l1.powi(p) * l2 * l2 - l2.powi(p) * l1 * l1;
         let qb = 2.0 * (l2.powi(p) * l1 - l1.powi(p) * l2);
         let qc = (r2 - 1.0) * (l2.powi(p) - l1.powi(p));
-        if qa.abs() > 1e-300 {
+        let qa_scale = (l1.powi(p) * l2 * l2).abs() + (l2.powi(p) * l1 * l1).abs();
+        if qa.abs() > 1e-12 * qa_scale {
             let disc = qb * qb - 4.0 * qa * qc;
             if disc >= 0.0 {
                 let s = disc.sqrt();

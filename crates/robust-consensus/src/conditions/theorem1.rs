@@ -10,5 +10,11 @@ use super::{Condition, Theorem};
 
 /// Theorem 1's condition for the spectrum `λ_2, λ_N` and `σ²_max`.
 pub fn condition(lambda_2: f64, lambda_n: f64, sigma2_max: f64, mahler: f64) -> Condition {
-    Condition { theorem: Theorem::One, lambda_min: lambda_2, lambda_max: lambda_n, sigma2: sigma2_max, mahler }
+    Condition {
+        theorem: Theorem::One,
+        lambda_min: lambda_2,
+        lambda_max: lambda_n,
+        sigma2: sigma2_max,
+        mahler,
+    }
 }

@@ -10,5 +10,11 @@ use super::{Condition, Theorem};
 
 /// Theorem 2's condition for the spectrum of `L₁` and `σ̃²_max`.
 pub fn condition(lambda_min: f64, lambda_max: f64, sigma2_max: f64, mahler: f64) -> Condition {
-    Condition { theorem: Theorem::Two, lambda_min, lambda_max, sigma2: sigma2_max, mahler }
+    Condition {
+        theorem: Theorem::Two,
+        lambda_min,
+        lambda_max,
+        sigma2: sigma2_max,
+        mahler,
+    }
 }

@@ -14,5 +14,11 @@ use super::{Condition, Theorem};
 
 /// Theorem 3's (corrected) condition for `λ_2, λ_N` and `ϱ²`.
 pub fn condition(lambda_2: f64, lambda_n: f64, rho2: f64, mahler: f64) -> Condition {
-    Condition { theorem: Theorem::Three, lambda_min: lambda_2, lambda_max: lambda_n, sigma2: rho2, mahler }
+    Condition {
+        theorem: Theorem::Three,
+        lambda_min: lambda_2,
+        lambda_max: lambda_n,
+        sigma2: rho2,
+        mahler,
+    }
 }

@@ -134,7 +134,11 @@ impl Family {
     pub fn generate(&self, n: usize) -> Result<Vec<(usize, usize)>, FamilyError> {
         let too_small = |min: usize| {
             if n < min {
-                Err(FamilyError::TooSmall { family: self.name(), min, n })
+                Err(FamilyError::TooSmall {
+                    family: self.name(),
+                    min,
+                    n,
+                })
             } else {
                 Ok(())
             }
@@ -185,7 +189,11 @@ impl Family {
                 check_probability("p", p)?;
                 Ok(erdos_renyi(n, p, seed))
             }
-            Family::WattsStrogatz { neighbors, rewire, seed } => {
+            Family::WattsStrogatz {
+                neighbors,
+                rewire,
+                seed,
+            } => {
                 check_neighbors(neighbors, n)?;
                 check_probability("rewire", rewire)?;
                 Ok(watts_strogatz(n, neighbors, rewire, seed))
@@ -275,7 +283,9 @@ fn random_regular(n: usize, d: usize, seed: u64) -> Result<Vec<(usize, usize)>, 
             if !found {
                 // Check whether any suitable pair remains at all.
                 let any = points.iter().enumerate().any(|(a, &u)| {
-                    points[a + 1..].iter().any(|&v| u != v && !edges.contains(&ordered(u, v)))
+                    points[a + 1..]
+                        .iter()
+                        .any(|&v| u != v && !edges.contains(&ordered(u, v)))
                 });
                 if !any {
                     continue 'attempt;
@@ -345,7 +355,9 @@ fn watts_strogatz(n: usize, k: usize, beta: f64, seed: u64) -> Vec<(usize, usize
 
 fn random_geometric(n: usize, radius: f64, seed: u64) -> Vec<(usize, usize)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let pts: Vec<(f64, f64)> = (0..n).map(|_| (rng.random::<f64>(), rng.random::<f64>())).collect();
+    let pts: Vec<(f64, f64)> = (0..n)
+        .map(|_| (rng.random::<f64>(), rng.random::<f64>()))
+        .collect();
     // Bucket the points into cells of side ≥ radius; compare neighbouring cells.
     let cells = ((1.0 / radius).floor() as usize).clamp(1, 4096);
     let cell = |x: f64| ((x * cells as f64) as usize).min(cells - 1);

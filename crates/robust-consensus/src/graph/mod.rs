@@ -96,7 +96,9 @@ pub enum GraphError {
         to: usize,
     },
     /// An undirected graph that is not connected.
-    #[error("the undirected graph is not connected: agent {unreached} cannot be reached from agent 1 ({components} components)")]
+    #[error(
+        "the undirected graph is not connected: agent {unreached} cannot be reached from agent 1 ({components} components)"
+    )]
     Disconnected {
         /// An agent outside agent 1's component (1-based).
         unreached: usize,
@@ -104,7 +106,9 @@ pub enum GraphError {
         components: usize,
     },
     /// A leader-follower graph in which a follower does not hear the leader.
-    #[error("follower {unreached} receives no information from the leader (agent 1), directly or through other followers: pin a follower in each component")]
+    #[error(
+        "follower {unreached} receives no information from the leader (agent 1), directly or through other followers: pin a follower in each component"
+    )]
     LeaderNotRoot {
         /// An unreachable follower (1-based).
         unreached: usize,
@@ -165,7 +169,11 @@ impl Graph {
                 return Err(GraphError::BadPinned { agent: p + 1, agents });
             }
             if !seen.insert(p) {
-                return Err(GraphError::Repeated { index, from: 1, to: p + 1 });
+                return Err(GraphError::Repeated {
+                    index,
+                    from: 1,
+                    to: p + 1,
+                });
             }
         }
         if let Some(&(u, _)) = edges.iter().find(|e| e.0 == 0) {
@@ -177,7 +185,9 @@ impl Graph {
         pinned.sort_unstable();
         let g = Self::from_parts(Topology::LeaderFollower, agents, edges, pinned);
         if let Some(unreached) = g.unreachable_from(0) {
-            return Err(GraphError::LeaderNotRoot { unreached: unreached + 1 });
+            return Err(GraphError::LeaderNotRoot {
+                unreached: unreached + 1,
+            });
         }
         Ok(g)
     }
@@ -193,10 +203,17 @@ impl Graph {
             check_range(index, from, agents)?;
             check_range(index, to, agents)?;
             if from == to {
-                return Err(GraphError::SelfLoop { index, agent: from + 1 });
+                return Err(GraphError::SelfLoop {
+                    index,
+                    agent: from + 1,
+                });
             }
             if !seen.insert((from, to)) {
-                return Err(GraphError::Repeated { index, from: from + 1, to: to + 1 });
+                return Err(GraphError::Repeated {
+                    index,
+                    from: from + 1,
+                    to: to + 1,
+                });
             }
             links.push(Link { to, from });
         }
@@ -224,7 +241,13 @@ impl Graph {
             links.push(Link { to: p, from: 0 });
         }
         links.sort_unstable();
-        Graph { topology, agents, links, edges, pinned }
+        Graph {
+            topology,
+            agents,
+            links,
+            edges,
+            pinned,
+        }
     }
 
     /// The topology.
@@ -304,7 +327,10 @@ impl Graph {
                     }
                 }
             }
-            return Err(GraphError::Disconnected { unreached: unreached + 1, components });
+            return Err(GraphError::Disconnected {
+                unreached: unreached + 1,
+                components,
+            });
         }
         Ok(())
     }
@@ -358,7 +384,11 @@ fn bfs(adj: &[Vec<usize>], root: usize) -> Vec<bool> {
 
 fn check_range(index: usize, agent: usize, agents: usize) -> Result<(), GraphError> {
     if agent >= agents {
-        return Err(GraphError::AgentOutOfRange { index, agent: agent + 1, agents });
+        return Err(GraphError::AgentOutOfRange {
+            index,
+            agent: agent + 1,
+            agents,
+        });
     }
     Ok(())
 }
@@ -374,7 +404,11 @@ fn check_undirected(agents: usize, edges: &[(usize, usize)]) -> Result<Vec<(usiz
         }
         let e = if u < v { (u, v) } else { (v, u) };
         if !seen.insert(e) {
-            return Err(GraphError::Repeated { index, from: u + 1, to: v + 1 });
+            return Err(GraphError::Repeated {
+                index,
+                from: u + 1,
+                to: v + 1,
+            });
         }
         out.push(e);
     }

@@ -88,7 +88,10 @@ impl Graph {
         match self.topology() {
             Topology::Directed => {
                 if n > DENSE_MAX_AGENTS {
-                    return Err(SpectrumError::DirectedTooLarge { agents: n, limit: DENSE_MAX_AGENTS });
+                    return Err(SpectrumError::DirectedTooLarge {
+                        agents: n,
+                        limit: DENSE_MAX_AGENTS,
+                    });
                 }
                 if n < 2 {
                     return Err(SpectrumError::TooSmall);
@@ -132,7 +135,12 @@ impl Graph {
 
 impl Spectrum {
     fn new(lambda_min: f64, lambda_max: f64, method: &'static str) -> Self {
-        Spectrum { lambda_min, lambda_max, eigenratio: lambda_min / lambda_max, method }
+        Spectrum {
+            lambda_min,
+            lambda_max,
+            eigenratio: lambda_min / lambda_max,
+            method,
+        }
     }
 }
 
@@ -179,7 +187,9 @@ fn largest_by_shift_invert(m: &SparseMatrix) -> Result<f64, SpectrumError> {
             return Ok(sigma - 1.0 / mu);
         }
         if sigma >= bound {
-            return Err(SpectrumError::Factorization("σI − M not positive definite above the Gershgorin bound".into()));
+            return Err(SpectrumError::Factorization(
+                "σI − M not positive definite above the Gershgorin bound".into(),
+            ));
         }
         gap *= 4.0;
     }
@@ -193,7 +203,10 @@ fn lanczos_largest(
 ) -> Result<f64, SpectrumError> {
     let (theta, bound) = lanczos(n, op, deflate_ones, max_steps.min(n), LANCZOS_TOLERANCE)?;
     if bound > LANCZOS_TOLERANCE {
-        return Err(SpectrumError::NoConvergence { steps: max_steps, bound });
+        return Err(SpectrumError::NoConvergence {
+            steps: max_steps,
+            bound,
+        });
     }
     Ok(theta)
 }

@@ -54,8 +54,8 @@ use serde::Serialize;
 
 use crate::agent::{Eigenvalue, mahler_measure, unstabilizable_mode};
 use crate::linalg::{
-    Matrix, congruence, fro, identity, is_positive_definite, max_abs, scale, solve, symmetrize,
-    symmetric_eigenvalues,
+    Matrix, congruence, fro, identity, is_positive_definite, max_abs, scale, solve, symmetric_eigenvalues,
+    symmetrize,
 };
 
 /// Errors of the MARE solver.
@@ -121,7 +121,9 @@ pub enum RiccatiError {
     },
     /// The iteration did not converge (for `γ < 1` typically because `γ` is
     /// below the critical value, for multi-input `B` not given by `M(A)`).
-    #[error("the MARE solver did not converge after {iterations} iterations (relative residual {residual:e})")]
+    #[error(
+        "the MARE solver did not converge after {iterations} iterations (relative residual {residual:e})"
+    )]
     NoConvergence {
         /// Iterations spent.
         iterations: usize,
@@ -192,7 +194,9 @@ impl Mare {
         }
         let r_min = symmetric_eigenvalues(r.as_ref()).first().copied().unwrap_or(0.0);
         if r_min < -1e-12 * max_abs(r.as_ref()).max(1.0) {
-            return Err(RiccatiError::RNotPositiveSemidefinite { min_eigenvalue: r_min });
+            return Err(RiccatiError::RNotPositiveSemidefinite {
+                min_eigenvalue: r_min,
+            });
         }
         if !(gamma > 0.0 && gamma <= 1.0) {
             return Err(RiccatiError::InvalidGamma { gamma });

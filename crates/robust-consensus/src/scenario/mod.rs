@@ -178,14 +178,21 @@ impl Lines<'_> {
 }
 
 fn invalid(field: impl Into<String>, line: Option<usize>, problem: impl Into<String>) -> ScenarioError {
-    ScenarioError::Invalid { field: field.into(), line, problem: problem.into() }
+    ScenarioError::Invalid {
+        field: field.into(),
+        line,
+        problem: problem.into(),
+    }
 }
 
 impl Scenario {
     /// Reads and validates a scenario file; relative `edges_file` paths are
     /// resolved against the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
-        let bytes = std::fs::read(path).map_err(|source| ScenarioError::Io { path: path.to_owned(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| ScenarioError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
         let text = String::from_utf8(bytes).map_err(|e| ScenarioError::NotUtf8 {
             path: path.to_owned(),
             offset: e.utf8_error().valid_up_to(),
@@ -212,7 +219,12 @@ impl Scenario {
         let graph = validate_graph(&raw.graph, &lines, base)?;
         let channels = validate_channels(&raw.channel, &graph, &lines)?;
         let protocol = validate_protocol(&raw.protocol, &agent, &lines)?;
-        Ok(Scenario { agent, graph, channels, protocol })
+        Ok(Scenario {
+            agent,
+            graph,
+            channels,
+            protocol,
+        })
     }
 }
 
@@ -220,18 +232,31 @@ fn matrix(field: &str, rows: &Spanned<Vec<Vec<f64>>>, lines: &Lines) -> Result<M
     let line = lines.of(rows);
     let r = rows.get_ref();
     if r.is_empty() || r[0].is_empty() {
-        return Err(invalid(field, line, "must be a non-empty array of rows, e.g. [[1.0, 0.0], [0.0, 1.0]]"));
+        return Err(invalid(
+            field,
+            line,
+            "must be a non-empty array of rows, e.g. [[1.0, 0.0], [0.0, 1.0]]",
+        ));
     }
     for (i, row) in r.iter().enumerate() {
         if row.len() != r[0].len() {
             return Err(invalid(
                 field,
                 line,
-                format!("ragged matrix: row {} has {} entries, row 1 has {}", i + 1, row.len(), r[0].len()),
+                format!(
+                    "ragged matrix: row {} has {} entries, row 1 has {}",
+                    i + 1,
+                    row.len(),
+                    r[0].len()
+                ),
             ));
         }
         if let Some(j) = row.iter().position(|x| !x.is_finite()) {
-            return Err(invalid(format!("{field}[{}][{}]", i + 1, j + 1), line, format!("{} is not a finite number", row[j])));
+            return Err(invalid(
+                format!("{field}[{}][{}]", i + 1, j + 1),
+                line,
+                format!("{} is not a finite number", row[j]),
+            ));
         }
     }
     Ok(from_rows(r))
@@ -241,13 +266,21 @@ fn validate_agent(raw: &raw::RawAgent, lines: &Lines) -> Result<Agent, ScenarioE
     let a = matrix("agent.A", &raw.a, lines)?;
     let b = matrix("agent.B", &raw.b, lines)?;
     if a.nrows() != a.ncols() {
-        return Err(invalid("agent.A", lines.of(&raw.a), format!("must be square, found {}×{}", a.nrows(), a.ncols())));
+        return Err(invalid(
+            "agent.A",
+            lines.of(&raw.a),
+            format!("must be square, found {}×{}", a.nrows(), a.ncols()),
+        ));
     }
     if b.nrows() != a.nrows() {
         return Err(invalid(
             "agent.B",
             lines.of(&raw.b),
-            format!("must have {} rows (one per state of A), found {}", a.nrows(), b.nrows()),
+            format!(
+                "must have {} rows (one per state of A), found {}",
+                a.nrows(),
+                b.nrows()
+            ),
         ));
     }
     let agent = Agent { a, b };
@@ -265,7 +298,13 @@ fn validate_agent(raw: &raw::RawAgent, lines: &Lines) -> Result<Agent, ScenarioE
 }
 
 fn nonneg_int(field: &str, v: &Spanned<i64>, lines: &Lines) -> Result<usize, ScenarioError> {
-    usize::try_from(*v.get_ref()).map_err(|_| invalid(field, lines.of(v), format!("must be a non-negative integer, found {}", v.get_ref())))
+    usize::try_from(*v.get_ref()).map_err(|_| {
+        invalid(
+            field,
+            lines.of(v),
+            format!("must be a non-negative integer, found {}", v.get_ref()),
+        )
+    })
 }
 
 fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Graph, ScenarioError> {
@@ -277,7 +316,9 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
             return Err(invalid(
                 "graph.topology",
                 lines.of(&raw.topology),
-                format!("unknown topology \"{other}\"; expected \"undirected\", \"leader-follower\" or \"directed\""),
+                format!(
+                    "unknown topology \"{other}\"; expected \"undirected\", \"leader-follower\" or \"directed\""
+                ),
             ));
         }
     };
@@ -286,10 +327,16 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
         return Err(invalid(
             "graph.agents",
             lines.of(&raw.agents),
-            format!("must be at least 2 (a network needs two agents; leader-follower: the leader and a follower), found {agents}"),
+            format!(
+                "must be at least 2 (a network needs two agents; leader-follower: the leader and a follower), found {agents}"
+            ),
         ));
     }
-    let sources = [raw.family.is_some(), raw.edges.is_some(), raw.edges_file.is_some()];
+    let sources = [
+        raw.family.is_some(),
+        raw.edges.is_some(),
+        raw.edges_file.is_some(),
+    ];
     if sources.iter().filter(|&&s| s).count() != 1 {
         return Err(invalid(
             "graph",
@@ -300,7 +347,11 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
     // Edges as 0-based pairs in the file's orientation, and where they came from.
     let (pairs, field): (Vec<(usize, usize)>, String) = if let Some(fam) = &raw.family {
         let family = family(raw, fam, lines)?;
-        let nodes = if topology == Topology::LeaderFollower { agents - 1 } else { agents };
+        let nodes = if topology == Topology::LeaderFollower {
+            agents - 1
+        } else {
+            agents
+        };
         let offset = usize::from(topology == Topology::LeaderFollower);
         let edges = family
             .generate(nodes)
@@ -338,7 +389,11 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
             let f = raw.edges_file.as_ref().expect("one source is present");
             let path = base.join(f.get_ref());
             let list = read_edges_csv(&path).map_err(|p| invalid("graph.edges_file", lines.of(f), p))?;
-            (list, format!("graph.edges_file ({})", path.display()), lines.of(f))
+            (
+                list,
+                format!("graph.edges_file ({})", path.display()),
+                lines.of(f),
+            )
         };
         let mut pairs = Vec::with_capacity(list.len());
         for (i, &(u, v)) in list.iter().enumerate() {
@@ -347,7 +402,9 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
                     return Err(invalid(
                         format!("{field}[{}]", i + 1),
                         line,
-                        format!("[{u}, {v}]: agent {x} does not exist (graph.agents = {agents}, agents are numbered 1..{agents})"),
+                        format!(
+                            "[{u}, {v}]: agent {x} does not exist (graph.agents = {agents}, agents are numbered 1..{agents})"
+                        ),
                     ));
                 }
             }
@@ -355,12 +412,26 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
         }
         (pairs, field)
     };
-    let wrap = |source: GraphError| ScenarioError::Graph { field: field.clone(), source };
+    let wrap = |source: GraphError| ScenarioError::Graph {
+        field: field.clone(),
+        source,
+    };
     // Messages use 1-based edge indices.
     let one_based = |e: GraphError| match e {
-        GraphError::SelfLoop { index, agent } => GraphError::SelfLoop { index: index + 1, agent },
-        GraphError::Repeated { index, from, to } => GraphError::Repeated { index: index + 1, from, to },
-        GraphError::AgentOutOfRange { index, agent, agents } => GraphError::AgentOutOfRange { index: index + 1, agent, agents },
+        GraphError::SelfLoop { index, agent } => GraphError::SelfLoop {
+            index: index + 1,
+            agent,
+        },
+        GraphError::Repeated { index, from, to } => GraphError::Repeated {
+            index: index + 1,
+            from,
+            to,
+        },
+        GraphError::AgentOutOfRange { index, agent, agents } => GraphError::AgentOutOfRange {
+            index: index + 1,
+            agent,
+            agents,
+        },
         other => other,
     };
     match topology {
@@ -450,20 +521,36 @@ fn family(raw: &raw::RawGraph, fam: &Spanned<String>, lines: &Lines) -> Result<F
     ];
     for ((key, line), g) in present.iter().zip(given) {
         if g && !allowed.contains(key) {
-            return Err(invalid(format!("graph.{key}"), *line, format!("is not a parameter of the {name} family")));
+            return Err(invalid(
+                format!("graph.{key}"),
+                *line,
+                format!("is not a parameter of the {name} family"),
+            ));
         }
     }
     let int = |key: &str, v: &Option<Spanned<i64>>| -> Result<usize, ScenarioError> {
         match v {
             Some(v) => nonneg_int(&format!("graph.{key}"), v, lines),
-            None => Err(invalid(format!("graph.{key}"), lines.of(fam), format!("the {name} family needs {key}"))),
+            None => Err(invalid(
+                format!("graph.{key}"),
+                lines.of(fam),
+                format!("the {name} family needs {key}"),
+            )),
         }
     };
     let real = |key: &str, v: &Option<Spanned<f64>>| -> Result<f64, ScenarioError> {
         match v {
             Some(x) if x.get_ref().is_finite() => Ok(*x.get_ref()),
-            Some(x) => Err(invalid(format!("graph.{key}"), lines.of(x), "must be a finite number")),
-            None => Err(invalid(format!("graph.{key}"), lines.of(fam), format!("the {name} family needs {key}"))),
+            Some(x) => Err(invalid(
+                format!("graph.{key}"),
+                lines.of(x),
+                "must be a finite number",
+            )),
+            None => Err(invalid(
+                format!("graph.{key}"),
+                lines.of(fam),
+                format!("the {name} family needs {key}"),
+            )),
         }
     };
     let seed = match &raw.seed {
@@ -475,16 +562,30 @@ fn family(raw: &raw::RawGraph, fam: &Spanned<String>, lines: &Lines) -> Result<F
         "cycle" => Family::Cycle,
         "complete" => Family::Complete,
         "star" => Family::Star,
-        "grid" => Family::Grid { rows: int("rows", &raw.rows)?, cols: int("cols", &raw.cols)? },
-        "ring-lattice" => Family::RingLattice { neighbors: int("neighbors", &raw.neighbors)? },
-        "random-regular" => Family::RandomRegular { degree: int("degree", &raw.degree)?, seed },
-        "erdos-renyi" => Family::ErdosRenyi { p: real("p", &raw.p)?, seed },
+        "grid" => Family::Grid {
+            rows: int("rows", &raw.rows)?,
+            cols: int("cols", &raw.cols)?,
+        },
+        "ring-lattice" => Family::RingLattice {
+            neighbors: int("neighbors", &raw.neighbors)?,
+        },
+        "random-regular" => Family::RandomRegular {
+            degree: int("degree", &raw.degree)?,
+            seed,
+        },
+        "erdos-renyi" => Family::ErdosRenyi {
+            p: real("p", &raw.p)?,
+            seed,
+        },
         "watts-strogatz" => Family::WattsStrogatz {
             neighbors: int("neighbors", &raw.neighbors)?,
             rewire: real("rewire", &raw.rewire)?,
             seed,
         },
-        _ => Family::RandomGeometric { radius: real("radius", &raw.radius)?, seed },
+        _ => Family::RandomGeometric {
+            radius: real("radius", &raw.radius)?,
+            seed,
+        },
     })
 }
 
@@ -496,8 +597,19 @@ pub fn read_edges_csv(path: &Path) -> Result<Vec<(i64, i64)>, String> {
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     match lines.next() {
         Some((_, h)) if h.trim().replace(' ', "") == "from,to" => {}
-        Some((i, h)) => return Err(format!("{} line {}: the header must be `from,to`, found `{h}`", path.display(), i + 1)),
-        None => return Err(format!("{} is empty; expected a header `from,to` and one edge per line", path.display())),
+        Some((i, h)) => {
+            return Err(format!(
+                "{} line {}: the header must be `from,to`, found `{h}`",
+                path.display(),
+                i + 1
+            ));
+        }
+        None => {
+            return Err(format!(
+                "{} is empty; expected a header `from,to` and one edge per line",
+                path.display()
+            ));
+        }
     }
     let mut out = Vec::new();
     for (i, line) in lines {
@@ -506,9 +618,21 @@ pub fn read_edges_csv(path: &Path) -> Result<Vec<(i64, i64)>, String> {
         match cells.as_slice() {
             [a, b] => match (parse(a), parse(b)) {
                 (Some(a), Some(b)) => out.push((a, b)),
-                _ => return Err(format!("{} line {}: `{line}` is not two agent numbers", path.display(), i + 1)),
+                _ => {
+                    return Err(format!(
+                        "{} line {}: `{line}` is not two agent numbers",
+                        path.display(),
+                        i + 1
+                    ));
+                }
             },
-            _ => return Err(format!("{} line {}: expected `from,to`, found `{line}`", path.display(), i + 1)),
+            _ => {
+                return Err(format!(
+                    "{} line {}: expected `from,to`, found `{line}`",
+                    path.display(),
+                    i + 1
+                ));
+            }
         }
     }
     Ok(out)
@@ -516,7 +640,11 @@ pub fn read_edges_csv(path: &Path) -> Result<Vec<(i64, i64)>, String> {
 
 fn variance(field: &str, v: f64, line: Option<usize>) -> Result<f64, ScenarioError> {
     if !v.is_finite() || v < 0.0 {
-        return Err(invalid(field, line, format!("a variance must be a finite number ≥ 0, found {v}")));
+        return Err(invalid(
+            field,
+            line,
+            format!("a variance must be a finite number ≥ 0, found {v}"),
+        ));
     }
     Ok(v)
 }
@@ -555,7 +683,11 @@ fn validate_channels(raw: &raw::RawChannel, graph: &Graph, lines: &Lines) -> Res
         let r = l.get_ref();
         for x in [r.from, r.to] {
             if x < 1 || x as u64 > n as u64 {
-                return Err(invalid(&field, line, format!("agent {x} does not exist (graph.agents = {n})")));
+                return Err(invalid(
+                    &field,
+                    line,
+                    format!("agent {x} does not exist (graph.agents = {n})"),
+                ));
             }
         }
         let v = variance(&format!("{field}.variance"), r.variance, line)?;
@@ -564,7 +696,10 @@ fn validate_channels(raw: &raw::RawChannel, graph: &Graph, lines: &Lines) -> Res
             return Err(invalid(
                 &field,
                 line,
-                format!("there is no link from agent {} to agent {} in the graph", r.from, r.to),
+                format!(
+                    "there is no link from agent {} to agent {} in the graph",
+                    r.from, r.to
+                ),
             ));
         };
         let mut targets = vec![idx];
@@ -604,11 +739,19 @@ fn validate_channels(raw: &raw::RawChannel, graph: &Graph, lines: &Lines) -> Res
         let field = format!("channel.input[{}]", k + 1);
         let r = i.get_ref();
         if r.agent < 1 || r.agent as u64 > n as u64 {
-            return Err(invalid(&field, lines.of(i), format!("agent {} does not exist (graph.agents = {n})", r.agent)));
+            return Err(invalid(
+                &field,
+                lines.of(i),
+                format!("agent {} does not exist (graph.agents = {n})", r.agent),
+            ));
         }
         let a = r.agent as usize - 1;
         if seen[a] {
-            return Err(invalid(&field, lines.of(i), format!("agent {} is overridden twice", r.agent)));
+            return Err(invalid(
+                &field,
+                lines.of(i),
+                format!("agent {} is overridden twice", r.agent),
+            ));
         }
         seen[a] = true;
         input_variance[a] = variance(&format!("{field}.variance"), r.variance, lines.of(i))?;
@@ -616,24 +759,42 @@ fn validate_channels(raw: &raw::RawChannel, graph: &Graph, lines: &Lines) -> Res
     Ok(Channels::new(coupling, link_variance, input_variance))
 }
 
-fn positive_number(field: &str, v: &Spanned<toml::Value>, lines: &Lines) -> Result<Option<f64>, ScenarioError> {
+fn positive_number(
+    field: &str,
+    v: &Spanned<toml::Value>,
+    lines: &Lines,
+) -> Result<Option<f64>, ScenarioError> {
     let x = match v.get_ref() {
         toml::Value::Float(x) => *x,
         toml::Value::Integer(i) => *i as f64,
         _ => return Ok(None),
     };
     if !x.is_finite() {
-        return Err(invalid(field, lines.of(v), format!("must be a finite number, found {x}")));
+        return Err(invalid(
+            field,
+            lines.of(v),
+            format!("must be a finite number, found {x}"),
+        ));
     }
     Ok(Some(x))
 }
 
-fn validate_protocol(raw: &raw::RawProtocol, agent: &Agent, lines: &Lines) -> Result<Protocol, ScenarioError> {
+fn validate_protocol(
+    raw: &raw::RawProtocol,
+    agent: &Agent,
+    lines: &Lines,
+) -> Result<Protocol, ScenarioError> {
     let alpha = match &raw.alpha {
         None => AlphaRule::Optimal,
         Some(v) => match (positive_number("protocol.alpha", v, lines)?, v.get_ref()) {
             (Some(a), _) if a > 0.0 => AlphaRule::Fixed(a),
-            (Some(a), _) => return Err(invalid("protocol.alpha", lines.of(v), format!("must be positive, found {a}"))),
+            (Some(a), _) => {
+                return Err(invalid(
+                    "protocol.alpha",
+                    lines.of(v),
+                    format!("must be positive, found {a}"),
+                ));
+            }
             (None, toml::Value::String(s)) if s == "optimal" => AlphaRule::Optimal,
             (None, toml::Value::String(s)) if s == "remark2" => AlphaRule::Remark2,
             (None, toml::Value::String(s)) if s == "variance-free" => AlphaRule::VarianceFree,
@@ -641,7 +802,9 @@ fn validate_protocol(raw: &raw::RawProtocol, agent: &Agent, lines: &Lines) -> Re
                 return Err(invalid(
                     "protocol.alpha",
                     lines.of(v),
-                    format!("expected a positive number or \"optimal\", \"remark2\", \"variance-free\"; found {other}"),
+                    format!(
+                        "expected a positive number or \"optimal\", \"remark2\", \"variance-free\"; found {other}"
+                    ),
                 ));
             }
         },
@@ -651,7 +814,11 @@ fn validate_protocol(raw: &raw::RawProtocol, agent: &Agent, lines: &Lines) -> Re
         None => DeltaRule::Auto,
         Some(v) => match (positive_number("protocol.delta", v, lines)?, v.get_ref()) {
             (Some(d), _) if d < 0.0 => {
-                return Err(invalid("protocol.delta", lines.of(v), format!("must be ≥ 0, found {d}")));
+                return Err(invalid(
+                    "protocol.delta",
+                    lines.of(v),
+                    format!("must be ≥ 0, found {d}"),
+                ));
             }
             (Some(d), _) if d >= limit && agent.inputs() == 1 => {
                 return Err(invalid(
@@ -664,7 +831,11 @@ fn validate_protocol(raw: &raw::RawProtocol, agent: &Agent, lines: &Lines) -> Re
                 ));
             }
             (Some(d), _) if d >= 1.0 => {
-                return Err(invalid("protocol.delta", lines.of(v), format!("must be below 1, found {d}")));
+                return Err(invalid(
+                    "protocol.delta",
+                    lines.of(v),
+                    format!("must be below 1, found {d}"),
+                ));
             }
             (Some(d), _) => DeltaRule::Fixed(d),
             (None, toml::Value::String(s)) if s == "auto" => DeltaRule::Auto,
@@ -683,14 +854,23 @@ fn validate_protocol(raw: &raw::RawProtocol, agent: &Agent, lines: &Lines) -> Re
         Some(v) => matrix_value("protocol.Q", v, n, lines)?,
     };
     if !is_positive_definite(q.as_ref()) {
-        return Err(invalid("protocol.Q", raw.q.as_ref().and_then(|v| lines.of(v)), "must be positive definite (Q > 0 in the MARE ric)"));
+        return Err(invalid(
+            "protocol.Q",
+            raw.q.as_ref().and_then(|v| lines.of(v)),
+            "must be positive definite (Q > 0 in the MARE ric)",
+        ));
     }
     Ok(Protocol { alpha, delta, q })
 }
 
 /// A square `n × n` matrix given as a scalar `s` (meaning `s·I`) or as an
 /// array of rows; checked finite, of size `n` and symmetric.
-fn matrix_value(field: &str, v: &Spanned<toml::Value>, n: usize, lines: &Lines) -> Result<Matrix, ScenarioError> {
+fn matrix_value(
+    field: &str,
+    v: &Spanned<toml::Value>,
+    n: usize,
+    lines: &Lines,
+) -> Result<Matrix, ScenarioError> {
     let line = lines.of(v);
     let m = match v.get_ref() {
         toml::Value::Float(_) | toml::Value::Integer(_) => {
@@ -715,10 +895,20 @@ fn matrix_value(field: &str, v: &Spanned<toml::Value>, n: usize, lines: &Lines) 
             }
             matrix(field, &Spanned::new(v.span(), out), lines)?
         }
-        other => return Err(invalid(field, line, format!("must be a number or a matrix, found {other}"))),
+        other => {
+            return Err(invalid(
+                field,
+                line,
+                format!("must be a number or a matrix, found {other}"),
+            ));
+        }
     };
     if m.nrows() != n || m.ncols() != n {
-        return Err(invalid(field, line, format!("must be {n}×{n}, found {}×{}", m.nrows(), m.ncols())));
+        return Err(invalid(
+            field,
+            line,
+            format!("must be {n}×{n}, found {}×{}", m.nrows(), m.ncols()),
+        ));
     }
     if crate::linalg::fro((&m - m.transpose()).as_ref()) > 1e-12 * crate::linalg::fro(m.as_ref()) {
         return Err(invalid(field, line, "must be symmetric"));
@@ -751,10 +941,18 @@ pub fn riccati_problem(text: &str) -> Result<crate::riccati::Mare, ScenarioError
     let a = matrix("A", &raw.a, &lines)?;
     let b = matrix("B", &raw.b, &lines)?;
     if a.nrows() != a.ncols() {
-        return Err(invalid("A", lines.of(&raw.a), format!("must be square, found {}×{}", a.nrows(), a.ncols())));
+        return Err(invalid(
+            "A",
+            lines.of(&raw.a),
+            format!("must be square, found {}×{}", a.nrows(), a.ncols()),
+        ));
     }
     if b.nrows() != a.nrows() {
-        return Err(invalid("B", lines.of(&raw.b), format!("must have {} rows like A, found {}", a.nrows(), b.nrows())));
+        return Err(invalid(
+            "B",
+            lines.of(&raw.b),
+            format!("must have {} rows like A, found {}", a.nrows(), b.nrows()),
+        ));
     }
     let q = matrix_value("Q", &raw.q, a.nrows(), &lines)?;
     let m = b.ncols();
@@ -768,7 +966,11 @@ pub fn riccati_problem(text: &str) -> Result<crate::riccati::Mare, ScenarioError
         (None, Some(d)) => {
             let d = *d.get_ref();
             if !d.is_finite() || d < 0.0 {
-                return Err(invalid("delta", raw.delta.as_ref().and_then(|x| lines.of(x)), format!("must be a number ≥ 0, found {d}")));
+                return Err(invalid(
+                    "delta",
+                    raw.delta.as_ref().and_then(|x| lines.of(x)),
+                    format!("must be a number ≥ 0, found {d}"),
+                ));
             }
             1.0 - d * d
         }
@@ -776,8 +978,13 @@ pub fn riccati_problem(text: &str) -> Result<crate::riccati::Mare, ScenarioError
     };
     crate::riccati::Mare::new(a, b, q, r, gamma).map_err(|e| {
         let field = match &e {
-            crate::riccati::RiccatiError::InvalidGamma { .. } | crate::riccati::RiccatiError::DeltaTooLarge { .. } => {
-                if raw.delta.is_some() { "delta" } else { "gamma" }
+            crate::riccati::RiccatiError::InvalidGamma { .. }
+            | crate::riccati::RiccatiError::DeltaTooLarge { .. } => {
+                if raw.delta.is_some() {
+                    "delta"
+                } else {
+                    "gamma"
+                }
             }
             crate::riccati::RiccatiError::RNotPositiveSemidefinite { .. } => "R",
             crate::riccati::RiccatiError::NotStabilizable { .. } => "B",

@@ -1,0 +1,472 @@
+//! Runs the real `rcons` binary on scenario files: the report, the JSON,
+//! every example, and every bad-input case (exit 2, a short message naming
+//! the field, never a panic).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn rcons(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rcons"))
+        .args(args)
+        .output()
+        .expect("rcons runs")
+}
+
+fn examples() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn json(args: &[&str]) -> serde_json::Value {
+    let o = rcons(args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_slice(&o.stdout).expect("valid JSON")
+}
+
+fn close(v: &serde_json::Value, x: f64, tol: f64) -> bool {
+    v.as_f64().is_some_and(|y| (y - x).abs() <= tol)
+}
+
+#[test]
+fn analyze_paper_example_report() {
+    let o = rcons(&["analyze"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    for needle in [
+        "Theorem 1",
+        "λ_min, λ_max of L",
+        "1.000000, 4.000000",
+        "-0.103840",
+        "-1.103840",
+        "Verdict",
+    ] {
+        assert!(out.contains(needle), "missing {needle} in\n{out}");
+    }
+}
+
+#[test]
+fn analyze_paper_example_json() {
+    let j = json(&["analyze", "--json"]);
+    assert!(close(&j["graph"]["lambda_min"], 1.0, 1e-12));
+    assert!(close(&j["graph"]["lambda_max"], 4.0, 1e-12));
+    assert!(close(&j["graph"]["eigenratio"], 0.25, 1e-12));
+    assert_eq!(j["graph"]["agents"], 6);
+    assert_eq!(j["graph"]["topology"], "undirected");
+    assert!(close(&j["agents"]["mahler_measure"], 1.0, 1e-7));
+    assert_eq!(j["agents"]["stabilizable"], true);
+    assert!(close(&j["channels"]["sigma2_max"], 3.0, 1e-15));
+    assert!(close(&j["design"]["alpha"], 0.25, 0.0));
+    assert!(close(&j["design"]["delta"], 0.9, 0.0));
+    // The paper's printed P = 10³·[0.0319 0.1521; 0.1521 1.4643], K = −[0.1038 1.1038].
+    assert!(close(&j["design"]["P"][0][0], 31.9, 0.05));
+    assert!(close(&j["design"]["P"][0][1], 152.1, 0.05));
+    assert!(close(&j["design"]["P"][1][1], 1464.3, 0.05));
+    assert!(close(&j["design"]["K"][0][0], -0.1038, 5e-5));
+    assert!(close(&j["design"]["K"][0][1], -1.1038, 5e-5));
+    assert!(j["design"]["mare_residual"].as_f64().unwrap() < 1e-12);
+    let s = &j["sufficient"];
+    assert_eq!(s["theorem"], 1);
+    assert!(close(&s["lhs"], 0.75, 1e-14));
+    assert!(close(&s["rhs"], 1.0, 1e-7));
+    assert_eq!(s["holds"], true);
+    assert_eq!(s["certified"], true);
+    assert!(close(&s["delta_interval"][0], 0.75f64.sqrt(), 1e-12));
+    // Closed forms at λ = 1, 4, α = 0.25, M = 1: max σ² = min_λ (1 − (αλ−1)²)/(α²λ) = min(7, 4) = 4;
+    // certified with δ̆² = 0.81: min((0.81 − 0.5625)/0.0625, 0.81/0.25) = min(3.96, 3.24) = 3.24.
+    assert!(close(&s["max_sigma2_max"], 4.0, 1e-6));
+    assert!(close(&s["certified_sigma2_max"], 3.24, 1e-6));
+    assert!(
+        s["max_sigma2_max_optimal_alpha"].is_null(),
+        "unbounded when M(A) = 1"
+    );
+    assert!(s["max_sigma2_max_remark2"].is_null());
+}
+
+#[test]
+fn example_paper_prints_the_built_in_file() {
+    let o = rcons(&["example", "paper"]);
+    assert!(o.status.success());
+    let file = std::fs::read_to_string(examples().join("paper.toml")).unwrap();
+    assert_eq!(stdout(&o), file);
+}
+
+#[test]
+fn every_example_analyses() {
+    for entry in std::fs::read_dir(examples()).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let o = rcons(&["analyze", path.to_str().unwrap(), "--json"]);
+            assert!(o.status.success(), "{}: {}", path.display(), stderr(&o));
+            let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            assert!(
+                j["design"]["mare_residual"].as_f64().unwrap() < 1e-10,
+                "{}",
+                path.display()
+            );
+        }
+    }
+}
+
+#[test]
+fn directed_graph_has_no_theorem() {
+    let j = json(&[
+        "analyze",
+        examples().join("directed.toml").to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(j["sufficient"]["theorem"].is_null());
+    assert!(j["sufficient"]["reason"].as_str().unwrap().contains("directed"));
+    assert!(j["design"]["K"][0].is_array());
+}
+
+#[test]
+fn leader_follower_uses_theorem2_sigma() {
+    let j = json(&[
+        "analyze",
+        examples().join("leader-follower.toml").to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(j["sufficient"]["theorem"], 2);
+    // max{pinned 0.4, follower edges 0.2 + 0.2}.
+    assert!(close(&j["channels"]["sigma2_max"], 0.4, 1e-15));
+    assert_eq!(j["graph"]["pinned"], serde_json::json!([2, 5]));
+}
+
+#[test]
+fn input_channels_use_corrected_theorem3() {
+    let j = json(&[
+        "analyze",
+        examples().join("input-channels.toml").to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(j["sufficient"]["theorem"], 3);
+    let a = j["design"]["alpha"].as_f64().unwrap();
+    // Optimal α = 2/((1 + ϱ²)(λ_2 + λ_N)) = 2/(1.3·5).
+    assert!((a - 2.0 / 6.5).abs() < 1e-12);
+    let lhs = (a - 1.0f64)
+        .powi(2)
+        .max((4.0 * a - 1.0f64).powi(2) + a * a * 0.3 * 16.0);
+    assert!(close(&j["sufficient"]["lhs"], lhs, 1e-12));
+}
+
+#[test]
+fn riccati_command() {
+    let path = examples().join("riccati/paper-mare.toml");
+    let j = json(&["riccati", path.to_str().unwrap(), "--json"]);
+    assert!(close(&j["K"][0][0], -0.1038, 5e-5));
+    assert!(j["residual"].as_f64().unwrap() < 1e-12);
+    assert!(j["iterations"].as_u64().unwrap() > 0);
+    let o = rcons(&["riccati", path.to_str().unwrap()]);
+    assert!(stdout(&o).contains("relative residual"));
+}
+
+#[test]
+fn help_explains_every_command() {
+    for cmd in [
+        vec!["--help"],
+        vec!["analyze", "--help"],
+        vec!["riccati", "--help"],
+        vec!["example", "--help"],
+    ] {
+        let o = rcons(&cmd);
+        assert!(o.status.success());
+        assert!(stdout(&o).len() > 100);
+    }
+    assert!(stdout(&rcons(&["analyze", "--help"])).contains("--json"));
+}
+
+const GOOD: &str = r#"
+[agent]
+A = [[1.0, 1.0], [0.0, 1.0]]
+B = [[0.0], [1.0]]
+
+[graph]
+topology = "undirected"
+agents = 6
+family = "cycle"
+
+[channel]
+variance = 1.5
+
+[protocol]
+alpha = 0.25
+delta = 0.9
+Q = 3.0
+"#;
+
+/// Writes a scenario to a fresh file and runs `rcons analyze` on it,
+/// asserting exit status 2, a short message with every needle, no panic.
+fn bad(name: &str, text: &[u8], needles: &[&str]) {
+    let dir = std::env::temp_dir().join(format!("rcons-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
+    let o = rcons(&["analyze", path.to_str().unwrap()]);
+    let err = stderr(&o);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{name}: status {:?}, stderr {err}",
+        o.status
+    );
+    assert!(o.stdout.is_empty(), "{name}: printed to stdout");
+    assert!(
+        !err.contains("panicked") && !err.contains("RUST_BACKTRACE"),
+        "{name}: {err}"
+    );
+    assert!(err.lines().count() <= 8, "{name}: too long:\n{err}");
+    for n in needles {
+        assert!(err.contains(n), "{name}: missing `{n}` in\n{err}");
+    }
+}
+
+fn edit(from: &str, to: &str) -> Vec<u8> {
+    assert!(GOOD.contains(from), "{from}");
+    GOOD.replacen(from, to, 1).into_bytes()
+}
+
+#[test]
+fn good_base_scenario_is_valid() {
+    let dir = std::env::temp_dir().join(format!("rcons-cli-good-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("good.toml");
+    std::fs::write(&path, GOOD).unwrap();
+    assert!(rcons(&["analyze", path.to_str().unwrap()]).status.success());
+}
+
+#[test]
+fn bad_inputs_exit_2_with_named_field() {
+    bad("syntax", &edit("agents = 6", "agents = = 6"), &["line 8"]);
+    bad(
+        "unknown-key",
+        &edit("agents = 6", "agents = 6\ncolour = \"red\""),
+        &["colour", "line 9"],
+    );
+    bad("unknown-section", &edit("[channel]", "[channels]"), &["channels"]);
+    bad(
+        "wrong-type",
+        &edit("agents = 6", "agents = \"six\""),
+        &["line 8", "invalid type", "agents"],
+    );
+    bad(
+        "ragged-a",
+        &edit("A = [[1.0, 1.0], [0.0, 1.0]]", "A = [[1.0, 1.0], [0.0]]"),
+        &["agent.A", "ragged", "line 3"],
+    );
+    bad(
+        "non-square-a",
+        &edit(
+            "A = [[1.0, 1.0], [0.0, 1.0]]",
+            "A = [[1.0, 1.0, 0.0], [0.0, 1.0, 0.0]]",
+        ),
+        &["agent.A", "square"],
+    );
+    bad(
+        "b-rows",
+        &edit("B = [[0.0], [1.0]]", "B = [[0.0], [1.0], [2.0]]"),
+        &["agent.B", "2 rows"],
+    );
+    bad(
+        "nan",
+        &edit("A = [[1.0, 1.0], [0.0, 1.0]]", "A = [[1.0, nan], [0.0, 1.0]]"),
+        &["agent.A[1][2]", "finite"],
+    );
+    bad(
+        "inf",
+        &edit("B = [[0.0], [1.0]]", "B = [[0.0], [inf]]"),
+        &["agent.B[2][1]", "finite"],
+    );
+    bad(
+        "negative-variance",
+        &edit("variance = 1.5", "variance = -1.5"),
+        &["channel.variance", "≥ 0"],
+    );
+    bad(
+        "zero-agents",
+        &edit("agents = 6", "agents = 0"),
+        &["graph.agents", "at least 2"],
+    );
+    bad(
+        "negative-agents",
+        &edit("agents = 6", "agents = -3"),
+        &["graph.agents"],
+    );
+    bad(
+        "out-of-range",
+        &edit("family = \"cycle\"", "edges = [[1, 2], [2, 7]]"),
+        &["graph.edges[2]", "agent 7 does not exist", "graph.agents = 6"],
+    );
+    bad(
+        "self-loop",
+        &edit("family = \"cycle\"", "edges = [[1, 2], [3, 3]]"),
+        &["graph.edges", "self-loop"],
+    );
+    bad(
+        "repeated",
+        &edit(
+            "family = \"cycle\"",
+            "edges = [[1, 2], [2, 3], [2, 1], [3, 4], [4, 5], [5, 6]]",
+        ),
+        &["graph.edges", "edge 3", "repeats"],
+    );
+    bad(
+        "edge-shape",
+        &edit("family = \"cycle\"", "edges = [[1, 2, 3]]"),
+        &["graph.edges[1]", "pair"],
+    );
+    bad(
+        "disconnected",
+        &edit("family = \"cycle\"", "edges = [[1, 2], [2, 3], [4, 5], [5, 6]]"),
+        &["not connected", "2 components"],
+    );
+    bad(
+        "leader-no-tree",
+        &edit(
+            "topology = \"undirected\"\nagents = 6\nfamily = \"cycle\"",
+            "topology = \"leader-follower\"\nagents = 6\nedges = [[2, 3], [4, 5], [5, 6]]\npinned = [2]",
+        ),
+        &["follower 4", "leader"],
+    );
+    bad(
+        "pinned-leader",
+        &edit("family = \"cycle\"", "family = \"cycle\"\npinned = [1]"),
+        &["graph.pinned"],
+    );
+    bad(
+        "unstabilizable",
+        &edit("B = [[0.0], [1.0]]", "B = [[1.0], [0.0]]"),
+        &["agent.B", "not stabilizable", "λ = 1"],
+    );
+    bad(
+        "delta-too-large",
+        &edit("A = [[1.0, 1.0], [0.0, 1.0]]", "A = [[2.0, 1.0], [0.0, 1.0]]"),
+        &["protocol.delta", "1/M(A) = 0.5"],
+    );
+    bad(
+        "alpha-zero",
+        &edit("alpha = 0.25", "alpha = 0.0"),
+        &["protocol.alpha", "positive"],
+    );
+    bad(
+        "alpha-negative",
+        &edit("alpha = 0.25", "alpha = -1"),
+        &["protocol.alpha", "positive"],
+    );
+    bad(
+        "alpha-word",
+        &edit("alpha = 0.25", "alpha = \"best\""),
+        &["protocol.alpha", "optimal"],
+    );
+    bad(
+        "q-not-pd",
+        &edit("Q = 3.0", "Q = [[1.0, 2.0], [2.0, 1.0]]"),
+        &["protocol.Q", "positive definite"],
+    );
+    bad(
+        "q-negative",
+        &edit("Q = 3.0", "Q = -3.0"),
+        &["protocol.Q", "positive definite"],
+    );
+    bad("q-shape", &edit("Q = 3.0", "Q = [[1.0]]"), &["protocol.Q", "2×2"]);
+    bad(
+        "topology",
+        &edit("topology = \"undirected\"", "topology = \"mesh\""),
+        &["graph.topology", "mesh", "line 7"],
+    );
+    bad(
+        "family",
+        &edit("family = \"cycle\"", "family = \"hypercube\""),
+        &["graph.family", "hypercube"],
+    );
+    bad(
+        "family-param",
+        &edit("family = \"cycle\"", "family = \"cycle\"\ndegree = 3"),
+        &["graph.degree", "cycle"],
+    );
+    bad(
+        "family-missing-param",
+        &edit("family = \"cycle\"", "family = \"random-regular\""),
+        &["graph.degree"],
+    );
+    bad(
+        "grid-size",
+        &edit("family = \"cycle\"", "family = \"grid\"\nrows = 2\ncols = 4"),
+        &["graph.family", "2×4"],
+    );
+    bad(
+        "two-sources",
+        &edit("family = \"cycle\"", "family = \"cycle\"\nedges = [[1, 2]]"),
+        &["exactly one"],
+    );
+    bad(
+        "coupling",
+        &edit("variance = 1.5", "variance = 1.5\ncoupling = \"shared\""),
+        &["channel.coupling", "shared"],
+    );
+    bad(
+        "link-missing",
+        &edit(
+            "variance = 1.5",
+            "variance = 1.5\n[[channel.link]]\nfrom = 1\nto = 4\nvariance = 2.0",
+        ),
+        &["channel.link[1]", "no link from agent 1 to agent 4"],
+    );
+    bad(
+        "reciprocal-conflict",
+        &edit(
+            "variance = 1.5",
+            "variance = 1.5\ncoupling = \"reciprocal\"\n[[channel.link]]\nfrom = 1\nto = 2\nvariance = 2.0\n[[channel.link]]\nfrom = 2\nto = 1\nvariance = 1.0",
+        ),
+        &["channel.link[2]", "reciprocal"],
+    );
+    bad(
+        "input-negative",
+        &edit("variance = 1.5", "variance = 1.5\ninput_variance = -0.1"),
+        &["channel.input_variance"],
+    );
+    bad(
+        "edges-file-missing",
+        &edit("family = \"cycle\"", "edges_file = \"nope.csv\""),
+        &["graph.edges_file", "nope.csv"],
+    );
+    let mut not_utf8 = GOOD.as_bytes().to_vec();
+    not_utf8.extend_from_slice(b"# \xff\xfe\n");
+    bad("not-utf8", &not_utf8, &["not UTF-8"]);
+}
+
+#[test]
+fn missing_file_and_bad_arguments_exit_2() {
+    let o = rcons(&["analyze", "/nonexistent/scenario.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("cannot read"));
+    let o = rcons(&["analyze", "--jsn"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = rcons(&["example", "nope"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn bad_riccati_file_exit_2() {
+    let dir = std::env::temp_dir().join(format!("rcons-cli-ric-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("r.toml");
+    for (text, needle) in [
+        ("A = [[2.0]]\nB = [[1.0]]\nQ = 1.0\ndelta = 0.6\n", "delta"),
+        ("A = [[2.0]]\nB = [[0.0]]\nQ = 1.0\n", "not stabilizable"),
+        ("A = [[1.0]]\nB = [[1.0]]\nQ = 1.0\ngamma = 1.5\n", "gamma"),
+        ("A = [[1.0]]\nB = [[1.0]]\nQ = 1.0\nR = -1.0\n", "R"),
+        ("A = [[1.0]]\nB = [[1.0]]\nQ = 1.0\nfoo = 1\n", "foo"),
+    ] {
+        std::fs::write(&path, text).unwrap();
+        let o = rcons(&["riccati", path.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{text}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{text}: {}", stderr(&o));
+    }
+}
