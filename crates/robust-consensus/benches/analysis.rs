@@ -24,16 +24,30 @@ fn mare(c: &mut Criterion) {
 fn spectra(c: &mut Criterion) {
     let mut group = c.benchmark_group("spectrum");
     group.sample_size(10);
-    let grid = Graph::undirected(90_000, &Family::Grid { rows: 300, cols: 300 }.generate(90_000).unwrap()).unwrap();
+    let grid = Graph::undirected(
+        90_000,
+        &Family::Grid { rows: 300, cols: 300 }.generate(90_000).unwrap(),
+    )
+    .unwrap();
     group.bench_function("grid-300x300-lanczos", |b| b.iter(|| grid.spectrum().unwrap()));
-    let ring = Graph::undirected(1000, &Family::RandomRegular { degree: 6, seed: 1 }.generate(1000).unwrap()).unwrap();
-    group.bench_function("random-regular-1000-dense", |b| b.iter(|| ring.spectrum().unwrap()));
+    let ring = Graph::undirected(
+        1000,
+        &Family::RandomRegular { degree: 6, seed: 1 }
+            .generate(1000)
+            .unwrap(),
+    )
+    .unwrap();
+    group.bench_function("random-regular-1000-dense", |b| {
+        b.iter(|| ring.spectrum().unwrap())
+    });
     group.finish();
 }
 
 fn analysis(c: &mut Criterion) {
     let s = Scenario::paper();
-    c.bench_function("analyze/paper", |b| b.iter(|| robust_consensus::analysis::analyze(&s).unwrap()));
+    c.bench_function("analyze/paper", |b| {
+        b.iter(|| robust_consensus::analysis::analyze(&s).unwrap())
+    });
 }
 
 criterion_group!(benches, mare, spectra, analysis);
