@@ -43,13 +43,9 @@ fn paper_mare(delta: f64) -> Mare {
 fn paper_section6_values() {
     let sol = paper_mare(0.9).solve().unwrap();
     let p_printed = [[31.9, 152.1], [152.1, 1464.3]];
-    for i in 0..2 {
-        for j in 0..2 {
-            assert!(
-                (sol.p[(i, j)] - p_printed[i][j]).abs() <= 0.05 + 1e-9,
-                "P = {:?}",
-                sol.p
-            );
+    for (i, row) in p_printed.iter().enumerate() {
+        for (j, &printed) in row.iter().enumerate() {
+            assert!((sol.p[(i, j)] - printed).abs() <= 0.05 + 1e-9, "P = {:?}", sol.p);
         }
     }
     assert!((sol.k[(0, 0)] + 0.1038).abs() < 5e-5, "K = {:?}", sol.k);
