@@ -147,6 +147,10 @@ fn input_channels_use_corrected_theorem3() {
         "--json",
     ]);
     assert_eq!(j["sufficient"]["theorem"], 3);
+    assert!(
+        close(&j["channels"]["sigma2_max"], 0.3, 1e-15),
+        "ϱ² is Theorem 3's σ²"
+    );
     let a = j["design"]["alpha"].as_f64().unwrap();
     // Optimal α = 2/((1 + ϱ²)(λ_2 + λ_N)) = 2/(1.3·5).
     assert!((a - 2.0 / 6.5).abs() < 1e-12);

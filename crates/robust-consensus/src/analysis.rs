@@ -11,8 +11,8 @@
 //!   (1-based), `lambda_min`, `lambda_max`, `eigenratio`, `spectrum_method`,
 //!   `spectrum_error` (why λ is null), `noise_free` (`lhs`, `rhs`, `holds` of
 //!   `(1 − λ_min/λ_max)/(1 + λ_min/λ_max) < 1/M(A)`).
-//! * `channels`: `coupling`, `sigma2_max` (the theorem's; Theorem 1 form for
-//!   directed graphs), `link_variance_min`/`_max`, `input_variance_max`
+//! * `channels`: `coupling`, `sigma2_max` (the theorem's: `ϱ²` for Theorem 3;
+//!   the Theorem 1 form for directed graphs), `link_variance_min`/`_max`, `input_variance_max`
 //!   (`ϱ²`), `link_noise`, `input_noise`.
 //! * `design`: `alpha`, `alpha_rule`, `delta`, `delta_rule`, `Q`, `P`, `K`
 //!   (arrays of rows), `mare_residual`, `mare_iterations`.
@@ -76,7 +76,7 @@ pub struct NoiseFree {
 pub struct ChannelReport {
     /// `"independent"` or `"reciprocal"`.
     pub coupling: &'static str,
-    /// The theorem's `σ²_max` (Theorem 3: of the links, which are then noise-free).
+    /// The theorem's `σ²_max` (Theorem 3: `ϱ²`).
     pub sigma2_max: f64,
     /// Smallest `σ_ij²`.
     pub link_variance_min: f64,
@@ -207,7 +207,11 @@ pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
     let lv = s.channels.link_variance();
     let channels = ChannelReport {
         coupling: s.channels.coupling().name(),
-        sigma2_max: sigma2_link,
+        sigma2_max: if matches!(theorem, Ok(Theorem::Three)) {
+            s.channels.rho2()
+        } else {
+            sigma2_link
+        },
         link_variance_min: lv.iter().copied().fold(f64::INFINITY, f64::min).min(f64::MAX),
         link_variance_max: lv.iter().copied().fold(0.0, f64::max),
         input_variance_max: s.channels.rho2(),

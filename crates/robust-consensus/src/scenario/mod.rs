@@ -262,27 +262,39 @@ fn matrix(field: &str, rows: &Spanned<Vec<Vec<f64>>>, lines: &Lines) -> Result<M
     Ok(from_rows(r))
 }
 
-fn validate_agent(raw: &raw::RawAgent, lines: &Lines) -> Result<Agent, ScenarioError> {
-    let a = matrix("agent.A", &raw.a, lines)?;
-    let b = matrix("agent.B", &raw.b, lines)?;
-    if a.nrows() != a.ncols() {
+/// `A` (square) and `B` (as many rows as `A`), named `{prefix}A`, `{prefix}B`.
+fn system_matrices(
+    prefix: &str,
+    a: &Spanned<Vec<Vec<f64>>>,
+    b: &Spanned<Vec<Vec<f64>>>,
+    lines: &Lines,
+) -> Result<(Matrix, Matrix), ScenarioError> {
+    let (fa, fb) = (format!("{prefix}A"), format!("{prefix}B"));
+    let am = matrix(&fa, a, lines)?;
+    let bm = matrix(&fb, b, lines)?;
+    if am.nrows() != am.ncols() {
         return Err(invalid(
-            "agent.A",
-            lines.of(&raw.a),
-            format!("must be square, found {}×{}", a.nrows(), a.ncols()),
+            fa,
+            lines.of(a),
+            format!("must be square, found {}×{}", am.nrows(), am.ncols()),
         ));
     }
-    if b.nrows() != a.nrows() {
+    if bm.nrows() != am.nrows() {
         return Err(invalid(
-            "agent.B",
-            lines.of(&raw.b),
+            fb,
+            lines.of(b),
             format!(
                 "must have {} rows (one per state of A), found {}",
-                a.nrows(),
-                b.nrows()
+                am.nrows(),
+                bm.nrows()
             ),
         ));
     }
+    Ok((am, bm))
+}
+
+fn validate_agent(raw: &raw::RawAgent, lines: &Lines) -> Result<Agent, ScenarioError> {
+    let (a, b) = system_matrices("agent.", &raw.a, &raw.b, lines)?;
     let agent = Agent { a, b };
     if let Some(mode) = agent.unstabilizable_mode() {
         return Err(invalid(
@@ -938,22 +950,7 @@ struct RawRiccati {
 pub fn riccati_problem(text: &str) -> Result<crate::riccati::Mare, ScenarioError> {
     let raw: RawRiccati = toml::from_str(text)?;
     let lines = Lines(text);
-    let a = matrix("A", &raw.a, &lines)?;
-    let b = matrix("B", &raw.b, &lines)?;
-    if a.nrows() != a.ncols() {
-        return Err(invalid(
-            "A",
-            lines.of(&raw.a),
-            format!("must be square, found {}×{}", a.nrows(), a.ncols()),
-        ));
-    }
-    if b.nrows() != a.nrows() {
-        return Err(invalid(
-            "B",
-            lines.of(&raw.b),
-            format!("must have {} rows like A, found {}", a.nrows(), b.nrows()),
-        ));
-    }
+    let (a, b) = system_matrices("", &raw.a, &raw.b, &lines)?;
     let q = matrix_value("Q", &raw.q, a.nrows(), &lines)?;
     let m = b.ncols();
     let r = match &raw.r {
