@@ -192,3 +192,72 @@ proptest! {
         prop_assert!(diff < 1e-9, "methods differ by {diff}");
     }
 }
+
+/// The solution itself against a second algorithm: scipy 1.17's
+/// `solve_discrete_are` (generalised Schur / QZ method), values printed to
+/// 15 digits and copied here by hand (scipy is not a test dependency).
+#[test]
+fn darex_solutions_match_generalized_schur_method() {
+    let data: Darex = serde_json::from_str(include_str!("data/darex.json")).unwrap();
+    let reference: [(&str, Vec<Vec<f64>>); 4] = [
+        (
+            "darex-case-0",
+            vec![
+                vec![42.1660104885167, 20.5830052442584],
+                vec![20.5830052442584, 12.2915026221292],
+            ],
+        ),
+        (
+            "darex-case-2",
+            vec![
+                vec![9.34946117458683, 5.19285551091144],
+                vec![5.19285551091144, 4.34448976717046],
+            ],
+        ),
+        ("darex-case-6", vec![vec![1.0, 0.0], vec![0.0, 1.0]]),
+        (
+            "darex-case-9",
+            vec![
+                vec![
+                    31.5057858263812,
+                    7.76664112970566,
+                    2.4599423825948,
+                    -3.29714203070956,
+                ],
+                vec![
+                    7.76664112970566,
+                    13.9863847309011,
+                    -0.470462173639432,
+                    -2.36201827999238,
+                ],
+                vec![
+                    2.4599423825948,
+                    -0.470462173639432,
+                    15.6065811773071,
+                    1.75975993146172,
+                ],
+                vec![
+                    -3.29714203070956,
+                    -2.36201827999238,
+                    1.75975993146172,
+                    14.7227139257955,
+                ],
+            ],
+        ),
+    ];
+    for (name, x) in reference {
+        let case = data.cases.iter().find(|c| c.name == name).unwrap();
+        let sol = Mare::new(
+            from_rows(&case.a),
+            from_rows(&case.b),
+            from_rows(&case.q),
+            from_rows(&case.r),
+            1.0,
+        )
+        .unwrap()
+        .solve()
+        .unwrap();
+        let diff = max_abs((&sol.p - from_rows(&x)).as_ref()) / max_abs(from_rows(&x).as_ref());
+        assert!(diff < 1e-12, "{name}: relative difference {diff:e}");
+    }
+}
