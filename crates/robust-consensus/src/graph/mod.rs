@@ -285,6 +285,15 @@ impl Graph {
         nb
     }
 
+    /// Out-neighbour lists: `out_neighbors()[j]` are the agents that receive from `j`.
+    pub fn out_neighbors(&self) -> Vec<Vec<usize>> {
+        let mut out = vec![Vec::new(); self.agents];
+        for l in &self.links {
+            out[l.from].push(l.to);
+        }
+        out
+    }
+
     /// The Laplacian `L = D − 𝒜` as a sparse matrix (symmetric for undirected
     /// graphs; general otherwise).
     pub fn laplacian(&self) -> SparseMatrix {
@@ -304,11 +313,7 @@ impl Graph {
 
     /// The agent that cannot be reached from `root` along links, if any.
     fn unreachable_from(&self, root: usize) -> Option<usize> {
-        let mut out = vec![Vec::new(); self.agents];
-        for l in &self.links {
-            out[l.from].push(l.to);
-        }
-        let reached = bfs(&out, root);
+        let reached = bfs(&self.out_neighbors(), root);
         reached.iter().position(|&r| !r)
     }
 
@@ -340,10 +345,7 @@ impl Graph {
     /// depth-first search over all agents is the only candidate root.
     pub fn has_spanning_tree(&self) -> bool {
         let n = self.agents;
-        let mut out = vec![Vec::new(); n];
-        for l in &self.links {
-            out[l.from].push(l.to);
-        }
+        let out = self.out_neighbors();
         let mut visited = vec![false; n];
         let mut last = 0;
         for s in 0..n {
