@@ -19,6 +19,14 @@ fn opt(x: Option<f64>, none: &str) -> String {
     x.map_or_else(|| none.to_string(), num)
 }
 
+fn list<T: ToString>(items: &[T]) -> String {
+    items
+        .iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 fn yes(b: bool) -> &'static str {
     if b { "yes" } else { "no" }
 }
@@ -66,14 +74,7 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
     let ag = &a.agents;
     t.section("Agents");
     t.row("states n, inputs m", format!("{}, {}", ag.states, ag.inputs));
-    t.row(
-        "eigenvalues of A",
-        ag.eigenvalues
-            .iter()
-            .map(ToString::to_string)
-            .collect::<Vec<_>>()
-            .join(", "),
-    );
+    t.row("eigenvalues of A", list(&ag.eigenvalues));
     t.row(
         "Mahler measure M(A)",
         format!(
@@ -94,14 +95,7 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
         ),
     );
     if !g.pinned.is_empty() {
-        t.row(
-            "pinned followers",
-            g.pinned
-                .iter()
-                .map(ToString::to_string)
-                .collect::<Vec<_>>()
-                .join(", "),
-        );
+        t.row("pinned followers", list(&g.pinned));
     }
     let which = if g.topology == "leader-follower" {
         "of L₁"

@@ -27,6 +27,22 @@ struct DarexCase {
     residual_tolerance: f64,
 }
 
+fn darex() -> Darex {
+    serde_json::from_str(include_str!("data/darex.json")).unwrap()
+}
+
+/// The DARE (γ = 1) of one DAREX case.
+fn darex_mare(case: &DarexCase) -> Mare {
+    Mare::new(
+        from_rows(&case.a),
+        from_rows(&case.b),
+        from_rows(&case.q),
+        from_rows(&case.r),
+        1.0,
+    )
+    .unwrap_or_else(|e| panic!("{}: {e}", case.name))
+}
+
 fn paper_mare(delta: f64) -> Mare {
     Mare::paper(
         from_rows(&[vec![1.0, 1.0], vec![0.0, 1.0]]),
@@ -63,18 +79,12 @@ fn paper_misprinted_delta_gives_other_gain() {
 
 #[test]
 fn darex_cases_meet_scipy_tolerance() {
-    let data: Darex = serde_json::from_str(include_str!("data/darex.json")).unwrap();
+    let data = darex();
     assert_eq!(data.cases.len(), 18);
     for case in &data.cases {
-        let mare = Mare::new(
-            from_rows(&case.a),
-            from_rows(&case.b),
-            from_rows(&case.q),
-            from_rows(&case.r),
-            1.0,
-        )
-        .unwrap_or_else(|e| panic!("{}: {e}", case.name));
-        let sol = mare.solve().unwrap_or_else(|e| panic!("{}: {e}", case.name));
+        let sol = darex_mare(case)
+            .solve()
+            .unwrap_or_else(|e| panic!("{}: {e}", case.name));
         let x_norm = robust_consensus::linalg::fro(sol.p.as_ref());
         let tol = case.residual_tolerance.max(1e-14 * x_norm.max(1.0));
         println!(
@@ -198,7 +208,7 @@ proptest! {
 /// 15 digits and copied here by hand (scipy is not a test dependency).
 #[test]
 fn darex_solutions_match_generalized_schur_method() {
-    let data: Darex = serde_json::from_str(include_str!("data/darex.json")).unwrap();
+    let data = darex();
     let reference: [(&str, Vec<Vec<f64>>); 4] = [
         (
             "darex-case-0",
@@ -247,16 +257,7 @@ fn darex_solutions_match_generalized_schur_method() {
     ];
     for (name, x) in reference {
         let case = data.cases.iter().find(|c| c.name == name).unwrap();
-        let sol = Mare::new(
-            from_rows(&case.a),
-            from_rows(&case.b),
-            from_rows(&case.q),
-            from_rows(&case.r),
-            1.0,
-        )
-        .unwrap()
-        .solve()
-        .unwrap();
+        let sol = darex_mare(case).solve().unwrap();
         let diff = max_abs((&sol.p - from_rows(&x)).as_ref()) / max_abs(from_rows(&x).as_ref());
         assert!(diff < 1e-12, "{name}: relative difference {diff:e}");
     }

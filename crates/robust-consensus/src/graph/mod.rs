@@ -321,15 +321,13 @@ impl Graph {
         let nb = self.in_neighbors();
         let reached = bfs(&nb, 0);
         if let Some(unreached) = reached.iter().position(|&r| !r) {
-            // Count components.
+            // Count components, each agent marked once.
             let mut comp = vec![false; self.agents];
             let mut components = 0;
-            for s in 0..self.agents {
-                if !comp[s] {
+            for root in 0..self.agents {
+                if !comp[root] {
                     components += 1;
-                    for (i, r) in bfs(&nb, s).into_iter().enumerate() {
-                        comp[i] |= r;
-                    }
+                    mark_reachable(&nb, root, &mut comp);
                 }
             }
             return Err(GraphError::Disconnected {
@@ -341,8 +339,9 @@ impl Graph {
     }
 
     /// Whether some agent's information reaches every agent (a directed
-    /// spanning tree exists). Linear time: the last agent to finish in a
-    /// depth-first search over all agents is the only candidate root.
+    /// spanning tree exists). Linear time: searching from every agent not yet
+    /// reached, the root of the last search is reached by nothing outside
+    /// that search, so it is the only candidate root.
     pub fn has_spanning_tree(&self) -> bool {
         let n = self.agents;
         let out = self.out_neighbors();
@@ -352,17 +351,7 @@ impl Graph {
             if visited[s] {
                 continue;
             }
-            // Iterative DFS; the root of the last tree started is a candidate.
-            let mut stack = vec![s];
-            visited[s] = true;
-            while let Some(v) = stack.pop() {
-                for &w in &out[v] {
-                    if !visited[w] {
-                        visited[w] = true;
-                        stack.push(w);
-                    }
-                }
-            }
+            mark_reachable(&out, s, &mut visited);
             last = s;
         }
         bfs(&out, last).iter().all(|&r| r)
@@ -371,6 +360,13 @@ impl Graph {
 
 fn bfs(adj: &[Vec<usize>], root: usize) -> Vec<bool> {
     let mut seen = vec![false; adj.len()];
+    mark_reachable(adj, root, &mut seen);
+    seen
+}
+
+/// Marks every agent reachable from `root` along `adj` that is not yet
+/// marked (breadth first); `root` itself is marked.
+fn mark_reachable(adj: &[Vec<usize>], root: usize, seen: &mut [bool]) {
     let mut queue = VecDeque::from([root]);
     seen[root] = true;
     while let Some(v) = queue.pop_front() {
@@ -381,7 +377,6 @@ fn bfs(adj: &[Vec<usize>], root: usize) -> Vec<bool> {
             }
         }
     }
-    seen
 }
 
 fn check_range(index: usize, agent: usize, agents: usize) -> Result<(), GraphError> {

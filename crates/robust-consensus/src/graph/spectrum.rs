@@ -254,9 +254,13 @@ fn lanczos(
         if (j + 1) % 5 == 0 || done || b <= 1e-14 * a.abs() {
             let (theta, s_last) = tridiagonal_largest(&alpha, &beta);
             let rel = (b * s_last).abs() / theta.abs().max(f64::MIN_POSITIVE);
+            if b <= 1e-14 * theta.abs() {
+                // Invariant subspace: θ is an exact eigenvalue.
+                return Ok((theta, 0.0));
+            }
             best = (theta, rel);
-            if rel <= tol || b <= 1e-14 * theta.abs() {
-                return Ok((theta, rel.min(if b <= 1e-14 * theta.abs() { 0.0 } else { rel })));
+            if rel <= tol {
+                return Ok(best);
             }
         }
         if done {

@@ -606,16 +606,11 @@ fn family(raw: &raw::RawGraph, fam: &Spanned<String>, lines: &Lines) -> Result<F
 pub fn read_edges_csv(path: &Path) -> Result<Vec<(i64, i64)>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let text = String::from_utf8(bytes).map_err(|_| format!("{} is not UTF-8 text", path.display()))?;
+    let at = |i: usize, problem: String| format!("{} line {}: {problem}", path.display(), i + 1);
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     match lines.next() {
         Some((_, h)) if h.trim().replace(' ', "") == "from,to" => {}
-        Some((i, h)) => {
-            return Err(format!(
-                "{} line {}: the header must be `from,to`, found `{h}`",
-                path.display(),
-                i + 1
-            ));
-        }
+        Some((i, h)) => return Err(at(i, format!("the header must be `from,to`, found `{h}`"))),
         None => {
             return Err(format!(
                 "{} is empty; expected a header `from,to` and one edge per line",
@@ -630,21 +625,9 @@ pub fn read_edges_csv(path: &Path) -> Result<Vec<(i64, i64)>, String> {
         match cells.as_slice() {
             [a, b] => match (parse(a), parse(b)) {
                 (Some(a), Some(b)) => out.push((a, b)),
-                _ => {
-                    return Err(format!(
-                        "{} line {}: `{line}` is not two agent numbers",
-                        path.display(),
-                        i + 1
-                    ));
-                }
+                _ => return Err(at(i, format!("`{line}` is not two agent numbers"))),
             },
-            _ => {
-                return Err(format!(
-                    "{} line {}: expected `from,to`, found `{line}`",
-                    path.display(),
-                    i + 1
-                ));
-            }
+            _ => return Err(at(i, format!("expected `from,to`, found `{line}`"))),
         }
     }
     Ok(out)
