@@ -335,6 +335,15 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
         }
     };
     let agents = nonneg_int("graph.agents", &raw.agents, lines)?;
+    if topology != Topology::LeaderFollower
+        && let Some(p) = &raw.pinned
+    {
+        return Err(invalid(
+            "graph.pinned",
+            lines.of(p),
+            "only a leader-follower graph has pinned followers",
+        ));
+    }
     if agents < 2 {
         return Err(invalid(
             "graph.agents",
@@ -457,7 +466,9 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
                         return Err(invalid(
                             format!("graph.pinned[{}]", i + 1),
                             lines.of(p),
-                            format!("{a} is not a follower (followers are agents 2..{agents}; agent 1 is the leader)"),
+                            format!(
+                                "{a} is not a follower (followers are agents 2..{agents}; agent 1 is the leader)"
+                            ),
                         ));
                     }
                     pinned.push(a as usize - 1);
@@ -468,10 +479,17 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
                 if u == 0 || v == 0 {
                     let f = u.max(v);
                     if f == 0 {
-                        return Err(wrap(GraphError::SelfLoop { index: i + 1, agent: 1 }));
+                        return Err(wrap(GraphError::SelfLoop {
+                            index: i + 1,
+                            agent: 1,
+                        }));
                     }
                     if pinned.contains(&f) {
-                        return Err(wrap(GraphError::Repeated { index: i + 1, from: 1, to: f + 1 }));
+                        return Err(wrap(GraphError::Repeated {
+                            index: i + 1,
+                            from: 1,
+                            to: f + 1,
+                        }));
                     }
                     pinned.push(f);
                 } else {
@@ -481,13 +499,6 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
             Graph::leader_follower(agents, &followers, &pinned).map_err(|e| wrap(one_based(e)))
         }
     }
-    .and_then(|g| {
-        if topology != Topology::LeaderFollower && raw.pinned.is_some() {
-            Err(invalid("graph.pinned", raw.pinned.as_ref().and_then(|p| lines.of(p)), "only a leader-follower graph has pinned followers"))
-        } else {
-            Ok(g)
-        }
-    })
 }
 
 fn family(raw: &raw::RawGraph, fam: &Spanned<String>, lines: &Lines) -> Result<Family, ScenarioError> {
