@@ -5,7 +5,9 @@
 //! a result), 2 on bad input (arguments, scenario files), 1 on an internal
 //! failure.
 
+mod plot;
 mod report;
+mod simulate;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -46,6 +48,43 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Monte Carlo simulation of the protocol over the scenario's channel
+    /// models: mean-square disagreement D(k) with intervals, averaged relative
+    /// states (the paper's Fig. 5), CSV files, figures and a JSON summary in
+    /// the output folder.
+    Simulate {
+        /// Scenario file (TOML). Without it, the paper's Section 6 example
+        /// (1000 runs from the paper's initial states).
+        file: Option<PathBuf>,
+        /// Number of runs (overrides simulation.runs).
+        #[arg(long)]
+        runs: Option<usize>,
+        /// Steps per run (overrides simulation.steps).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Seed (overrides simulation.seed).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Worker threads (default: all cores). Results do not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Output folder.
+        #[arg(long, default_value = "rcons-out")]
+        out: PathBuf,
+        /// Print the summary as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        /// No progress bar, no report.
+        #[arg(long)]
+        quiet: bool,
+        /// Write the full sample paths of the first K runs to runs.csv.
+        #[arg(long, value_name = "K", default_value_t = 0)]
+        save_runs: usize,
+        /// Draw Gaussian link noise per link instead of one aggregated normal
+        /// per agent (same law, slower).
+        #[arg(long)]
+        per_link_noise: bool,
+    },
     /// Print a built-in scenario file.
     Example {
         /// Which example: `paper` (the paper's Section 6).
@@ -55,12 +94,12 @@ enum Command {
 }
 
 /// An error with its exit status.
-struct Failure {
-    status: u8,
-    message: String,
+pub(crate) struct Failure {
+    pub(crate) status: u8,
+    pub(crate) message: String,
 }
 
-fn bad_input(e: impl std::fmt::Display) -> Failure {
+pub(crate) fn bad_input(e: impl std::fmt::Display) -> Failure {
     Failure {
         status: 2,
         message: e.to_string(),
@@ -89,19 +128,24 @@ fn read_text(path: &Path) -> Result<String, Failure> {
     })
 }
 
+/// The scenario of a file, or the paper's example; and its description.
+fn load(file: Option<&Path>) -> Result<(Scenario, String), Failure> {
+    Ok(match file {
+        Some(path) => (
+            Scenario::from_file(path).map_err(|e| bad_input(format!("{}: {e}", path.display())))?,
+            path.display().to_string(),
+        ),
+        None => (
+            Scenario::paper(),
+            "built-in paper example (rcons example paper)".to_string(),
+        ),
+    })
+}
+
 fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Analyze { file, json } => {
-            let (scenario, source) = match &file {
-                Some(path) => (
-                    Scenario::from_file(path).map_err(|e| bad_input(format!("{}: {e}", path.display())))?,
-                    path.display().to_string(),
-                ),
-                None => (
-                    Scenario::paper(),
-                    "built-in paper example (rcons example paper)".to_string(),
-                ),
-            };
+            let (scenario, source) = load(file.as_deref())?;
             let analysis = analyze(&scenario).map_err(bad_input)?;
             if json {
                 let text = serde_json::to_string_pretty(&analysis).map_err(|e| Failure {
@@ -132,6 +176,34 @@ fn run(cli: Cli) -> Result<(), Failure> {
             } else {
                 print!("{}", report::riccati(&sol, mare.gamma()));
             }
+        }
+        Command::Simulate {
+            file,
+            runs,
+            steps,
+            seed,
+            threads,
+            out,
+            json,
+            quiet,
+            save_runs,
+            per_link_noise,
+        } => {
+            let scenario = load(file.as_deref())?.0;
+            simulate::run(
+                scenario,
+                simulate::Args {
+                    runs,
+                    steps,
+                    seed,
+                    threads,
+                    out,
+                    json,
+                    quiet,
+                    save_runs,
+                    per_link_noise,
+                },
+            )?;
         }
         Command::Example { name } => {
             debug_assert_eq!(name, "paper");

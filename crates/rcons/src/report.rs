@@ -3,6 +3,7 @@
 use std::fmt::Write;
 
 use robust_consensus::analysis::Analysis;
+use robust_consensus::channel::ChannelModel;
 use robust_consensus::riccati::MareSolution;
 
 fn num(x: f64) -> String {
@@ -134,6 +135,40 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
     let c = &a.channels;
     t.section("Channels");
     t.row("coupling", c.coupling);
+    for m in &c.models {
+        let params = match m.model {
+            ChannelModel::Gaussian { variance } => format!("variance {}", num(variance)),
+            ChannelModel::Dropout { delivery } => format!("delivery q = {}", num(delivery)),
+            ChannelModel::Uniform { half_width } => format!("half width {}", num(half_width)),
+            ChannelModel::Rice { k_factor, omega } => format!("K = {}, Ω = {}", num(k_factor), num(omega)),
+            ChannelModel::GilbertElliott {
+                p_good_to_bad,
+                p_bad_to_good,
+                loss_good,
+                loss_bad,
+            } => format!(
+                "p_gb {}, p_bg {}, loss {} / {}",
+                num(p_good_to_bad),
+                num(p_bad_to_good),
+                num(loss_good),
+                num(loss_bad)
+            ),
+        };
+        t.row(
+            &format!("model ({} links)", m.links),
+            format!(
+                "{} ({params}) ≙ μ = {}, σ² = {}{}",
+                m.model.name(),
+                num(m.mean),
+                num(m.variance),
+                if m.white {
+                    ""
+                } else {
+                    ", not white (stationary values)"
+                }
+            ),
+        );
+    }
     t.row(
         "link variances σ_ij²",
         format!("{} .. {}", num(c.link_variance_min), num(c.link_variance_max)),
@@ -144,6 +179,9 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
     let d = &a.design;
     t.section("Design");
     t.row("α", format!("{}   ({})", num(d.alpha), d.alpha_rule));
+    if d.effective_alpha != d.alpha {
+        t.row("effective α·μ (theorems)", num(d.effective_alpha));
+    }
     t.row("δ", format!("{}   ({})", num(d.delta), d.delta_rule));
     t.rows("Q", matrix(&d.q));
     t.rows("P (MARE, R = 0, γ = 1 − δ²)", matrix(&d.p));
@@ -215,5 +253,54 @@ pub fn riccati(s: &MareSolution, gamma: f64) -> String {
     t.row("relative residual", num(s.residual));
     t.row("max |residual entry|", num(s.residual_max));
     t.row("iterations", s.iterations.to_string());
+    t.out
+}
+
+/// The readable summary of `rcons simulate`.
+pub fn simulation<S: serde::Serialize>(s: &robust_consensus::simulation::output::Summary<S>) -> String {
+    let mut t = Table { out: String::new() };
+    t.section("Monte Carlo");
+    t.row(
+        "runs × steps",
+        format!("{} × {}   (seed {})", s.runs, s.steps, s.seed),
+    );
+    t.row("initial states", s.x0.clone());
+    t.row("noise sampling", s.noise_sampling);
+    t.row(
+        "diverged runs",
+        match s.first_divergence_step {
+            Some(k) => format!("{} (first at step {k})", s.diverged_runs),
+            None => "0".into(),
+        },
+    );
+    t.row("D(0)", num(s.mean_square_initial));
+    t.row(
+        &format!("D({})", s.steps),
+        format!(
+            "{}   95 % interval [{}, {}], plain s.e. {}",
+            num(s.mean_square_final),
+            num(s.mean_square_final_interval[0]),
+            num(s.mean_square_final_interval[1]),
+            num(s.mean_square_final_std_error)
+        ),
+    );
+    t.row("empirical decay rate of D(k)", opt(s.decay_rate, "-"));
+    if let Some(rho) = s.exact_spectral_radius {
+        t.row("exact spectral radius ρ", num(rho));
+    }
+    t.row(
+        "throughput",
+        format!(
+            "{:.3e} link updates/s ({} threads, {:.3} s)",
+            s.link_updates_per_second, s.threads, s.wall_seconds
+        ),
+    );
+    for note in &s.notes {
+        t.row("note", note);
+    }
+    t.row("files", s.files.first().map_or("", |f| f.as_str()));
+    for f in s.files.iter().skip(1) {
+        t.row("", f);
+    }
     t.out
 }

@@ -14,7 +14,11 @@
 //! * `channels`: `coupling`, `sigma2_max` (the theorem's: `ϱ²` for Theorem 3;
 //!   the Theorem 1 form for directed graphs), `link_variance_min`/`_max`, `input_variance_max`
 //!   (`ϱ²`), `link_noise`, `input_noise`.
-//! * `design`: `alpha`, `alpha_rule`, `delta`, `delta_rule`, `Q`, `P`, `K`
+//!   `models` (each: `model` and its parameters, `links`, `mean` μ,
+//!   `variance` σ² = Var Δ, `white`, `stationary_bad` for Gilbert–Elliott),
+//!   `mean` (the common μ, null when the links differ), `white`.
+//! * `design`: `alpha` (as applied by the agents), `effective_alpha` (αμ,
+//!   what the theorems see), `alpha_rule`, `delta`, `delta_rule`, `Q`, `P`, `K`
 //!   (arrays of rows), `mare_residual`, `mare_iterations`.
 //! * `sufficient`: `theorem` (1, 2, 3 or null), `reason` (why null),
 //!   `lhs`, `rhs`, `holds`, `certified`, `delta_interval` (`[√LHS, 1/M(A)]`,
@@ -27,7 +31,7 @@
 use serde::Serialize;
 
 use crate::agent::AgentFacts;
-use crate::channel::Channels;
+use crate::channel::{ChannelModel, Channels};
 use crate::conditions::{Condition, Theorem, noise_free_lhs, theorem1, theorem2, theorem3};
 use crate::design::{self, DesignError, DesignReport};
 use crate::graph::{Spectrum, Topology};
@@ -76,6 +80,13 @@ pub struct NoiseFree {
 pub struct ChannelReport {
     /// `"independent"` or `"reciprocal"`.
     pub coupling: &'static str,
+    /// The links' models with their parameters, `mean` (μ), `variance`
+    /// (σ² = Var Δ), `white`, and for Gilbert–Elliott `stationary_bad`.
+    pub models: Vec<ModelReport>,
+    /// The links' common mean gain μ (null when they differ).
+    pub mean: Option<f64>,
+    /// Whether every link is white in time (no theorem otherwise).
+    pub white: bool,
     /// The theorem's `σ²_max` (Theorem 3: `ϱ²`).
     pub sigma2_max: f64,
     /// Smallest `σ_ij²`.
@@ -88,6 +99,46 @@ pub struct ChannelReport {
     pub link_noise: bool,
     /// Any input noise.
     pub input_noise: bool,
+}
+
+/// One channel model in the report: its physical parameters and the
+/// equivalent multiplicative form.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelReport {
+    /// The model and its parameters.
+    #[serde(flatten)]
+    pub model: ChannelModel,
+    /// Number of links with this model.
+    pub links: usize,
+    /// `μ`.
+    pub mean: f64,
+    /// `σ² = Var Δ`.
+    pub variance: f64,
+    /// White in time.
+    pub white: bool,
+    /// Gilbert–Elliott: stationary probability of the bad state.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stationary_bad: Option<f64>,
+}
+
+impl ModelReport {
+    /// The models of a set of channels.
+    pub fn of(channels: &Channels) -> Vec<ModelReport> {
+        channels
+            .models()
+            .iter()
+            .enumerate()
+            .map(|(i, m)| ModelReport {
+                model: *m,
+                links: channels.link_model().iter().filter(|&&x| x as usize == i).count(),
+                mean: m.mean(),
+                variance: m.variance(),
+                white: m.is_white(),
+                stationary_bad: m.stationary_bad(),
+            })
+            .filter(|r| r.links > 0)
+            .collect()
+    }
 }
 
 /// The theorem's verdict and margins.
@@ -141,6 +192,18 @@ pub struct Analysis {
 /// The theorem that covers the scenario, or why none does.
 pub fn applicable_theorem(topology: Topology, channels: &Channels) -> Result<Theorem, String> {
     let (link, input) = (channels.has_link_noise(), channels.has_input_noise());
+    if !channels.is_white() {
+        return Err(
+            "Gilbert–Elliott (bursty) channels are correlated in time, not white: the paper's theorems do not cover them"
+                .into(),
+        );
+    }
+    if channels.common_mean().is_none() {
+        return Err(
+            "the links have unequal mean gains, so the mean dynamics use a weighted Laplacian: the theorems assume a_ij ∈ {0, 1} (NOTES.md §9)"
+                .into(),
+        );
+    }
     match topology {
         Topology::Directed => {
             Err("the paper's theorems cover undirected and leader-follower graphs, not directed ones".into())
@@ -159,6 +222,12 @@ pub fn applicable_theorem(topology: Topology, channels: &Channels) -> Result<The
 
 /// Analyses a scenario.
 pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
+    analyze_design(s).map(|(a, _)| a)
+}
+
+/// Analyses a scenario and returns the design too (for the simulation and
+/// the exact analysis).
+pub fn analyze_design(s: &Scenario) -> Result<(Analysis, design::Design), DesignError> {
     let agents = s.agent.facts();
     let mahler = agents.mahler_measure;
     let spectrum: Result<Spectrum, String> = s.graph.spectrum().map_err(|e| e.to_string());
@@ -180,9 +249,25 @@ pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
                 .unwrap_or_else(|| theorem1::condition(sp.lambda_min, sp.lambda_max, sigma2_link, mahler))
         })
         .map_err(Clone::clone);
-    let alpha = design::choose_alpha(s.protocol.alpha, surrogate.as_ref().map_err(Clone::clone))?;
-    let delta = design::choose_delta(s.protocol.delta, condition.as_ref(), alpha.0, mahler);
-    let design = design::design(s, alpha, delta)?;
+    // The theorems see the effective α = αμ (μ the common mean gain; the
+    // average mean when the links differ, for the surrogate only).
+    let lm = s.channels.link_mean();
+    let mu = s.channels.common_mean().unwrap_or_else(|| {
+        if lm.is_empty() {
+            1.0
+        } else {
+            lm.iter().sum::<f64>() / lm.len() as f64
+        }
+    });
+    let rule = design::choose_alpha(s.protocol.alpha, surrogate.as_ref().map_err(Clone::clone))?;
+    // A given α is physical; a rule's α is the effective one.
+    let alpha = if rule.1 == "given" {
+        rule
+    } else {
+        (rule.0 / mu, rule.1)
+    };
+    let delta = design::choose_delta(s.protocol.delta, condition.as_ref(), alpha.0 * mu, mahler);
+    let design = design::design(s, alpha, delta, mu)?;
 
     let graph = GraphReport {
         agents: s.graph.agents(),
@@ -207,6 +292,9 @@ pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
     let lv = s.channels.link_variance();
     let channels = ChannelReport {
         coupling: s.channels.coupling().name(),
+        models: ModelReport::of(&s.channels),
+        mean: s.channels.common_mean(),
+        white: s.channels.is_white(),
         sigma2_max: if matches!(theorem, Ok(Theorem::Three)) {
             s.channels.rho2()
         } else {
@@ -218,7 +306,7 @@ pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
         link_noise: s.channels.has_link_noise(),
         input_noise: s.channels.has_input_noise(),
     };
-    let (a, d) = (design.alpha, design.delta);
+    let (a, d) = (design.effective_alpha, design.delta);
     let sufficient = match (&condition, &theorem) {
         (Some(c), _) => SufficientReport {
             theorem: Some(c.theorem.number()),
@@ -251,14 +339,17 @@ pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
         },
     };
     let verdict = verdict(&sufficient, d);
-    Ok(Analysis {
-        agents,
-        graph,
-        channels,
-        design: design.report(),
-        sufficient,
-        verdict,
-    })
+    Ok((
+        Analysis {
+            agents,
+            graph,
+            channels,
+            design: design.report(),
+            sufficient,
+            verdict,
+        },
+        design,
+    ))
 }
 
 fn verdict(s: &SufficientReport, delta: f64) -> String {

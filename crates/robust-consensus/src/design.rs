@@ -15,8 +15,11 @@ use crate::scenario::{AlphaRule, DeltaRule, Scenario};
 /// A designed protocol.
 #[derive(Debug, Clone)]
 pub struct Design {
-    /// α.
+    /// α, as the agents apply it.
     pub alpha: f64,
+    /// `αμ`: α times the links' common mean gain `μ`, what the theorems see
+    /// (Remark 1; equal to α for unit-mean channels).
+    pub effective_alpha: f64,
     /// How α was chosen: `"given"`, `"optimal"`, `"remark2"`, `"variance-free"`.
     pub alpha_rule: &'static str,
     /// δ̆.
@@ -64,6 +67,8 @@ pub enum DesignError {
 pub struct DesignReport {
     /// α.
     pub alpha: f64,
+    /// `αμ`.
+    pub effective_alpha: f64,
     /// How α was chosen.
     pub alpha_rule: &'static str,
     /// δ̆.
@@ -90,6 +95,7 @@ impl Design {
     pub fn report(&self) -> DesignReport {
         DesignReport {
             alpha: self.alpha,
+            effective_alpha: self.effective_alpha,
             alpha_rule: self.alpha_rule,
             delta: self.delta,
             delta_rule: self.delta_rule,
@@ -145,11 +151,13 @@ pub fn choose_delta(
     }
 }
 
-/// Solves the MARE for the chosen α and δ̆.
+/// Solves the MARE for the chosen α and δ̆; `mean` is the links' common
+/// mean gain μ (the effective α is `αμ`).
 pub fn design(
     scenario: &Scenario,
     alpha: (f64, &'static str),
     delta: (f64, &'static str),
+    mean: f64,
 ) -> Result<Design, DesignError> {
     let agent = &scenario.agent;
     let mare = Mare::paper(
@@ -168,6 +176,7 @@ pub fn design(
     })?;
     Ok(Design {
         alpha: alpha.0,
+        effective_alpha: alpha.0 * mean,
         alpha_rule: alpha.1,
         delta: delta.0,
         delta_rule: delta.1,

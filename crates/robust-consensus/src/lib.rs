@@ -20,6 +20,7 @@
 //! | [`design`] | the protocol design: α, δ̆, `P`, `K` |
 //! | [`scenario`] | scenario files: raw TOML, validation into [`scenario::Scenario`] |
 //! | [`analysis`] | the full analysis report of a scenario |
+//! | [`simulation`] | Monte Carlo of the protocol over random channel models |
 //!
 //! Linear algebra is done with [`faer`] (see [`linalg`]).
 #![deny(missing_docs)]
@@ -33,3 +34,4 @@ pub mod graph;
 pub mod linalg;
 pub mod riccati;
 pub mod scenario;
+pub mod simulation;

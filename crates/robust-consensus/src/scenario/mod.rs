@@ -69,7 +69,7 @@ use std::path::{Path, PathBuf};
 use toml::Spanned;
 
 use crate::agent::Agent;
-use crate::channel::{Channels, Coupling};
+use crate::channel::{ChannelModel, Channels, Coupling};
 use crate::graph::{Family, Graph, GraphError, Topology};
 use crate::linalg::{Matrix, from_rows, is_positive_definite};
 use raw::RawScenario;
@@ -89,6 +89,45 @@ pub struct Scenario {
     pub channels: Channels,
     /// Protocol settings.
     pub protocol: Protocol,
+    /// Monte Carlo settings (`[simulation]`).
+    pub simulation: SimulationSettings,
+}
+
+/// The initial states of a simulation.
+#[derive(Debug, Clone, PartialEq)]
+pub enum InitialState {
+    /// The same given `x_i(0)` in every run (`N` vectors of length `n`).
+    Given(Vec<Vec<f64>>),
+    /// Independent `N(0, scale²)` components, drawn anew in every run from
+    /// the run's generator.
+    Random {
+        /// Standard deviation.
+        scale: f64,
+    },
+}
+
+/// `[simulation]`: runs, steps, seed and initial states.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimulationSettings {
+    /// Independent runs `R ≥ 1` (default 1000).
+    pub runs: usize,
+    /// Steps `T ≥ 1` per run (default 100).
+    pub steps: usize,
+    /// Seed (default 0).
+    pub seed: u64,
+    /// Initial states (default random with scale 1).
+    pub x0: InitialState,
+}
+
+impl Default for SimulationSettings {
+    fn default() -> Self {
+        SimulationSettings {
+            runs: 1000,
+            steps: 100,
+            seed: 0,
+            x0: InitialState::Random { scale: 1.0 },
+        }
+    }
 }
 
 /// How α is chosen.
@@ -219,11 +258,13 @@ impl Scenario {
         let graph = validate_graph(&raw.graph, &lines, base)?;
         let channels = validate_channels(&raw.channel, &graph, &lines)?;
         let protocol = validate_protocol(&raw.protocol, &agent, &lines)?;
+        let simulation = validate_simulation(&raw.simulation, graph.agents(), agent.states(), &lines)?;
         Ok(Scenario {
             agent,
             graph,
             channels,
             protocol,
+            simulation,
         })
     }
 }
@@ -655,6 +696,150 @@ fn variance(field: &str, v: f64, line: Option<usize>) -> Result<f64, ScenarioErr
     Ok(v)
 }
 
+/// Parses one channel model from its name and parameters. `base` is the
+/// section's model, whose parameters an override of the same model inherits.
+fn parse_model(
+    prefix: &str,
+    name: Option<&Spanned<String>>,
+    params: &raw::RawModelParameters,
+    base: Option<&ChannelModel>,
+    line: Option<usize>,
+    lines: &Lines,
+) -> Result<ChannelModel, ScenarioError> {
+    let name_line = name.and_then(|n| lines.of(n)).or(line);
+    let model_name: &str = match (name, base) {
+        (Some(n), _) => n.get_ref().as_str(),
+        (None, Some(b)) => b.name(),
+        (None, None) => "gaussian",
+    };
+    if !ChannelModel::NAMES.contains(&model_name) {
+        return Err(invalid(
+            format!("{prefix}model"),
+            name_line,
+            format!(
+                "unknown channel model \"{model_name}\"; expected one of {}",
+                ChannelModel::NAMES.map(|n| format!("\"{n}\"")).join(", ")
+            ),
+        ));
+    }
+    let inherit = base.filter(|b| b.name() == model_name);
+    let given: [(&str, &Option<Spanned<f64>>); 9] = [
+        ("variance", &params.variance),
+        ("delivery", &params.delivery),
+        ("half_width", &params.half_width),
+        ("k_factor", &params.k_factor),
+        ("omega", &params.omega),
+        ("p_good_to_bad", &params.p_good_to_bad),
+        ("p_bad_to_good", &params.p_bad_to_good),
+        ("loss_good", &params.loss_good),
+        ("loss_bad", &params.loss_bad),
+    ];
+    let allowed = ChannelModel::parameters(model_name);
+    for (key, v) in given {
+        if let Some(v) = v
+            && !allowed.contains(&key)
+        {
+            return Err(invalid(
+                format!("{prefix}{key}"),
+                lines.of(v),
+                format!(
+                    "is not a parameter of the {model_name} model (its parameters: {})",
+                    allowed.join(", ")
+                ),
+            ));
+        }
+    }
+    // A parameter: given, inherited from the section's model, defaulted, or missing.
+    let get = |key: &str, inherited: Option<f64>, default: Option<f64>| -> Result<f64, ScenarioError> {
+        let v = given
+            .iter()
+            .find(|(k, _)| *k == key)
+            .and_then(|(_, v)| v.as_ref());
+        match (v, inherited, default) {
+            (Some(v), _, _) => Ok(*v.get_ref()),
+            (None, Some(x), _) | (None, None, Some(x)) => Ok(x),
+            (None, None, None) => Err(invalid(
+                format!("{prefix}{key}"),
+                name_line,
+                format!("the {model_name} model needs {key}"),
+            )),
+        }
+    };
+    let model = match (model_name, inherit) {
+        ("gaussian", b) => ChannelModel::Gaussian {
+            variance: get(
+                "variance",
+                b.map(|b| match b {
+                    ChannelModel::Gaussian { variance } => *variance,
+                    _ => 0.0,
+                }),
+                if base.is_none() { Some(0.0) } else { None },
+            )?,
+        },
+        ("dropout", b) => ChannelModel::Dropout {
+            delivery: get(
+                "delivery",
+                b.map(|b| match b {
+                    ChannelModel::Dropout { delivery } => *delivery,
+                    _ => 1.0,
+                }),
+                None,
+            )?,
+        },
+        ("uniform", b) => ChannelModel::Uniform {
+            half_width: get(
+                "half_width",
+                b.map(|b| match b {
+                    ChannelModel::Uniform { half_width } => *half_width,
+                    _ => 0.0,
+                }),
+                None,
+            )?,
+        },
+        ("rice", b) => {
+            let (k0, o0) = match b {
+                Some(ChannelModel::Rice { k_factor, omega }) => (Some(*k_factor), Some(*omega)),
+                _ => (None, None),
+            };
+            ChannelModel::Rice {
+                k_factor: get("k_factor", k0, None)?,
+                omega: get("omega", o0, None)?,
+            }
+        }
+        (_, b) => {
+            let p = match b {
+                Some(ChannelModel::GilbertElliott {
+                    p_good_to_bad,
+                    p_bad_to_good,
+                    loss_good,
+                    loss_bad,
+                }) => [
+                    Some(*p_good_to_bad),
+                    Some(*p_bad_to_good),
+                    Some(*loss_good),
+                    Some(*loss_bad),
+                ],
+                _ => [None; 4],
+            };
+            ChannelModel::GilbertElliott {
+                p_good_to_bad: get("p_good_to_bad", p[0], None)?,
+                p_bad_to_good: get("p_bad_to_good", p[1], None)?,
+                loss_good: get("loss_good", p[2], Some(0.0))?,
+                loss_bad: get("loss_bad", p[3], Some(1.0))?,
+            }
+        }
+    };
+    model.validate().map_err(|e| {
+        let line = given
+            .iter()
+            .find(|(k, _)| *k == e.parameter)
+            .and_then(|(_, v)| v.as_ref())
+            .and_then(|v| lines.of(v))
+            .or(name_line);
+        invalid(format!("{prefix}{}", e.parameter), line, e.problem)
+    })
+}
+
 fn validate_channels(raw: &raw::RawChannel, graph: &Graph, lines: &Lines) -> Result<Channels, ScenarioError> {
     let coupling = match raw.coupling.as_ref().map(|c| (c.get_ref().as_str(), c)) {
         None | Some(("independent", _)) => Coupling::Independent,
@@ -674,15 +859,20 @@ fn validate_channels(raw: &raw::RawChannel, graph: &Graph, lines: &Lines) -> Res
             "reciprocal coupling needs undirected edges; a directed graph has none",
         ));
     }
-    let base = match &raw.variance {
-        Some(v) => variance("channel.variance", *v.get_ref(), lines.of(v))?,
-        None => 0.0,
-    };
+    let base = parse_model(
+        "channel.",
+        raw.model.as_ref(),
+        &raw.parameters(),
+        None,
+        None,
+        lines,
+    )?;
     let links = graph.links();
-    let mut link_variance = vec![base; links.len()];
+    let mut models = vec![base];
+    let mut link_model = vec![0u32; links.len()];
     let index_of = |to: usize, from: usize| links.binary_search(&crate::graph::Link { to, from }).ok();
     let n = graph.agents();
-    let mut set_by: Vec<Option<(usize, f64)>> = vec![None; links.len()];
+    let mut set_by: Vec<Option<(usize, u32)>> = vec![None; links.len()];
     for (k, l) in raw.link.iter().flatten().enumerate() {
         let field = format!("channel.link[{}]", k + 1);
         let line = lines.of(l);
@@ -696,7 +886,15 @@ fn validate_channels(raw: &raw::RawChannel, graph: &Graph, lines: &Lines) -> Res
                 ));
             }
         }
-        let v = variance(&format!("{field}.variance"), r.variance, line)?;
+        let model = parse_model(
+            &format!("{field}."),
+            r.model.as_ref(),
+            &r.parameters(),
+            Some(&base),
+            line,
+            lines,
+        )?;
+        let m = crate::channel::intern_model(&mut models, model);
         let (to, from) = (r.to as usize - 1, r.from as usize - 1);
         let Some(idx) = index_of(to, from) else {
             return Err(invalid(
@@ -715,24 +913,24 @@ fn validate_channels(raw: &raw::RawChannel, graph: &Graph, lines: &Lines) -> Res
             targets.push(rev);
         }
         for t in targets {
-            if let Some((prev, pv)) = set_by[t]
-                && (pv != v || t == idx)
+            if let Some((prev, pm)) = set_by[t]
+                && (pm != m || t == idx)
             {
                 return Err(invalid(
                     &field,
                     line,
-                    if t == idx && pv == v && prev != k {
+                    if t == idx && pm == m && prev != k {
                         format!("repeats channel.link[{}]", prev + 1)
                     } else {
                         format!(
-                            "conflicts with channel.link[{}]: under reciprocal coupling both directions of an edge are one channel with one variance",
+                            "conflicts with channel.link[{}]: under reciprocal coupling both directions of an edge are one channel with one model",
                             prev + 1
                         )
                     },
                 ));
             }
-            set_by[t] = Some((k, v));
-            link_variance[t] = v;
+            set_by[t] = Some((k, m));
+            link_model[t] = m;
         }
     }
     let input_base = match &raw.input_variance {
@@ -762,7 +960,128 @@ fn validate_channels(raw: &raw::RawChannel, graph: &Graph, lines: &Lines) -> Res
         seen[a] = true;
         input_variance[a] = variance(&format!("{field}.variance"), r.variance, lines.of(i))?;
     }
-    Ok(Channels::new(coupling, link_variance, input_variance))
+    Ok(Channels::with_models(
+        coupling,
+        models,
+        link_model,
+        input_variance,
+    ))
+}
+
+fn validate_simulation(
+    raw: &raw::RawSimulation,
+    agents: usize,
+    states: usize,
+    lines: &Lines,
+) -> Result<SimulationSettings, ScenarioError> {
+    let d = SimulationSettings::default();
+    let count = |field: &str, v: &Option<Spanned<i64>>, default: usize| -> Result<usize, ScenarioError> {
+        match v {
+            None => Ok(default),
+            Some(x) if *x.get_ref() >= 1 => Ok(*x.get_ref() as usize),
+            Some(x) => Err(invalid(
+                field,
+                lines.of(x),
+                format!("must be a positive integer, found {}", x.get_ref()),
+            )),
+        }
+    };
+    let runs = count("simulation.runs", &raw.runs, d.runs)?;
+    let steps = count("simulation.steps", &raw.steps, d.steps)?;
+    let seed = match &raw.seed {
+        Some(s) => nonneg_int("simulation.seed", s, lines)? as u64,
+        None => d.seed,
+    };
+    let scale = match &raw.x0_scale {
+        Some(v) if v.get_ref().is_finite() && *v.get_ref() > 0.0 => Some(*v.get_ref()),
+        Some(v) => {
+            return Err(invalid(
+                "simulation.x0_scale",
+                lines.of(v),
+                format!("must be a finite number > 0, found {}", v.get_ref()),
+            ));
+        }
+        None => None,
+    };
+    let x0 = match &raw.x0 {
+        None => InitialState::Random {
+            scale: scale.unwrap_or(1.0),
+        },
+        Some(v) => match v.get_ref() {
+            toml::Value::String(s) if s == "random" => InitialState::Random {
+                scale: scale.unwrap_or(1.0),
+            },
+            toml::Value::Array(rows) => {
+                if let Some(sc) = &raw.x0_scale {
+                    return Err(invalid(
+                        "simulation.x0_scale",
+                        lines.of(sc),
+                        "applies only to x0 = \"random\"",
+                    ));
+                }
+                if rows.len() != agents {
+                    return Err(invalid(
+                        "simulation.x0",
+                        lines.of(v),
+                        format!(
+                            "needs one state vector per agent: {agents} vectors, found {}",
+                            rows.len()
+                        ),
+                    ));
+                }
+                let mut out = Vec::with_capacity(agents);
+                for (i, row) in rows.iter().enumerate() {
+                    let field = format!("simulation.x0[{}]", i + 1);
+                    let toml::Value::Array(cells) = row else {
+                        return Err(invalid(
+                            field,
+                            lines.of(v),
+                            format!("must be a vector of {states} numbers, found {row}"),
+                        ));
+                    };
+                    if cells.len() != states {
+                        return Err(invalid(
+                            field,
+                            lines.of(v),
+                            format!(
+                                "must have {states} entries (the agents' state dimension), found {}",
+                                cells.len()
+                            ),
+                        ));
+                    }
+                    let mut r = Vec::with_capacity(states);
+                    for c in cells {
+                        let x = match c {
+                            toml::Value::Float(x) => *x,
+                            toml::Value::Integer(i) => *i as f64,
+                            other => {
+                                return Err(invalid(field, lines.of(v), format!("{other} is not a number")));
+                            }
+                        };
+                        if !x.is_finite() {
+                            return Err(invalid(field, lines.of(v), format!("{x} is not a finite number")));
+                        }
+                        r.push(x);
+                    }
+                    out.push(r);
+                }
+                InitialState::Given(out)
+            }
+            other => {
+                return Err(invalid(
+                    "simulation.x0",
+                    lines.of(v),
+                    format!("expected \"random\" or a list of {agents} state vectors, found {other}"),
+                ));
+            }
+        },
+    };
+    Ok(SimulationSettings {
+        runs,
+        steps,
+        seed,
+        x0,
+    })
 }
 
 fn positive_number(

@@ -19,6 +19,49 @@ pub struct RawScenario {
     /// `[protocol]` (optional: all defaults).
     #[serde(default)]
     pub protocol: RawProtocol,
+    /// `[simulation]` (optional: defaults).
+    #[serde(default)]
+    pub simulation: RawSimulation,
+}
+
+/// The parameters of a channel model, shared by `[channel]` and
+/// `[[channel.link]]`.
+#[derive(Debug, Default, Clone)]
+pub struct RawModelParameters {
+    /// Gaussian: `Var Δ`.
+    pub variance: Option<Spanned<f64>>,
+    /// Dropout: delivery probability.
+    pub delivery: Option<Spanned<f64>>,
+    /// Uniform: half width.
+    pub half_width: Option<Spanned<f64>>,
+    /// Rice: K factor.
+    pub k_factor: Option<Spanned<f64>>,
+    /// Rice: mean power.
+    pub omega: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: good → bad.
+    pub p_good_to_bad: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: bad → good.
+    pub p_bad_to_good: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: loss in the good state.
+    pub loss_good: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: loss in the bad state.
+    pub loss_bad: Option<Spanned<f64>>,
+}
+
+/// `[simulation]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSimulation {
+    /// Number of independent runs.
+    pub runs: Option<Spanned<i64>>,
+    /// Steps per run.
+    pub steps: Option<Spanned<i64>>,
+    /// Seed.
+    pub seed: Option<Spanned<i64>>,
+    /// `"random"` or a list of N state vectors.
+    pub x0: Option<Spanned<toml::Value>>,
+    /// Standard deviation of random initial states.
+    pub x0_scale: Option<Spanned<f64>>,
 }
 
 /// `[agent]`: `A` and `B` as arrays of rows.
@@ -71,8 +114,26 @@ pub struct RawGraph {
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawChannel {
-    /// `σ_ij²` of every directed link.
+    /// The model of every link (default `"gaussian"`).
+    pub model: Option<Spanned<String>>,
+    /// Gaussian: `Var Δ`.
     pub variance: Option<Spanned<f64>>,
+    /// Dropout: delivery probability.
+    pub delivery: Option<Spanned<f64>>,
+    /// Uniform: half width.
+    pub half_width: Option<Spanned<f64>>,
+    /// Rice: K factor.
+    pub k_factor: Option<Spanned<f64>>,
+    /// Rice: mean power.
+    pub omega: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: good → bad.
+    pub p_good_to_bad: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: bad → good.
+    pub p_bad_to_good: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: loss in the good state.
+    pub loss_good: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: loss in the bad state.
+    pub loss_bad: Option<Spanned<f64>>,
     /// `"independent"` or `"reciprocal"`.
     pub coupling: Option<Spanned<String>>,
     /// `σ̃_i²` of every agent's input channel (Section 5).
@@ -83,7 +144,7 @@ pub struct RawChannel {
     pub input: Option<Vec<Spanned<RawInput>>>,
 }
 
-/// `[[channel.link]]`: `from = j, to = i` sets `σ_ij²`.
+/// `[[channel.link]]`: `from = j, to = i` sets the channel `i ← j`.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawLink {
@@ -91,8 +152,26 @@ pub struct RawLink {
     pub from: i64,
     /// Receiver `i`.
     pub to: i64,
-    /// `σ_ij²`.
-    pub variance: f64,
+    /// The model (default: the section's).
+    pub model: Option<Spanned<String>>,
+    /// Gaussian: `Var Δ`.
+    pub variance: Option<Spanned<f64>>,
+    /// Dropout: delivery probability.
+    pub delivery: Option<Spanned<f64>>,
+    /// Uniform: half width.
+    pub half_width: Option<Spanned<f64>>,
+    /// Rice: K factor.
+    pub k_factor: Option<Spanned<f64>>,
+    /// Rice: mean power.
+    pub omega: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: good → bad.
+    pub p_good_to_bad: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: bad → good.
+    pub p_bad_to_good: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: loss in the good state.
+    pub loss_good: Option<Spanned<f64>>,
+    /// Gilbert–Elliott: loss in the bad state.
+    pub loss_bad: Option<Spanned<f64>>,
 }
 
 /// `[[channel.input]]`: `σ̃_i²` of one agent.
@@ -117,3 +196,26 @@ pub struct RawProtocol {
     #[serde(rename = "Q")]
     pub q: Option<Spanned<toml::Value>>,
 }
+
+macro_rules! parameters_of {
+    ($t:ty) => {
+        impl $t {
+            /// The model parameters given here.
+            pub fn parameters(&self) -> RawModelParameters {
+                RawModelParameters {
+                    variance: self.variance.clone(),
+                    delivery: self.delivery.clone(),
+                    half_width: self.half_width.clone(),
+                    k_factor: self.k_factor.clone(),
+                    omega: self.omega.clone(),
+                    p_good_to_bad: self.p_good_to_bad.clone(),
+                    p_bad_to_good: self.p_bad_to_good.clone(),
+                    loss_good: self.loss_good.clone(),
+                    loss_bad: self.loss_bad.clone(),
+                }
+            }
+        }
+    };
+}
+parameters_of!(RawChannel);
+parameters_of!(RawLink);

@@ -1,0 +1,911 @@
+//! Monte Carlo simulation of the protocol over random channels.
+//!
+//! Each run evolves `x_i(k+1) = A x_i(k) + B u_i(k)` with
+//!
+//! ```text
+//! u_i(k) = (1 + Δ̃_i(k)) · α Σ_j a_ij g_ij(k) K (x_i(k) − x_j(k))      (signals)
+//! ```
+//!
+//! where `g_ij` is the link gain drawn from the link's [`ChannelModel`]
+//! (under reciprocal coupling one draw per undirected edge and step, used by
+//! both directions), `Δ̃_i ~ N(0, σ̃_i²)` the input channel (Section 5;
+//! NOTES.md §8: it multiplies the whole computed input), and for
+//! leader-follower graphs the leader (agent 1) has no input.
+//!
+//! # Determinism
+//!
+//! Run `r` draws from its own generator (xoshiro256++), seeded from
+//! `(seed, r)` only, in a fixed order: first the random initial state (if
+//! any), then per step the link gains in link order (or edge order), then
+//! per agent the aggregated normal or input gain. Runs are grouped in blocks
+//! of [`RUNS_PER_BLOCK`] consecutive runs; blocks run in parallel and their
+//! statistics are merged in block order, so the result is bit-identical for
+//! any number of threads.
+//!
+//! # Aggregated Gaussian noise
+//!
+//! For independent Gaussian links and single-input agents,
+//! `Σ_j σ_ij z_ij c_ij` with `c_ij = K(x_i − x_j)` is, given the state,
+//! a normal of variance `Σ_j σ_ij² c_ij²`, independent across receivers: one
+//! normal per agent and step gives exactly the same law of the whole process
+//! as one per link ([`NoiseSampling::Aggregated`], the default where it
+//! applies). [`NoiseSampling::PerLink`] draws every link.
+//!
+//! # Statistics
+//!
+//! See [`stats`]: the mean-square disagreement `D(k)` with its standard error
+//! and a batch-means interval, the averaged relative states, divergence.
+
+pub mod lanes;
+pub mod output;
+pub mod stats;
+
+use std::time::Instant;
+
+use rand::{Rng, RngCore, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
+
+use crate::channel::{ChannelModel, Coupling};
+use crate::design::Design;
+use crate::graph::Topology;
+use crate::scenario::{InitialState, Scenario};
+pub use stats::{RunRecord, SimulationResult, Statistics};
+
+/// Runs per block: the unit of parallel work and of statistics merging
+/// (one lane group of the vectorised kernels).
+pub const RUNS_PER_BLOCK: usize = lanes::LANES;
+
+/// A state whose squared norm exceeds this (norm 1e100) has diverged.
+pub const DIVERGENCE_NORM2: f64 = 1e200;
+
+/// How Gaussian link noise is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NoiseSampling {
+    /// One normal per agent and step where that gives the same law
+    /// (independent Gaussian links, single input); per link otherwise.
+    #[default]
+    Aggregated,
+    /// One draw per link (per edge under reciprocal coupling) and step.
+    PerLink,
+}
+
+/// What to simulate: runs, steps, seed and options.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Number of runs `R ≥ 1`.
+    pub runs: usize,
+    /// Steps `T ≥ 1`.
+    pub steps: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Initial states.
+    pub x0: InitialState,
+    /// Gaussian noise sampling.
+    pub sampling: NoiseSampling,
+    /// Keep the full sample paths of the first runs.
+    pub save_runs: usize,
+    /// Record the averaged relative states at every `stride`-th step (≥ 1).
+    pub relative_stride: usize,
+}
+
+impl RunOptions {
+    /// The settings of a scenario's `[simulation]` section, with the
+    /// relative states recorded at a stride that keeps their table below
+    /// [`output::RELATIVE_VALUES_LIMIT`] values.
+    pub fn from_scenario(s: &Scenario) -> Self {
+        let set = &s.simulation;
+        RunOptions {
+            runs: set.runs,
+            steps: set.steps,
+            seed: set.seed,
+            x0: set.x0.clone(),
+            sampling: NoiseSampling::default(),
+            save_runs: 0,
+            relative_stride: output::relative_stride(s.graph.agents(), s.agent.states(), set.steps),
+        }
+    }
+}
+
+/// How a link gain is drawn.
+#[derive(Debug, Clone, Copy)]
+enum Sampler {
+    /// `1 + sd·z`.
+    Gaussian { sd: f64 },
+    /// 1 if the 32-bit uniform is below the threshold, else 0.
+    Dropout { threshold: u64, always: bool },
+    /// `1 + a(2u − 1)`.
+    Uniform { a: f64 },
+    /// `|ν + s(z₁ + i z₂)|`.
+    Rice { nu: f64, s: f64 },
+    /// Markov state switching, then loss.
+    GilbertElliott {
+        p_gb: f64,
+        p_bg: f64,
+        loss_good: f64,
+        loss_bad: f64,
+    },
+}
+
+impl Sampler {
+    fn of(m: &ChannelModel) -> Self {
+        match *m {
+            ChannelModel::Gaussian { variance } => Sampler::Gaussian { sd: variance.sqrt() },
+            ChannelModel::Dropout { delivery } => Sampler::Dropout {
+                threshold: (delivery * 4294967296.0) as u64,
+                always: delivery >= 1.0,
+            },
+            ChannelModel::Uniform { half_width } => Sampler::Uniform { a: half_width },
+            ChannelModel::Rice { k_factor, omega } => {
+                let s2 = omega / (2.0 * (k_factor + 1.0));
+                Sampler::Rice {
+                    nu: (k_factor * omega / (k_factor + 1.0)).sqrt(),
+                    s: s2.sqrt(),
+                }
+            }
+            ChannelModel::GilbertElliott {
+                p_good_to_bad,
+                p_bad_to_good,
+                loss_good,
+                loss_bad,
+            } => Sampler::GilbertElliott {
+                p_gb: p_good_to_bad,
+                p_bg: p_bad_to_good,
+                loss_good,
+                loss_bad,
+            },
+        }
+    }
+
+    /// Draws one gain; `bad` is the Gilbert–Elliott state of this channel.
+    #[inline]
+    fn draw<R: RngCore>(&self, rng: &mut R, bad: &mut bool) -> f64 {
+        match *self {
+            Sampler::Gaussian { sd } => {
+                let z: f64 = rng.sample(StandardNormal);
+                1.0 + sd * z
+            }
+            Sampler::Dropout { threshold, always } => {
+                if always || (rng.next_u32() as u64) < threshold {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            Sampler::Uniform { a } => 1.0 + a * (2.0 * rng.random::<f64>() - 1.0),
+            Sampler::Rice { nu, s } => {
+                let z1: f64 = rng.sample(StandardNormal);
+                let z2: f64 = rng.sample(StandardNormal);
+                (nu + s * z1).hypot(s * z2)
+            }
+            Sampler::GilbertElliott {
+                p_gb,
+                p_bg,
+                loss_good,
+                loss_bad,
+            } => {
+                let u: f64 = rng.random();
+                *bad = if *bad { u >= p_bg } else { u < p_gb };
+                let loss = if *bad { loss_bad } else { loss_good };
+                if rng.random::<f64>() < loss { 0.0 } else { 1.0 }
+            }
+        }
+    }
+}
+
+/// The inner loop chosen for a scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kernel {
+    /// No link noise: `g = μ` deterministic.
+    Deterministic,
+    /// One normal per agent (module docs).
+    AggregatedGaussian,
+    /// Every link Bernoulli with one threshold, independent.
+    Dropout,
+    /// Any model, one draw per channel.
+    General,
+}
+
+/// A scenario compiled for simulation.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    agents: usize,
+    n: usize,
+    m: usize,
+    /// `A`, row-major `n × n`.
+    a: Vec<f64>,
+    /// `B`, row-major `n × m`.
+    b: Vec<f64>,
+    /// `α K`, row-major `m × n`.
+    ak: Vec<f64>,
+    /// Incoming links of agent `i`: `in_start[i]..in_start[i + 1]`.
+    in_start: Vec<usize>,
+    in_from: Vec<u32>,
+    /// The channel (draw slot) of each incoming link.
+    in_slot: Vec<u32>,
+    /// `μ_ij` of each incoming link (the deterministic kernel).
+    in_mean: Vec<f64>,
+    /// `σ_ij²` of each incoming link (the aggregated kernel).
+    in_var: Vec<f64>,
+    /// The sampler of each channel (slot).
+    slot_sampler: Vec<Sampler>,
+    /// Input-channel standard deviations `σ̃_i` (empty: no input noise).
+    input_sd: Vec<f64>,
+    kernel: Kernel,
+    /// Dropout kernel's threshold.
+    dropout_threshold: u64,
+    leader_follower: bool,
+    links: usize,
+    per_link_possible: bool,
+}
+
+impl Simulator {
+    /// Compiles a scenario with its designed protocol.
+    pub fn new(s: &Scenario, design: &Design, sampling: NoiseSampling) -> Self {
+        let (n, m) = (s.agent.states(), s.agent.inputs());
+        let agents = s.graph.agents();
+        let rows = |mat: &crate::linalg::Matrix, scale: f64| -> Vec<f64> {
+            let mut v = Vec::with_capacity(mat.nrows() * mat.ncols());
+            for i in 0..mat.nrows() {
+                for j in 0..mat.ncols() {
+                    v.push(scale * mat[(i, j)]);
+                }
+            }
+            v
+        };
+        let links = s.graph.links();
+        let ch = &s.channels;
+        // Channels: one per link, or one per undirected edge (reciprocal).
+        let reciprocal = ch.coupling() == Coupling::Reciprocal;
+        let mut slot_of_link = vec![0u32; links.len()];
+        let mut slot_sampler = Vec::new();
+        for (li, l) in links.iter().enumerate() {
+            // The reverse link shares its slot when it comes first.
+            if reciprocal {
+                let rev = crate::graph::Link {
+                    to: l.from,
+                    from: l.to,
+                };
+                if let Ok(ri) = links.binary_search(&rev)
+                    && ri < li
+                {
+                    slot_of_link[li] = slot_of_link[ri];
+                    continue;
+                }
+            }
+            slot_of_link[li] = slot_sampler.len() as u32;
+            slot_sampler.push(Sampler::of(&ch.models()[ch.link_model()[li] as usize]));
+        }
+        let mut in_start = vec![0usize; agents + 1];
+        for l in links {
+            in_start[l.to + 1] += 1;
+        }
+        for i in 0..agents {
+            in_start[i + 1] += in_start[i];
+        }
+        // Links are sorted by (to, from): already grouped by receiver.
+        let in_from = links.iter().map(|l| l.from as u32).collect();
+        let in_slot = slot_of_link.clone();
+        let in_mean = ch.link_mean().to_vec();
+        let in_var = ch.link_variance().to_vec();
+        let input_sd: Vec<f64> = if ch.has_input_noise() {
+            ch.input_variance().iter().map(|v| v.sqrt()).collect()
+        } else {
+            Vec::new()
+        };
+        let models = ch.models();
+        let used =
+            |f: &dyn Fn(&ChannelModel) -> bool| ch.link_model().iter().all(|&i| f(&models[i as usize]));
+        let all_gaussian = used(&|m| matches!(m, ChannelModel::Gaussian { .. }));
+        let noiseless = ch.link_variance().iter().all(|&v| v == 0.0);
+        let first = models
+            .get(ch.link_model().first().copied().unwrap_or(0) as usize)
+            .copied();
+        let one_dropout = match first {
+            Some(ChannelModel::Dropout { delivery }) => {
+                used(&|m| *m == ChannelModel::Dropout { delivery }) && delivery < 1.0
+            }
+            _ => false,
+        };
+        let kernel = if noiseless && ch.is_white() {
+            Kernel::Deterministic
+        } else if all_gaussian && !reciprocal && m == 1 && sampling == NoiseSampling::Aggregated {
+            Kernel::AggregatedGaussian
+        } else if one_dropout && !reciprocal && m == 1 {
+            Kernel::Dropout
+        } else {
+            Kernel::General
+        };
+        let dropout_threshold = match first {
+            Some(ChannelModel::Dropout { delivery }) => (delivery * 4294967296.0) as u64,
+            _ => 0,
+        };
+        Simulator {
+            agents,
+            n,
+            m,
+            a: rows(&s.agent.a, 1.0),
+            b: rows(&s.agent.b, 1.0),
+            ak: rows(&design.k, design.alpha),
+            in_start,
+            in_from,
+            in_slot,
+            in_mean,
+            in_var,
+            slot_sampler,
+            input_sd,
+            kernel,
+            dropout_threshold,
+            leader_follower: s.graph.topology() == Topology::LeaderFollower,
+            links: links.len(),
+            per_link_possible: all_gaussian && !reciprocal && m == 1,
+        }
+    }
+
+    /// Directed links updated per step.
+    pub fn links(&self) -> usize {
+        self.links
+    }
+
+    /// The name of the inner loop, for the summary.
+    pub fn kernel_name(&self) -> &'static str {
+        match self.kernel {
+            Kernel::Deterministic => "deterministic (no link noise)",
+            Kernel::AggregatedGaussian => "aggregated gaussian (one normal per agent and step)",
+            Kernel::Dropout => "bernoulli dropout (one 32-bit uniform per link and step)",
+            Kernel::General => "per-channel draws",
+        }
+    }
+
+    /// Whether [`NoiseSampling`] makes a difference for this scenario.
+    pub fn sampling_applies(&self) -> bool {
+        self.per_link_possible
+    }
+
+    /// Runs the Monte Carlo; `progress` is called with the number of runs
+    /// finished (from any thread).
+    pub fn run(&self, opts: &RunOptions, progress: &(dyn Fn(usize) + Sync)) -> SimulationResult {
+        let start = Instant::now();
+        let stride = opts.relative_stride.max(1);
+        let recorded: Vec<usize> = (0..=opts.steps).step_by(stride).collect();
+        let mut stats = Statistics::new(opts.runs, opts.steps, self.agents, self.n, recorded.clone());
+        let blocks = opts.runs.div_ceil(RUNS_PER_BLOCK);
+        let wave = (rayon::current_num_threads() * 2).max(1);
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let mut saved = Vec::new();
+        let mut b0 = 0;
+        while b0 < blocks {
+            let b1 = (b0 + wave).min(blocks);
+            let parts: Vec<BlockResult> = (b0..b1)
+                .into_par_iter()
+                .map(|b| {
+                    let r0 = b * RUNS_PER_BLOCK;
+                    let r1 = (r0 + RUNS_PER_BLOCK).min(opts.runs);
+                    let res = self.block(r0..r1, opts, &recorded);
+                    let d = done.fetch_add(r1 - r0, std::sync::atomic::Ordering::Relaxed) + r1 - r0;
+                    progress(d);
+                    res
+                })
+                .collect();
+            for part in parts {
+                stats.merge_relative(&part.relative);
+                for rec in part.runs {
+                    stats.add_run(&rec);
+                    if rec.run < opts.save_runs {
+                        saved.push(rec);
+                    }
+                }
+            }
+            b0 = b1;
+        }
+        let wall = start.elapsed().as_secs_f64();
+        stats.finish(saved, wall, (self.links * opts.runs * opts.steps) as f64)
+    }
+
+    fn block(&self, runs: std::ops::Range<usize>, opts: &RunOptions, recorded: &[usize]) -> BlockResult {
+        let (na, n) = (self.agents, self.n);
+        let mut relative = vec![0.0; recorded.len() * na * n];
+        if self.vectorised() {
+            let out = self.lane_block(runs, opts, recorded, &mut relative);
+            return BlockResult { runs: out, relative };
+        }
+        let mut out = Vec::with_capacity(runs.len());
+        for r in runs {
+            out.push(self.one_run(r, opts, recorded, &mut relative));
+        }
+        BlockResult { runs: out, relative }
+    }
+
+    /// Whether the lane kernels apply (single input, and a deterministic,
+    /// aggregated-Gaussian or dropout kernel).
+    fn vectorised(&self) -> bool {
+        self.m == 1 && self.kernel != Kernel::General
+    }
+
+    /// Up to [`LANES`](lanes::LANES) runs side by side (module docs of
+    /// [`lanes`]), compiled for AVX2 when the processor has it. Without fused
+    /// multiply-adds and with the same operation order, the AVX2 and the
+    /// baseline code give the same bits.
+    fn lane_block(
+        &self,
+        runs: std::ops::Range<usize>,
+        opts: &RunOptions,
+        recorded: &[usize],
+        relative: &mut [f64],
+    ) -> Vec<RunRecord> {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor supports AVX2 (checked just above).
+            return unsafe { self.lane_block_avx2(runs, opts, recorded, relative) };
+        }
+        self.lane_block_impl(runs, opts, recorded, relative)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn lane_block_avx2(
+        &self,
+        runs: std::ops::Range<usize>,
+        opts: &RunOptions,
+        recorded: &[usize],
+        relative: &mut [f64],
+    ) -> Vec<RunRecord> {
+        self.lane_block_impl(runs, opts, recorded, relative)
+    }
+
+    #[inline(always)]
+    fn lane_block_impl(
+        &self,
+        runs: std::ops::Range<usize>,
+        opts: &RunOptions,
+        recorded: &[usize],
+        relative: &mut [f64],
+    ) -> Vec<RunRecord> {
+        use lanes::{LANES, LaneRng, V};
+        let (na, n) = (self.agents, self.n);
+        let r0 = runs.start;
+        let active = runs.len();
+        let mut seeds = [0u64; LANES];
+        for (l, s) in seeds.iter_mut().enumerate() {
+            *s = run_seed(opts.seed, (r0 + l.min(active - 1)) as u64);
+        }
+        let mut rng = LaneRng::new(seeds);
+        let mut x: Vec<V> = vec![[0.0; LANES]; na * n];
+        match &opts.x0 {
+            InitialState::Given(v) => {
+                for (i, xi) in v.iter().enumerate() {
+                    for (c, &val) in xi.iter().enumerate() {
+                        x[i * n + c] = [val; LANES];
+                    }
+                }
+            }
+            InitialState::Random { scale } => {
+                for xi in x.iter_mut() {
+                    let z = rng.normal();
+                    for l in 0..LANES {
+                        xi[l] = scale * z[l];
+                    }
+                }
+            }
+        }
+        let mut xn = x.clone();
+        let mut y: Vec<V> = vec![[0.0; LANES]; na];
+        let mut z: Vec<V> = vec![
+            [0.0; LANES];
+            if self.kernel == Kernel::AggregatedGaussian {
+                na
+            } else {
+                0
+            }
+        ];
+        let mut zi: Vec<V> = vec![[0.0; LANES]; if self.input_sd.is_empty() { 0 } else { na }];
+        let mut records: Vec<RunRecord> = (0..active)
+            .map(|l| RunRecord {
+                run: r0 + l,
+                disagreement: Vec::with_capacity(opts.steps + 1),
+                diverged_at: None,
+                path: Vec::new(),
+            })
+            .collect();
+        let mut alive = [false; LANES];
+        alive[..active].iter_mut().for_each(|a| *a = true);
+        let mut next_rec = 0;
+        for k in 0..=opts.steps {
+            let (d, norm2) = self.lane_disagreement(&x);
+            let record_now = next_rec < recorded.len() && recorded[next_rec] == k;
+            for l in 0..active {
+                if !alive[l] {
+                    continue;
+                }
+                let rec = &mut records[l];
+                if !(d[l].is_finite() && norm2[l].is_finite()) || norm2[l] > DIVERGENCE_NORM2 {
+                    rec.diverged_at = Some(k);
+                    alive[l] = false;
+                    continue;
+                }
+                rec.disagreement.push(d[l]);
+                if rec.run < opts.save_runs {
+                    rec.path.extend(x.iter().map(|v| v[l]));
+                }
+                if record_now {
+                    let base = next_rec * na * n;
+                    for i in 0..na {
+                        for c in 0..n {
+                            relative[base + i * n + c] += x[i * n + c][l] - x[c][l];
+                        }
+                    }
+                }
+            }
+            if next_rec < recorded.len() && recorded[next_rec] == k {
+                next_rec += 1;
+            }
+            if k == opts.steps || !alive.iter().any(|&a| a) {
+                break;
+            }
+            self.lane_step(&x, &mut xn, &mut y, &mut z, &mut zi, &mut rng);
+            std::mem::swap(&mut x, &mut xn);
+        }
+        records
+    }
+
+    /// [`Simulator::disagreement`] of every lane.
+    #[inline(always)]
+    fn lane_disagreement(&self, x: &[lanes::V]) -> (lanes::V, lanes::V) {
+        use lanes::LANES;
+        let (na, n) = (self.agents, self.n);
+        let mut d = [0.0; LANES];
+        let mut norm2 = [0.0; LANES];
+        for s in 0..n {
+            let mut c = [0.0; LANES];
+            if self.leader_follower {
+                c = x[s];
+            } else {
+                for i in 0..na {
+                    let v = &x[i * n + s];
+                    for l in 0..LANES {
+                        c[l] += v[l];
+                    }
+                }
+                c.iter_mut().for_each(|v| *v /= na as f64);
+            }
+            for i in 0..na {
+                let v = &x[i * n + s];
+                for l in 0..LANES {
+                    let e = v[l] - c[l];
+                    d[l] += e * e;
+                    norm2[l] += v[l] * v[l];
+                }
+            }
+        }
+        (d, norm2)
+    }
+
+    /// One step of every lane (single input). `z` and `zi` are scratch
+    /// buffers of `N` normals per lane.
+    #[inline(always)]
+    fn lane_step(
+        &self,
+        x: &[lanes::V],
+        xn: &mut [lanes::V],
+        y: &mut [lanes::V],
+        z: &mut [lanes::V],
+        zi: &mut [lanes::V],
+        rng: &mut lanes::LaneRng,
+    ) {
+        use lanes::LANES;
+        let (na, n) = (self.agents, self.n);
+        if self.kernel == Kernel::AggregatedGaussian {
+            rng.fill_normals(z);
+        }
+        for i in 0..na {
+            let mut acc = [0.0; LANES];
+            for t in 0..n {
+                let k = self.ak[t];
+                let xv = &x[i * n + t];
+                for l in 0..LANES {
+                    acc[l] += k * xv[l];
+                }
+            }
+            y[i] = acc;
+        }
+        let t32 = self.dropout_threshold as f64;
+        if !self.input_sd.is_empty() {
+            rng.fill_normals(zi);
+        }
+        for i in 0..na {
+            let (s, e) = (self.in_start[i], self.in_start[i + 1]);
+            let yi = y[i];
+            let mut u = [0.0; LANES];
+            match self.kernel {
+                Kernel::AggregatedGaussian => {
+                    let mut s1 = [0.0; LANES];
+                    let mut s2 = [0.0; LANES];
+                    for (&j, &v) in self.in_from[s..e].iter().zip(&self.in_var[s..e]) {
+                        let yj = &y[j as usize];
+                        for l in 0..LANES {
+                            let c = yi[l] - yj[l];
+                            s1[l] += c;
+                            s2[l] += v * (c * c);
+                        }
+                    }
+                    let zv = &z[i];
+                    for l in 0..LANES {
+                        u[l] = s1[l] + s2[l].sqrt() * zv[l];
+                    }
+                }
+                Kernel::Dropout => {
+                    for &j in &self.in_from[s..e] {
+                        let yj = &y[j as usize];
+                        let r = rng.next_u32();
+                        for l in 0..LANES {
+                            let g = if lanes::small_u64_to_f64(r[l]) < t32 {
+                                1.0
+                            } else {
+                                0.0
+                            };
+                            u[l] += g * (yi[l] - yj[l]);
+                        }
+                    }
+                }
+                _ => {
+                    for (&j, &mu) in self.in_from[s..e].iter().zip(&self.in_mean[s..e]) {
+                        let yj = &y[j as usize];
+                        for l in 0..LANES {
+                            u[l] += mu * (yi[l] - yj[l]);
+                        }
+                    }
+                }
+            }
+            if !self.input_sd.is_empty() {
+                let sd = self.input_sd[i];
+                let zv = &zi[i];
+                for l in 0..LANES {
+                    u[l] *= 1.0 + sd * zv[l];
+                }
+            }
+            for r in 0..n {
+                let mut v = [0.0; LANES];
+                for t in 0..n {
+                    let a = self.a[r * n + t];
+                    let xv = &x[i * n + t];
+                    for l in 0..LANES {
+                        v[l] += a * xv[l];
+                    }
+                }
+                let b = self.b[r];
+                for l in 0..LANES {
+                    v[l] += b * u[l];
+                }
+                xn[i * n + r] = v;
+            }
+        }
+    }
+
+    /// One run; adds its relative states into `relative`.
+    fn one_run(&self, run: usize, opts: &RunOptions, recorded: &[usize], relative: &mut [f64]) -> RunRecord {
+        let (na, n, m) = (self.agents, self.n, self.m);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(run_seed(opts.seed, run as u64));
+        let mut x = vec![0.0; na * n];
+        match &opts.x0 {
+            InitialState::Given(v) => {
+                for (i, xi) in v.iter().enumerate() {
+                    x[i * n..(i + 1) * n].copy_from_slice(xi);
+                }
+            }
+            InitialState::Random { scale } => {
+                for xi in x.iter_mut() {
+                    let z: f64 = rng.sample(StandardNormal);
+                    *xi = scale * z;
+                }
+            }
+        }
+        let mut xn = vec![0.0; na * n];
+        let mut y = vec![0.0; na * m];
+        let mut u = vec![0.0; na * m];
+        let mut gains = vec![1.0; self.slot_sampler.len()];
+        let mut bad = vec![false; self.slot_sampler.len()];
+        let keep_path = run < opts.save_runs;
+        let mut path = if keep_path { x.clone() } else { Vec::new() };
+        let mut disagreement = Vec::with_capacity(opts.steps + 1);
+        let mut diverged_at = None;
+        let mut next_rec = 0;
+        for k in 0..=opts.steps {
+            let (d, norm2) = self.disagreement(&x);
+            if !(d.is_finite() && norm2.is_finite()) || norm2 > DIVERGENCE_NORM2 {
+                diverged_at = Some(k);
+                break;
+            }
+            disagreement.push(d);
+            if next_rec < recorded.len() && recorded[next_rec] == k {
+                let base = next_rec * na * n;
+                for i in 0..na {
+                    for c in 0..n {
+                        relative[base + i * n + c] += x[i * n + c] - x[c];
+                    }
+                }
+                next_rec += 1;
+            }
+            if k == opts.steps {
+                break;
+            }
+            self.step(&x, &mut xn, &mut y, &mut u, &mut gains, &mut bad, &mut rng);
+            std::mem::swap(&mut x, &mut xn);
+            if keep_path {
+                path.extend_from_slice(&x);
+            }
+        }
+        RunRecord {
+            run,
+            disagreement,
+            diverged_at,
+            path,
+        }
+    }
+
+    /// `D = Σ_i ‖x_i − x̄‖²` (leader-follower: `Σ_{i>1} ‖x_i − x_1‖²`) and `‖x‖²`.
+    fn disagreement(&self, x: &[f64]) -> (f64, f64) {
+        let (na, n) = (self.agents, self.n);
+        let mut centre = [0.0f64; 16];
+        let mut centre_v;
+        let c: &mut [f64] = if n <= 16 {
+            &mut centre[..n]
+        } else {
+            centre_v = vec![0.0; n];
+            &mut centre_v
+        };
+        if self.leader_follower {
+            c.copy_from_slice(&x[..n]);
+        } else {
+            for i in 0..na {
+                for s in 0..n {
+                    c[s] += x[i * n + s];
+                }
+            }
+            c.iter_mut().for_each(|v| *v /= na as f64);
+        }
+        let mut d = 0.0;
+        let mut norm2 = 0.0;
+        for i in 0..na {
+            for s in 0..n {
+                let v = x[i * n + s];
+                let e = v - c[s];
+                d += e * e;
+                norm2 += v * v;
+            }
+        }
+        (d, norm2)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(never)]
+    fn step<R: RngCore>(
+        &self,
+        x: &[f64],
+        xn: &mut [f64],
+        y: &mut [f64],
+        u: &mut [f64],
+        gains: &mut [f64],
+        bad: &mut [bool],
+        rng: &mut R,
+    ) {
+        let (na, n, m) = (self.agents, self.n, self.m);
+        // y_i = αK x_i.
+        for i in 0..na {
+            let xi = &x[i * n..(i + 1) * n];
+            for r in 0..m {
+                let row = &self.ak[r * n..(r + 1) * n];
+                y[i * m + r] = row.iter().zip(xi).map(|(a, b)| a * b).sum();
+            }
+        }
+        match self.kernel {
+            Kernel::Deterministic => {
+                for i in 0..na {
+                    for r in 0..m {
+                        let yi = y[i * m + r];
+                        let mut acc = 0.0;
+                        for e in self.in_start[i]..self.in_start[i + 1] {
+                            acc += self.in_mean[e] * (yi - y[self.in_from[e] as usize * m + r]);
+                        }
+                        u[i * m + r] = acc;
+                    }
+                }
+            }
+            Kernel::AggregatedGaussian => {
+                for i in 0..na {
+                    let (s, e) = (self.in_start[i], self.in_start[i + 1]);
+                    if s == e {
+                        u[i] = 0.0;
+                        continue;
+                    }
+                    let yi = y[i];
+                    let mut s1 = 0.0;
+                    let mut s2 = 0.0;
+                    for (j, &v) in self.in_from[s..e].iter().zip(&self.in_var[s..e]) {
+                        let c = yi - y[*j as usize];
+                        s1 += c;
+                        s2 += v * c * c;
+                    }
+                    let z: f64 = rng.sample(StandardNormal);
+                    u[i] = s1 + s2.sqrt() * z;
+                }
+            }
+            Kernel::Dropout => {
+                let t = self.dropout_threshold;
+                let mut bits = 0u64;
+                let mut have = false;
+                for i in 0..na {
+                    let yi = y[i];
+                    let mut acc = 0.0;
+                    for &j in &self.in_from[self.in_start[i]..self.in_start[i + 1]] {
+                        let r32 = if have {
+                            have = false;
+                            bits >> 32
+                        } else {
+                            bits = rng.next_u64();
+                            have = true;
+                            bits & 0xffff_ffff
+                        };
+                        let g = if r32 < t { 1.0 } else { 0.0 };
+                        acc += g * (yi - y[j as usize]);
+                    }
+                    u[i] = acc;
+                }
+            }
+            Kernel::General => {
+                for (g, (smp, b)) in gains.iter_mut().zip(self.slot_sampler.iter().zip(bad.iter_mut())) {
+                    *g = smp.draw(rng, b);
+                }
+                for i in 0..na {
+                    for r in 0..m {
+                        let yi = y[i * m + r];
+                        let mut acc = 0.0;
+                        for e in self.in_start[i]..self.in_start[i + 1] {
+                            acc +=
+                                gains[self.in_slot[e] as usize] * (yi - y[self.in_from[e] as usize * m + r]);
+                        }
+                        u[i * m + r] = acc;
+                    }
+                }
+            }
+        }
+        if !self.input_sd.is_empty() {
+            for i in 0..na {
+                let z: f64 = rng.sample(StandardNormal);
+                let g = 1.0 + self.input_sd[i] * z;
+                u[i * m..(i + 1) * m].iter_mut().for_each(|v| *v *= g);
+            }
+        }
+        // x_i ← A x_i + B u_i.
+        for i in 0..na {
+            let xi = &x[i * n..(i + 1) * n];
+            let ui = &u[i * m..(i + 1) * m];
+            for s in 0..n {
+                let mut v = 0.0;
+                for (a, xt) in self.a[s * n..(s + 1) * n].iter().zip(xi) {
+                    v += a * xt;
+                }
+                for (b, ur) in self.b[s * m..(s + 1) * m].iter().zip(ui) {
+                    v += b * ur;
+                }
+                xn[i * n + s] = v;
+            }
+        }
+    }
+}
+
+struct BlockResult {
+    runs: Vec<RunRecord>,
+    relative: Vec<f64>,
+}
+
+/// The seed of run `r`: two rounds of SplitMix64 over `(seed, r)`.
+pub fn run_seed(seed: u64, run: u64) -> u64 {
+    fn mix(mut z: u64) -> u64 {
+        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    mix(mix(seed) ^ run)
+}

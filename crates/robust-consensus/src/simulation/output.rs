@@ -1,0 +1,172 @@
+//! The files `rcons simulate` writes into its output folder.
+//!
+//! Numbers are written in Rust's shortest round-trip form, so equal results
+//! give equal bytes.
+//!
+//! * **`mean_square.csv`** — header
+//!   `step,mean_square,std_error,interval_low,interval_high,runs[,exact]`,
+//!   one row per step `k = 0..=T`: the estimate of `D(k)`, its plain standard
+//!   error, the batch-means 95 % interval ([`super::stats`]), the number of
+//!   runs alive at k, and (when computed) the exact `D(k)` of the
+//!   second-moment recursion. Empty cells where a value
+//!   does not exist (no run alive, a single run).
+//! * **`mean_relative.csv`** — header `step,agent,component,mean`: the mean
+//!   over the runs of `x_i(k) − x_1(k)` (agents and components numbered from
+//!   1), at every recorded step. All steps are recorded unless
+//!   `(T + 1)·N·n` exceeds [`RELATIVE_VALUES_LIMIT`]; then every `s`-th step,
+//!   with `s` the smallest stride that fits, and the summary says so.
+//! * **`runs.csv`** (only with `--save-runs K`) — header
+//!   `run,step,agent,component,value`: the full sample paths of runs
+//!   `0..K` (from 0), up to the step before a divergence.
+//! * **`summary.json`** — see [`Summary`].
+
+use std::io::Write;
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::SimulationResult;
+use super::stats::Divergence;
+
+/// The most values `mean_relative.csv` holds before steps are thinned.
+pub const RELATIVE_VALUES_LIMIT: usize = 500_000;
+
+/// The stride of recorded relative states for `N` agents of dimension `n`
+/// and `T` steps.
+pub fn relative_stride(agents: usize, n: usize, steps: usize) -> usize {
+    ((steps + 1) * agents * n).div_ceil(RELATIVE_VALUES_LIMIT).max(1)
+}
+
+fn cell(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x}")
+    } else {
+        String::new()
+    }
+}
+
+/// Writes `mean_square.csv`; `exact` is the exact `D(k)` when computed.
+pub fn write_mean_square(path: &Path, r: &SimulationResult, exact: Option<&[f64]>) -> std::io::Result<()> {
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    write!(out, "step,mean_square,std_error,interval_low,interval_high,runs")?;
+    if exact.is_some() {
+        write!(out, ",exact")?;
+    }
+    writeln!(out)?;
+    for k in 0..=r.steps {
+        write!(
+            out,
+            "{k},{},{},{},{},{}",
+            cell(r.mean_square[k]),
+            cell(r.std_error[k]),
+            cell(r.interval[k][0]),
+            cell(r.interval[k][1]),
+            r.alive[k]
+        )?;
+        if let Some(e) = exact {
+            write!(out, ",{}", e.get(k).map_or(String::new(), |&v| cell(v)))?;
+        }
+        writeln!(out)?;
+    }
+    out.flush()
+}
+
+/// Writes `mean_relative.csv`.
+pub fn write_mean_relative(
+    path: &Path,
+    r: &SimulationResult,
+    agents: usize,
+    n: usize,
+) -> std::io::Result<()> {
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(out, "step,agent,component,mean")?;
+    for (ri, &k) in r.recorded_steps.iter().enumerate() {
+        for i in 0..agents {
+            for c in 0..n {
+                let v = r.mean_relative[(ri * agents + i) * n + c];
+                writeln!(out, "{k},{},{},{}", i + 1, c + 1, cell(v))?;
+            }
+        }
+    }
+    out.flush()
+}
+
+/// Writes `runs.csv` (the saved sample paths).
+pub fn write_runs(path: &Path, r: &SimulationResult, agents: usize, n: usize) -> std::io::Result<()> {
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(out, "run,step,agent,component,value")?;
+    for rec in &r.saved {
+        for (k, state) in rec.path.chunks(agents * n).enumerate() {
+            if k >= rec.disagreement.len() {
+                break;
+            }
+            for i in 0..agents {
+                for c in 0..n {
+                    writeln!(out, "{},{k},{},{},{}", rec.run, i + 1, c + 1, state[i * n + c])?;
+                }
+            }
+        }
+    }
+    out.flush()
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary<S: Serialize> {
+    /// The scenario as understood: the analysis of `rcons analyze --json`.
+    pub scenario: S,
+    /// `R`.
+    pub runs: usize,
+    /// `T`.
+    pub steps: usize,
+    /// Seed.
+    pub seed: u64,
+    /// `"given"` or `"random"` (with `x0_scale`).
+    pub x0: String,
+    /// Random initial states' standard deviation.
+    pub x0_scale: Option<f64>,
+    /// The inner loop used.
+    pub noise_sampling: &'static str,
+    /// Worker threads.
+    pub threads: usize,
+    /// Number of diverged runs.
+    pub diverged_runs: usize,
+    /// The earliest divergence step.
+    pub first_divergence_step: Option<usize>,
+    /// Every diverged run and its step (at most 100 listed).
+    pub diverged: Vec<Divergence>,
+    /// What the statistics are over.
+    pub statistics_over: String,
+    /// `D(0)` and `D(T)` estimates.
+    pub mean_square_initial: f64,
+    /// `D(T)`.
+    pub mean_square_final: f64,
+    /// Its batch-means interval.
+    pub mean_square_final_interval: [f64; 2],
+    /// Its plain standard error.
+    pub mean_square_final_std_error: f64,
+    /// Empirical decay rate of `D(k)` per step.
+    pub decay_rate: Option<f64>,
+    /// The steps it is fitted over.
+    pub decay_window: [usize; 2],
+    /// The exact spectral radius, when computed.
+    pub exact_spectral_radius: Option<f64>,
+    /// Largest single run's share of `Σ ‖ξ(T)‖²`.
+    pub largest_run_share: Option<f64>,
+    /// Notes on the statistics (heavy tails, skipped output).
+    pub notes: Vec<String>,
+    /// Steps of `mean_relative.csv`: every `relative_stride`-th.
+    pub relative_stride: usize,
+    /// Wall time of the runs, seconds.
+    pub wall_seconds: f64,
+    /// Wall time of the whole command (analysis, runs, files), seconds.
+    pub total_seconds: f64,
+    /// Directed links.
+    pub links: usize,
+    /// `links × R × T`.
+    pub link_updates: f64,
+    /// `link_updates / wall_seconds`.
+    pub link_updates_per_second: f64,
+    /// Files written.
+    pub files: Vec<String>,
+}
