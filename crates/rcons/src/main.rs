@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use robust_consensus::analysis::analyze;
+use robust_consensus::analysis::{AnalyzeOptions, analyze_with};
+use robust_consensus::exact::ExactOptions;
 use robust_consensus::scenario::{PAPER_EXAMPLE, Scenario, riccati_problem};
 
 /// Mean-square consensus of multi-agent systems over stochastic uncertain
@@ -37,6 +38,13 @@ enum Command {
         /// Print one JSON object on stdout instead of the report.
         #[arg(long)]
         json: bool,
+        /// Skip the exact mean-square analysis.
+        #[arg(long)]
+        no_exact: bool,
+        /// Compute best_alpha even for large networks (by default only up
+        /// to 50 agents).
+        #[arg(long)]
+        best_alpha: bool,
     },
     /// Solve one modified algebraic Riccati equation
     /// P = AᵀPA + Q − γ·AᵀPB(BᵀPB + R)⁻¹BᵀPA from a TOML file with keys A, B,
@@ -144,9 +152,18 @@ fn load(file: Option<&Path>) -> Result<(Scenario, String), Failure> {
 
 fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
-        Command::Analyze { file, json } => {
+        Command::Analyze {
+            file,
+            json,
+            no_exact,
+            best_alpha,
+        } => {
             let (scenario, source) = load(file.as_deref())?;
-            let analysis = analyze(&scenario).map_err(bad_input)?;
+            let opts = AnalyzeOptions {
+                exact: !no_exact,
+                exact_options: ExactOptions { best_alpha },
+            };
+            let analysis = analyze_with(&scenario, opts).map_err(bad_input)?.0;
             if json {
                 let text = serde_json::to_string_pretty(&analysis).map_err(|e| Failure {
                     status: 1,

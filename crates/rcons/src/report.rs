@@ -237,8 +237,87 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
             t.row("theorem", format!("none: {}", s.reason.as_deref().unwrap_or("")));
         }
     }
+    exact_section(&mut t, a);
     let _ = writeln!(t.out, "\nVerdict: {}", a.verdict);
     t.out
+}
+
+/// The exact analysis beside the theorem, one row per question.
+fn exact_section(t: &mut Table, a: &Analysis) {
+    let Some(e) = &a.exact else { return };
+    let s = &a.sufficient;
+    let theorem = s
+        .theorem
+        .map_or("no theorem".to_string(), |n| format!("Theorem {n}"));
+    t.section(&format!(
+        "Exact mean-square analysis          {:<26} {theorem}",
+        "exact"
+    ));
+    if e.skipped {
+        t.row("skipped", e.reason.as_deref().unwrap_or(""));
+        return;
+    }
+    let pair = |t: &mut Table, key: &str, left: String, right: String| {
+        t.row(key, format!("{left:<26} {right}"));
+    };
+    let holds = s.holds.unwrap_or(false);
+    pair(
+        t,
+        "mean-square consensus",
+        match (e.mean_square_stable, e.spectral_radius) {
+            (Some(true), Some(r)) => format!("yes (ρ = {})", num(r)),
+            (Some(false), Some(r)) => format!("no (ρ = {})", num(r)),
+            _ => "-".into(),
+        },
+        match s.theorem {
+            None => "-".into(),
+            Some(_) if holds => "guaranteed".into(),
+            Some(_) => "not guaranteed".into(),
+        },
+    );
+    if let Some([lo, hi]) = e.spectral_radius_bracket {
+        t.row("ρ bracket", format!("[{}, {}]", num(lo), num(hi)));
+    }
+    t.row("ρ(T₀) of the mean dynamics", opt(e.mean_radius, "-"));
+    pair(
+        t,
+        "largest σ²_max for this design",
+        opt(e.critical_sigma2_max, "unbounded"),
+        opt(s.certified_sigma2_max, "-"),
+    );
+    t.row("critical variance scale s*", opt(e.critical_scale, "unbounded"));
+    t.row("conservatism (exact / certified)", opt(e.conservatism, "-"));
+    if let Some(q) = e.critical_delivery {
+        t.row(
+            "critical delivery probability",
+            opt(q, "none (unstable even at q = 1)"),
+        );
+    }
+    if let Some(b) = &e.best_alpha {
+        t.row(
+            "α minimising ρ",
+            format!("{} (ρ = {})", num(b.alpha_min_radius), num(b.min_radius)),
+        );
+        t.row(
+            "α maximising s*",
+            format!("{} (s* = {})", num(b.alpha_max_scale), num(b.max_scale)),
+        );
+        if let (Some(a2), Some(r2), Some(s2)) = (b.remark2_alpha, b.remark2_radius, b.remark2_scale) {
+            t.row(
+                "at Remark 2's α",
+                format!("{}: ρ = {}, s* = {}", num(a2), num(r2), num(s2)),
+            );
+        }
+    } else if let Some(note) = &e.best_alpha_note {
+        t.row("best α", note);
+    }
+    if let Some(c) = &e.certificate {
+        t.row("certificate", c.kind);
+    }
+    t.row(
+        "time",
+        format!("{:.3} s ({})", e.seconds.unwrap_or(0.0), e.method.unwrap_or("-")),
+    );
 }
 
 /// The `rcons riccati` report.

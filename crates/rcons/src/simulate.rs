@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use robust_consensus::analysis::analyze_design;
+use robust_consensus::analysis::{AnalyzeOptions, analyze_with};
+use robust_consensus::exact::{Exact, TRAJECTORY_DIMENSION_LIMIT, initial_covariance, model_of};
 use robust_consensus::scenario::{InitialState, Scenario};
 use robust_consensus::simulation::output::{self, Summary};
 use robust_consensus::simulation::{NoiseSampling, RunOptions, Simulator};
@@ -48,7 +49,7 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
             return Err(bad_input(format!("{name} must be at least 1")));
         }
     }
-    let (analysis, design) = analyze_design(&scenario).map_err(bad_input)?;
+    let (analysis, design) = analyze_with(&scenario, AnalyzeOptions::default()).map_err(bad_input)?;
     let sampling = if args.per_link_noise {
         NoiseSampling::PerLink
     } else {
@@ -120,7 +121,34 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
     if sim.sampling_applies() && sampling == NoiseSampling::PerLink {
         notes.push("Gaussian link noise drawn per link (--per-link-noise)".into());
     }
-    let exact: Option<Vec<f64>> = None;
+    // The exact D(k) overlay, where it is cheap.
+    let exact_report = analysis.exact.as_ref().filter(|e| !e.skipped);
+    let dim = scenario.graph.agents() * n;
+    let exact: Option<Vec<f64>> = match exact_report {
+        Some(_) if dim <= TRAJECTORY_DIMENSION_LIMIT => {
+            model_of(&scenario, &scenario.channels, &design).ok().map(|m| {
+                let x0 = initial_covariance(&scenario_with_x0(&scenario, &opts.x0), &m);
+                Exact::new(m).mean_square_trajectory(&x0, opts.steps)
+            })
+        }
+        Some(_) => {
+            notes.push(format!(
+                "exact D(k) not computed: N·n = {dim} exceeds {TRAJECTORY_DIMENSION_LIMIT} (its cost grows as (N·n)² per step)"
+            ));
+            None
+        }
+        None => {
+            notes.push(format!(
+                "exact D(k) not available: {}",
+                analysis
+                    .exact
+                    .as_ref()
+                    .and_then(|e| e.reason.clone())
+                    .unwrap_or_else(|| "the exact analysis did not run".into())
+            ));
+            None
+        }
+    };
     let mut files = Vec::new();
     let p = args.out.join("mean_square.csv");
     output::write_mean_square(&p, &result, exact.as_deref()).map_err(io(&p))?;
@@ -175,7 +203,7 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
         mean_square_final_std_error: result.std_error[t],
         decay_rate: result.decay_rate,
         decay_window: result.decay_window,
-        exact_spectral_radius: None,
+        exact_spectral_radius: exact_report.and_then(|e| e.spectral_radius),
         largest_run_share: result.largest_share,
         notes,
         relative_stride: opts.relative_stride,
@@ -194,4 +222,12 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
         println!("{}", crate::report::simulation(&summary));
     }
     Ok(())
+}
+
+/// The scenario with the run's initial states (command-line overrides do not
+/// change x0, but the exact recursion reads them from the scenario).
+fn scenario_with_x0(s: &Scenario, x0: &InitialState) -> Scenario {
+    let mut c = s.clone();
+    c.simulation.x0 = x0.clone();
+    c
 }

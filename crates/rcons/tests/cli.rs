@@ -474,3 +474,230 @@ fn bad_riccati_file_exit_2() {
         assert!(stderr(&o).contains(needle), "{text}: {}", stderr(&o));
     }
 }
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rcons-sim-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn simulate_writes_every_file() {
+    let out = tmp("files");
+    let o = rcons(&[
+        "simulate",
+        "--runs",
+        "60",
+        "--steps",
+        "25",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(o.stdout.is_empty(), "--quiet prints nothing");
+    let ms = std::fs::read_to_string(out.join("mean_square.csv")).unwrap();
+    assert!(ms.starts_with("step,mean_square,std_error,interval_low,interval_high,runs,exact\n"));
+    assert_eq!(ms.lines().count(), 27);
+    let mr = std::fs::read_to_string(out.join("mean_relative.csv")).unwrap();
+    assert!(mr.starts_with("step,agent,component,mean\n"));
+    assert_eq!(mr.lines().count(), 1 + 26 * 6 * 2);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "runs",
+        "steps",
+        "seed",
+        "diverged_runs",
+        "decay_rate",
+        "wall_seconds",
+        "link_updates_per_second",
+        "scenario",
+    ] {
+        assert!(!s[key].is_null(), "summary.{key}");
+    }
+    assert_eq!(s["runs"], 60);
+    assert!(s["exact_spectral_radius"].as_f64().is_some());
+    for f in ["trajectories.svg", "mean_square.svg"] {
+        let t = std::fs::read_to_string(out.join(f)).unwrap();
+        assert!(t.contains("<svg") && t.contains("step k"), "{f}");
+    }
+    for f in ["trajectories.png", "mean_square.png"] {
+        let b = std::fs::read(out.join(f)).unwrap();
+        assert!(b.starts_with(b"\x89PNG"), "{f}");
+    }
+}
+
+#[test]
+fn simulate_is_byte_identical_for_any_thread_count() {
+    let (a, b) = (tmp("t1"), tmp("t2"));
+    for (dir, threads) in [(&a, "1"), (&b, "2")] {
+        let o = rcons(&[
+            "simulate",
+            "--runs",
+            "37",
+            "--steps",
+            "30",
+            "--seed",
+            "5",
+            "--threads",
+            threads,
+            "--quiet",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    for f in [
+        "mean_square.csv",
+        "mean_relative.csv",
+        "trajectories.svg",
+        "mean_square.svg",
+        "trajectories.png",
+        "mean_square.png",
+    ] {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+}
+
+#[test]
+fn simulate_json_and_saved_runs() {
+    let out = tmp("json");
+    let o = rcons(&[
+        "simulate",
+        "--runs",
+        "10",
+        "--steps",
+        "5",
+        "--json",
+        "--save-runs",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["steps"], 5);
+    let runs = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    assert!(runs.starts_with("run,step,agent,component,value\n"));
+    assert_eq!(runs.lines().count(), 1 + 2 * 6 * 6 * 2);
+}
+
+/// `rcons simulate` on a bad scenario: exit 2, short message naming the field.
+fn bad_sim(name: &str, text: &str, needles: &[&str]) {
+    let dir = tmp(&format!("bad-{name}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("s.toml");
+    std::fs::write(&path, text).unwrap();
+    let o = rcons(&[
+        "simulate",
+        path.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+    assert!(!err.contains("panicked"), "{name}: {err}");
+    assert!(err.lines().count() <= 8, "{name}: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{name}: missing `{n}` in\n{err}");
+    }
+}
+
+#[test]
+fn simulate_bad_inputs_exit_2_with_named_field() {
+    let base = robust_paper();
+    let with = |from: &str, to: &str| {
+        assert!(base.contains(from), "{from}");
+        base.replacen(from, to, 1)
+    };
+    bad_sim(
+        "runs-0",
+        &with("runs = 1000", "runs = 0"),
+        &["simulation.runs", "positive"],
+    );
+    bad_sim(
+        "steps-negative",
+        &with("steps = 50", "steps = -5"),
+        &["simulation.steps", "-5"],
+    );
+    bad_sim(
+        "steps-type",
+        &with("steps = 50", "steps = \"ten\""),
+        &["steps", "invalid type"],
+    );
+    bad_sim(
+        "x0-length",
+        &with("[2.0, 3.0], [0.0, 1.0]]", "[2.0, 3.0]]"),
+        &["simulation.x0", "6 vectors, found 5"],
+    );
+    bad_sim(
+        "x0-dimension",
+        &with("[2.0, 3.0], [0.0, 1.0]]", "[2.0, 3.0], [0.0, 1.0, 2.0]]"),
+        &["simulation.x0[6]", "2 entries"],
+    );
+    bad_sim(
+        "x0-type",
+        &with("x0 = [[1.0", "x0 = \"zero\"\n#[[1.0"),
+        &["simulation.x0", "random"],
+    );
+    bad_sim(
+        "delivery-0",
+        &with("variance = 1.5", "model = \"dropout\"\ndelivery = 0.0"),
+        &["channel.delivery", "(0, 1]"],
+    );
+    bad_sim(
+        "delivery-big",
+        &with("variance = 1.5", "model = \"dropout\"\ndelivery = 1.5"),
+        &["channel.delivery"],
+    );
+    bad_sim(
+        "half-width",
+        &with("variance = 1.5", "model = \"uniform\"\nhalf_width = -1.0"),
+        &["channel.half_width", "≥ 0"],
+    );
+    bad_sim(
+        "model-unknown",
+        &with("variance = 1.5", "model = \"laser\""),
+        &["channel.model", "laser"],
+    );
+    bad_sim(
+        "model-param",
+        &with(
+            "variance = 1.5",
+            "model = \"dropout\"\ndelivery = 0.5\nvariance = 1.0",
+        ),
+        &["channel.variance", "not a parameter of the dropout model"],
+    );
+    bad_sim(
+        "param-type",
+        &with("variance = 1.5", "variance = \"high\""),
+        &["variance", "invalid type"],
+    );
+    bad_sim(
+        "missing-param",
+        &with("variance = 1.5", "model = \"rice\"\nomega = 1.0"),
+        &["channel.k_factor", "needs"],
+    );
+    // A bad flag.
+    let o = rcons(&[
+        "simulate",
+        "--runs",
+        "0",
+        "--quiet",
+        "--out",
+        tmp("flag").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--runs"));
+}
+
+fn robust_paper() -> String {
+    let o = rcons(&["example", "paper"]);
+    stdout(&o)
+}

@@ -26,7 +26,17 @@
 //!   `max_sigma2_max_optimal_alpha` (null when unbounded), `max_sigma2_max_remark2`
 //!   (`concons1n`; null for Theorem 3 and when unbounded),
 //!   `certified_sigma2_max`, `optimal_alpha`, `remark2_alpha`.
-//! * `verdict`: one line.
+//! * `exact`: the exact mean-square analysis ([`crate::exact`]):
+//!   `skipped` (with `reason` and `memory_needed_bytes`), `method`
+//!   (`"modal"` or `"markov"`), `spectral_radius`, `spectral_radius_bracket`,
+//!   `mean_square_stable`, `mean_radius` (ρ(T₀)), `certificate` (`kind`,
+//!   `statement`, `margin`), `critical_scale`, `critical_scale_note`,
+//!   `critical_sigma2_max` (s*·σ²_max), `critical_delivery` (dropout only),
+//!   `conservatism`, `best_alpha` (`alpha_min_radius`, `min_radius`,
+//!   `alpha_max_scale`, `max_scale`, `remark2_alpha`, `remark2_radius`,
+//!   `remark2_scale`, `scale_gain`, `radius_gain`) or `best_alpha_note`,
+//!   `seconds`.
+//! * `verdict`: one line: the exact answer first, then the theorem's.
 
 use serde::Serialize;
 
@@ -34,6 +44,7 @@ use crate::agent::AgentFacts;
 use crate::channel::{ChannelModel, Channels};
 use crate::conditions::{Condition, Theorem, noise_free_lhs, theorem1, theorem2, theorem3};
 use crate::design::{self, DesignError, DesignReport};
+use crate::exact::{Context, ExactOptions, ExactReport, analyze_exact};
 use crate::graph::{Spectrum, Topology};
 use crate::scenario::Scenario;
 
@@ -185,8 +196,28 @@ pub struct Analysis {
     pub design: DesignReport,
     /// The theorem.
     pub sufficient: SufficientReport,
+    /// The exact mean-square analysis (null when not requested).
+    pub exact: Option<ExactReport>,
     /// One-line verdict.
     pub verdict: String,
+}
+
+/// What [`analyze_with`] computes beyond the theorems.
+#[derive(Debug, Clone, Copy)]
+pub struct AnalyzeOptions {
+    /// Run the exact analysis.
+    pub exact: bool,
+    /// Its options.
+    pub exact_options: ExactOptions,
+}
+
+impl Default for AnalyzeOptions {
+    fn default() -> Self {
+        AnalyzeOptions {
+            exact: true,
+            exact_options: ExactOptions::default(),
+        }
+    }
 }
 
 /// The theorem that covers the scenario, or why none does.
@@ -220,14 +251,13 @@ pub fn applicable_theorem(topology: Topology, channels: &Channels) -> Result<The
     }
 }
 
-/// Analyses a scenario.
+/// Analyses a scenario (with the exact analysis).
 pub fn analyze(s: &Scenario) -> Result<Analysis, DesignError> {
-    analyze_design(s).map(|(a, _)| a)
+    analyze_with(s, AnalyzeOptions::default()).map(|(a, _)| a)
 }
 
-/// Analyses a scenario and returns the design too (for the simulation and
-/// the exact analysis).
-pub fn analyze_design(s: &Scenario) -> Result<(Analysis, design::Design), DesignError> {
+/// Analyses a scenario and returns the design too (for the simulation).
+pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, design::Design), DesignError> {
     let agents = s.agent.facts();
     let mahler = agents.mahler_measure;
     let spectrum: Result<Spectrum, String> = s.graph.spectrum().map_err(|e| e.to_string());
@@ -338,7 +368,24 @@ pub fn analyze_design(s: &Scenario) -> Result<(Analysis, design::Design), Design
             ..Default::default()
         },
     };
-    let verdict = verdict(&sufficient, d);
+    let exact = opts.exact.then(|| {
+        analyze_exact(
+            s,
+            &design,
+            Context {
+                sigma2_max: channels.sigma2_max,
+                certified_sigma2_max: sufficient
+                    .certified
+                    .unwrap_or(false)
+                    .then_some(sufficient.certified_sigma2_max)
+                    .flatten(),
+                remark2_alpha: sufficient.remark2_alpha,
+                mean: mu,
+            },
+            opts.exact_options,
+        )
+    });
+    let verdict = verdict(&sufficient, d, exact.as_ref());
     Ok((
         Analysis {
             agents,
@@ -346,13 +393,26 @@ pub fn analyze_design(s: &Scenario) -> Result<(Analysis, design::Design), Design
             channels,
             design: design.report(),
             sufficient,
+            exact,
             verdict,
         },
         design,
     ))
 }
 
-fn verdict(s: &SufficientReport, delta: f64) -> String {
+fn verdict(s: &SufficientReport, delta: f64, exact: Option<&ExactReport>) -> String {
+    let theorem = theorem_verdict(s, delta);
+    match exact {
+        Some(e) if !e.skipped => match (e.mean_square_stable, e.spectral_radius) {
+            (Some(true), Some(r)) => format!("exact: mean-square consensus (ρ = {r:.6} < 1). {theorem}"),
+            (Some(false), Some(r)) => format!("exact: NO mean-square consensus (ρ = {r:.6} ≥ 1). {theorem}"),
+            _ => theorem,
+        },
+        _ => theorem,
+    }
+}
+
+fn theorem_verdict(s: &SufficientReport, delta: f64) -> String {
     let Some(t) = s.theorem else {
         return format!(
             "no theorem of the paper covers this scenario ({}); K was designed, consensus is not decided here",

@@ -19,6 +19,7 @@
 //! | [`conditions`] | Theorems 1–3 (`thm1`, `thm1lf`, `thm21`), margins, optimal α |
 //! | [`design`] | the protocol design: α, δ̆, `P`, `K` |
 //! | [`scenario`] | scenario files: raw TOML, validation into [`scenario::Scenario`] |
+//! | [`exact`] | exact mean-square analysis: second-moment operator, ρ, critical variance, exact D(k) |
 //! | [`analysis`] | the full analysis report of a scenario |
 //! | [`simulation`] | Monte Carlo of the protocol over random channel models |
 //!
@@ -30,6 +31,7 @@ pub mod analysis;
 pub mod channel;
 pub mod conditions;
 pub mod design;
+pub mod exact;
 pub mod graph;
 pub mod linalg;
 pub mod riccati;

@@ -108,9 +108,11 @@ impl RunOptions {
     }
 }
 
-/// How a link gain is drawn.
+/// How a link gain is drawn (the general kernel's sampler of a
+/// [`ChannelModel`]; public for tests of the models' moments).
 #[derive(Debug, Clone, Copy)]
-enum Sampler {
+#[allow(missing_docs)] // The fields are the model's parameters in sampling form.
+pub enum Sampler {
     /// `1 + sd·z`.
     Gaussian { sd: f64 },
     /// 1 if the 32-bit uniform is below the threshold, else 0.
@@ -129,7 +131,8 @@ enum Sampler {
 }
 
 impl Sampler {
-    fn of(m: &ChannelModel) -> Self {
+    /// The sampler of a model.
+    pub fn of(m: &ChannelModel) -> Self {
         match *m {
             ChannelModel::Gaussian { variance } => Sampler::Gaussian { sd: variance.sqrt() },
             ChannelModel::Dropout { delivery } => Sampler::Dropout {
@@ -160,7 +163,7 @@ impl Sampler {
 
     /// Draws one gain; `bad` is the Gilbert–Elliott state of this channel.
     #[inline]
-    fn draw<R: RngCore>(&self, rng: &mut R, bad: &mut bool) -> f64 {
+    pub fn draw<R: RngCore>(&self, rng: &mut R, bad: &mut bool) -> f64 {
         match *self {
             Sampler::Gaussian { sd } => {
                 let z: f64 = rng.sample(StandardNormal);

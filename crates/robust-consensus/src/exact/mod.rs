@@ -1,0 +1,824 @@
+//! Exact mean-square analysis: the second-moment operator of the
+//! disagreement, its spectral radius, the critical channel variance, the
+//! critical delivery probability and the exact `D(k)`.
+//!
+//! # The operator
+//!
+//! With single-input agents (`B = b`, `K = kᵀ`) and white channels, the
+//! closed loop is `x(k+1) = (Ā + Σ_c w_c(k) A_c) x(k)` with
+//! `Ā = I ⊗ A + α L_μ ⊗ b kᵀ` (`L_μ` the Laplacian weighted by the mean
+//! gains `μ_ij`; leader-follower: `L₁`, in the coordinates
+//! `e = x_followers − 1 ⊗ x_leader`) and zero-mean, unit-variance,
+//! uncorrelated `w_c`. Every noise term has the form
+//! `A_c = √w_c · u_c v_cᵀ ⊗ b kᵀ`:
+//!
+//! | noise | `u` | `v` | `w` |
+//! |---|---|---|---|
+//! | link `i ← j`, independent | `e_i` | `e_i − e_j` (`e_i` if j is the leader) | `α²μ_ij²σ_ij²` |
+//! | edge `{i, j}`, reciprocal | `e_i − e_j` | `e_i − e_j` | `α²μ²σ²` |
+//! | input channel of agent i | `e_i` | row i of `L_μ` | `α²σ̃_i²` |
+//! | input × link (NOTES.md §8) | `e_i` | `e_i − e_j` | `α²μ_ij²σ_ij²σ̃_i²` |
+//!
+//! The second moment `X = E ξξᵀ` of the disagreement `ξ = Πx`,
+//! `Π = (I − 11ᵀ/N) ⊗ I` (leader-follower: `ξ = e`, no projection), obeys
+//! `X(k+1) = T(X(k))` with the quotient operator
+//! `T(X) = Π Ā X Āᵀ Π + Σ_c w_c Π A_c X A_cᵀ Π = T₀(X) + T₁(X)` (the
+//! consensus subspace is invariant, so ξ is closed; the projection at every
+//! step keeps the consensus modes out of ρ for directed graphs and unequal
+//! means). `E‖ξ(k)‖² = tr X(k)` decays like `ρ(T)ᵏ`.
+//!
+//! # Reduction to the noise coordinates
+//!
+//! `T₁` maps into `{Σ_g W_g Π(u_g u_gᵀ ⊗ bbᵀ)Π}` with one scalar `W_g` per
+//! group (per agent, plus per edge under reciprocal coupling): about `N`
+//! numbers instead of `(Nn)²`. For `θ > ρ(T₀)` define
+//! `M(θ) = T₁(θ − T₀)⁻¹` on these coordinates:
+//! `M(θ)[h, g] = Σ_{c ∈ h} w_c (v_c ⊗ k)ᵀ (θ − T₀)⁻¹[Π(u_g u_gᵀ ⊗ bbᵀ)Π] (v_c ⊗ k)`.
+//! `T`, `T₀`, `T₁` preserve the PSD cone, so (Krein–Rutman)
+//! `ρ(T) > θ ⟺ ρ(M(θ)) > 1` for `θ > ρ(T₀)`; `M(θ)` is a nonnegative
+//! matrix whose Perron root has Collatz–Wielandt bounds ([`perron`]). Hence:
+//!
+//! * **ρ(T)** is the root of `ρ(M(θ)) = 1` (regula falsi on `ln ρ(M)`
+//!   against `ln θ`), or `ρ(T₀)` when the noise does not reach the slowest
+//!   mean mode;
+//! * **mean-square stability**: `ρ(T₀) < 1` and `ρ(M(1)) < 1`;
+//! * **critical scale** `s*`: with every variance times `s`, `M(1)` becomes
+//!   `s M₁ + s² M₂` (`M₂` the cross terms), so `s*` solves
+//!   `ρ(s M₁ + s² M₂) = 1` — `1/ρ(M₁)` without input × link terms;
+//! * **certificate**: a positive `w` with `M(1) w < w` (checked by the
+//!   Collatz–Wielandt upper bound) and `ρ(T₀) < 1` give
+//!   `X = (I − T₀)⁻¹(Y(w) + εI) ≻ 0` with `T(X) ≺ X` for small ε > 0:
+//!   `X − T(X) = Y(w − M(1)w − εW(X₀)) + εI`.
+//!
+//! # Computing `M(θ)`
+//!
+//! * **Modal path** (symmetric `L_μ`: undirected or leader-follower graphs
+//!   with symmetric means). With `L_μ = U Λ Uᵀ` on the disagreement space,
+//!   `Ā` is block diagonal with `F_k = A + αλ_k b kᵀ`, and the Stein equation
+//!   `(θ − T₀)X = Y` splits into `X_kl − F_k X_kl F_lᵀ/θ = Y_kl/θ` per pair of
+//!   modes. For `Y = Π(u uᵀ ⊗ bbᵀ)Π`, `X_kl = û_k û_l Z_kl` with one kernel
+//!   `z(k, l) = kᵀ Z_kl k` (`Z − F_k Z F_lᵀ/θ = bbᵀ/θ`). The kernel matrix is
+//!   positive semidefinite (a Gram matrix of the Markov parameters
+//!   `kᵀF_kᵗb`) and numerically of low rank (about 20 at 1e-16 for the
+//!   benchmark graphs), so a pivoted Cholesky factor `z ≈ Σ_r g_r g_rᵀ`
+//!   gives `M(θ)[h, g] = Σ_{c∈h} w_c Σ_r (v_cᵀ H_r u_g)²`,
+//!   `H_r = U diag(g_r) Uᵀ`: one dense product per rank. Cost
+//!   `O(r N³)` per θ, memory `O(N²)`.
+//! * **Markov path** (directed graphs, unequal means). Up to about
+//!   `(N·n)³·groups ≤ 5e7` the Stein equations
+//!   `X_g − ΠĀX_gĀᵀΠ/θ = q_g q_gᵀ/θ` are solved by Smith doubling (exact at
+//!   any θ above ρ(T₀)); beyond, by the time-domain sums:
+//!   `(θ − T₀)⁻¹Y = Σ_t θ^{−(t+1)} (ΠĀ)ᵗ Y ((ΠĀ)ᵗ)ᵀ`, so
+//!   `M(θ)[h, g] = Σ_{c∈h} w_c Σ_t θ^{−(t+1)} ((v_c ⊗ k)ᵀ(ΠĀ)ᵗΠ(u_g ⊗ b))²`,
+//!   summed until the terms are below 1e-18 of the total for 30 steps. Cost
+//!   `O(steps · N · nnz(Ā))` per θ: fine to a few hundred agents when the
+//!   mean dynamics converge reasonably fast (it slows as `ρ(T₀)/θ → 1`).
+//!
+//! # Closed forms (tests)
+//!
+//! Single integrators (`A = 1`, `b = 1`; the MARE gives `K = −1` for any
+//! δ̆) on the complete graph `K_N`, every link variance `σ²`, any α: on
+//! `1⊥`, `L = N·I`, so `T₀(Π) = (1 − αN)²Π`; by permutation symmetry the
+//! Perron eigenvector is `Π`, and
+//!
+//! * independent links: `Σ_{i≠j} A_c Π A_cᵀ = 2α²(N − 1) I`, so
+//!   `ρ = (1 − αN)² + 2α²σ²(N − 1)`; at `α = 1/N` stability needs
+//!   `σ² < N²/(2(N − 1))` (2, 9/4, 8/3 for N = 2, 3, 4);
+//! * reciprocal edges: `Σ_{i<j} 2α²(e_i − e_j)(e_i − e_j)ᵀ = 2α²L`, so
+//!   `ρ = (1 − αN)² + 2α²σ²N`; at `α = 1/N`: `σ² < N/2` (1, 3/2, 2);
+//! * input channels of variance `σ̃²` (no link noise): `‖ℓ_i‖² = N(N − 1)`,
+//!   `ρ = (1 − αN)² + α²σ̃²N(N − 1)`.
+//!
+//! Remark 4's thresholds (1, 1.5, 16/7) match neither coupling at N = 4
+//! (NOTES.md erratum 4).
+
+pub mod model;
+pub mod operator;
+pub mod perron;
+
+use serde::Serialize;
+
+use crate::channel::{ChannelModel, Channels};
+use crate::design::Design;
+use crate::linalg::Matrix;
+use crate::scenario::{InitialState, Scenario};
+pub use model::{MomentModel, NotCovered};
+use operator::{Reduced, Structure};
+use perron::{Perron, perron};
+
+/// Relative width of Perron brackets.
+const PERRON_TOL: f64 = 1e-14;
+/// Iteration cap of the Perron power iteration.
+const PERRON_ITER: usize = 5_000;
+
+/// A compiled exact analysis of one model.
+#[derive(Debug, Clone)]
+pub struct Exact {
+    /// The model.
+    pub model: MomentModel,
+    /// Modes or Markov sums.
+    pub structure: Structure,
+    /// `ρ(T₀)`.
+    pub mean_radius: f64,
+    /// The mode attaining it (its eigenvalue of `L_μ`).
+    pub slowest_mode: (f64, f64),
+}
+
+/// The spectral radius with its bracket.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Radius {
+    /// ρ(T).
+    pub value: f64,
+    /// `[lower, upper]`.
+    pub bracket: [f64; 2],
+}
+
+impl Exact {
+    /// Compiles a model.
+    pub fn new(model: MomentModel) -> Exact {
+        let structure = Structure::of(&model);
+        let modes = structure.mode_eigenvalues(&model);
+        let (mean_radius, idx) = operator::mean_radius(&model, &modes);
+        Exact {
+            slowest_mode: modes.get(idx).copied().unwrap_or((0.0, 0.0)),
+            model,
+            structure,
+            mean_radius,
+        }
+    }
+
+    /// The same graph and channels with another α (modes reused).
+    pub fn with_alpha(&self, alpha: f64) -> Exact {
+        let mut model = self.model.clone();
+        let f = alpha / model.alpha;
+        for t in &mut model.terms {
+            t.w *= f * f;
+        }
+        model.alpha = alpha;
+        let modes = self.structure.mode_eigenvalues(&model);
+        let (mean_radius, idx) = operator::mean_radius(&model, &modes);
+        Exact {
+            slowest_mode: modes.get(idx).copied().unwrap_or((0.0, 0.0)),
+            model,
+            structure: self.structure.clone(),
+            mean_radius,
+        }
+    }
+
+    /// `M(θ)` and its Perron bracket (None: θ not above `ρ(T₀)`).
+    pub fn phi(&self, theta: f64, warm: Option<&[f64]>) -> Option<(Reduced, Perron)> {
+        let red = operator::reduced(&self.model, &self.structure, theta)?;
+        let m = red.combined(1.0);
+        let p = perron(&m, warm, PERRON_TOL, PERRON_ITER);
+        Some((red, p))
+    }
+
+    /// ρ(T) (module docs): the root of `ρ(M(θ)) = 1`, found by a safeguarded
+    /// secant on `ln ρ(M)` against `ln(θ − ρ(T₀))` — nearly linear when the
+    /// noise excites the slowest mean mode, which has a pole at ρ(T₀).
+    /// Also returns `M(1)` with its Perron bracket when it was evaluated.
+    pub fn spectral_radius_and_unit(&self) -> (Radius, Option<(Reduced, Perron)>) {
+        let r0 = self.mean_radius;
+        if !self.model.has_noise() {
+            return (
+                Radius {
+                    value: r0,
+                    bracket: [r0, r0],
+                },
+                None,
+            );
+        }
+        let mut warm: Option<Vec<f64>> = None;
+        let mut unit = None;
+        // g(θ) = ln ρ(M(θ)) with its bracket; None: θ not above ρ(T₀).
+        let mut eval = |theta: f64, warm: &mut Option<Vec<f64>>| -> Option<(f64, f64, f64)> {
+            let (red, p) = self.phi(theta, warm.as_deref())?;
+            if std::env::var_os("RCONS_DEBUG").is_some() {
+                eprintln!(
+                    "θ = {theta:.15} ρ(M) ∈ [{:.15}, {:.15}] ({} iterations)",
+                    p.lower, p.upper, p.iterations
+                );
+            }
+            *warm = Some(p.vector.clone());
+            let out = (p.value().ln(), p.lower, p.upper);
+            if theta == 1.0 {
+                unit = Some((red, p));
+            }
+            Some(out)
+        };
+        let x_of = |theta: f64| (theta - r0).ln();
+        let x_min = (1e-12 * r0.max(1e-300)).ln();
+        // Known points: lo (ρ(M) > 1, g > 0) and hi (g < 0), in x = ln(θ − r0).
+        let mut lo: Option<(f64, f64)> = None;
+        let mut hi: Option<(f64, f64)> = None;
+        let mut last: Vec<(f64, f64)> = Vec::new();
+        let mut theta = if r0 < 1.0 { 1.0 } else { 1.5 * r0 + 1e-300 };
+        for _ in 0..200 {
+            let x = x_of(theta);
+            match eval(theta, &mut warm) {
+                Some((g, l, u)) => {
+                    if l <= 1.0 && 1.0 <= u {
+                        let w = (u - l).max(1e-14);
+                        return (
+                            Radius {
+                                value: theta,
+                                bracket: [theta * (1.0 - w), theta * (1.0 + w)],
+                            },
+                            unit,
+                        );
+                    }
+                    if g > 0.0 {
+                        lo = Some((x, g));
+                    } else {
+                        hi = Some((x, g));
+                    }
+                    last.push((x, g));
+                }
+                None => {
+                    lo = Some((x, 50.0));
+                }
+            }
+            // Next x from the model ρ(M(θ)) ≈ a + c/(θ − ρ(T₀)) (a simple pole
+            // at the slowest mean mode over a smooth background) fitted to the
+            // last two points; the secant in (x, g) when the fit fails.
+            let next = match last.as_slice() {
+                [.., (x1, g1), (x2, g2)] if g1 != g2 => {
+                    let (d1, d2) = (x1.exp(), x2.exp());
+                    let (p1, p2) = (g1.exp(), g2.exp());
+                    let c = (p1 - p2) / (1.0 / d1 - 1.0 / d2);
+                    let a = p1 - c / d1;
+                    if c > 0.0 && a < 1.0 {
+                        (c / (1.0 - a)).ln()
+                    } else {
+                        x2 - g2 * (x2 - x1) / (g2 - g1)
+                    }
+                }
+                [.., (x1, g1)] => x1 + g1, // the pole model: slope −1
+                [] => x - 1.0,
+            };
+            let next = match (lo, hi) {
+                (Some((xl, _)), Some((xh, _))) => {
+                    if next > xl.min(xh) && next < xl.max(xh) {
+                        next
+                    } else {
+                        0.5 * (xl + xh)
+                    }
+                }
+                (None, Some((xh, _))) => next.min(xh - 1e-3).max(xh - 8.0),
+                (Some((xl, _)), None) => next.max(xl + 1e-3).min(xl + 8.0),
+                (None, None) => next,
+            };
+            if next < x_min {
+                // The noise does not raise ρ above ρ(T₀) measurably.
+                let top = hi.map_or(theta, |(xh, _)| r0 + xh.exp());
+                return (
+                    Radius {
+                        value: r0,
+                        bracket: [r0, top],
+                    },
+                    unit,
+                );
+            }
+            let new_theta = r0 + next.exp();
+            if let (Some((xl, _)), Some((xh, _))) = (lo, hi) {
+                let (a, b) = (r0 + xl.min(xh).exp(), r0 + xl.max(xh).exp());
+                if b - a <= 1e-14 * b {
+                    return (
+                        Radius {
+                            value: 0.5 * (a + b),
+                            bracket: [a, b],
+                        },
+                        unit,
+                    );
+                }
+            }
+            if (new_theta - theta).abs() <= 1e-15 * theta {
+                break;
+            }
+            theta = new_theta;
+        }
+        let (a, b) = match (lo, hi) {
+            (Some((xl, _)), Some((xh, _))) => (r0 + xl.exp().min(xh.exp()), r0 + xl.exp().max(xh.exp())),
+            _ => (theta, theta),
+        };
+        (
+            Radius {
+                value: 0.5 * (a + b),
+                bracket: [a, b],
+            },
+            unit,
+        )
+    }
+
+    /// ρ(T) ([`Exact::spectral_radius_and_unit`]).
+    pub fn spectral_radius(&self) -> Radius {
+        self.spectral_radius_and_unit().0
+    }
+
+    /// The critical scale `s*` (None: unbounded), from `M(1)`; requires
+    /// `ρ(T₀) < 1`.
+    pub fn critical_scale(&self, red: &Reduced) -> Option<f64> {
+        let p1 = perron(&red.m1, None, PERRON_TOL, PERRON_ITER);
+        if !red.has_m2 {
+            return (p1.value() > 0.0).then(|| 1.0 / p1.value());
+        }
+        let rho_at = |s: f64| perron(&red.combined(s), None, PERRON_TOL, PERRON_ITER).value();
+        if rho_at(1.0) == 0.0 {
+            return None;
+        }
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        while rho_at(hi) < 1.0 {
+            lo = hi;
+            hi *= 2.0;
+            if hi > 1e300 {
+                return None;
+            }
+        }
+        for _ in 0..200 {
+            let mid = if lo == 0.0 { 0.5 * hi } else { (lo * hi).sqrt() };
+            if rho_at(mid) < 1.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+            if hi - lo <= 1e-15 * hi {
+                break;
+            }
+        }
+        Some(0.5 * (lo + hi))
+    }
+
+    /// Whether mean-square stable, from `ρ(T₀)` and `M(1)`.
+    pub fn stable(&self) -> bool {
+        if self.mean_radius >= 1.0 {
+            return false;
+        }
+        if !self.model.has_noise() {
+            return true;
+        }
+        match self.phi(1.0, None) {
+            Some((_, p)) => p.value() < 1.0,
+            None => false,
+        }
+    }
+
+    /// The exact `D(k) = tr X(k)`, `k = 0..=steps`, from `X(0) = x0cov`
+    /// (`N·n` square in reduced coordinates, already projected).
+    pub fn mean_square_trajectory(&self, x0cov: &Matrix, steps: usize) -> Vec<f64> {
+        let m = &self.model;
+        let (na, n) = (m.agents, m.n);
+        let dim = na * n;
+        let mut x = x0cov.clone();
+        let trace = |x: &Matrix| (0..dim).map(|i| x[(i, i)]).sum::<f64>();
+        let mut out = Vec::with_capacity(steps + 1);
+        out.push(trace(&x));
+        for _ in 0..steps {
+            // Noise: W_g = Σ_{c∈g} w_c (v ⊗ k)ᵀ X (v ⊗ k).
+            let mut wg = vec![0.0; m.groups.len()];
+            for t in &m.terms {
+                let mut s = 0.0;
+                for &(a, va) in &t.v {
+                    for &(b2, vb) in &t.v {
+                        let mut q = 0.0;
+                        for r in 0..n {
+                            for c in 0..n {
+                                q += m.k[r] * x[(a * n + r, b2 * n + c)] * m.k[c];
+                            }
+                        }
+                        s += va * vb * q;
+                    }
+                }
+                wg[t.group] += t.w * s;
+            }
+            // Π(Ā X Āᵀ + Σ_g W_g u_g u_gᵀ ⊗ bbᵀ)Π.
+            let y = operator::apply_abar(m, &x, false);
+            let yt = y.transpose().to_owned();
+            let mut next = operator::apply_abar(m, &yt, false);
+            for (g, &w) in wg.iter().enumerate() {
+                if w == 0.0 {
+                    continue;
+                }
+                let u = &m.groups[g];
+                for &(a, ua) in u {
+                    for &(b2, ub) in u {
+                        for r in 0..n {
+                            for c in 0..n {
+                                next[(a * n + r, b2 * n + c)] += w * ua * ub * m.b[r] * m.b[c];
+                            }
+                        }
+                    }
+                }
+            }
+            if m.projected {
+                for c in 0..dim {
+                    operator::project(&mut next, c, na, n);
+                }
+                let mut t = next.transpose().to_owned();
+                for c in 0..dim {
+                    operator::project(&mut t, c, na, n);
+                }
+                next = t;
+            }
+            x = crate::linalg::symmetrize(next.as_ref());
+            out.push(trace(&x));
+        }
+        out
+    }
+}
+
+/// `X(0) = E ξ(0)ξ(0)ᵀ` in reduced coordinates for a scenario's initial
+/// states: `Πx₀x₀ᵀΠ` for given states; for random ones (`N(0, s²)` entries)
+/// `s²Π`, or `s²(I + 11ᵀ) ⊗ I` for leader-follower errors.
+pub fn initial_covariance(s: &Scenario, model: &MomentModel) -> Matrix {
+    let (na, n) = (model.agents, model.n);
+    let dim = na * n;
+    let lf = !model.projected;
+    match &s.simulation.x0 {
+        InitialState::Given(v) => {
+            let mut xi = vec![0.0; dim];
+            for i in 0..na {
+                for c in 0..n {
+                    xi[i * n + c] = if lf { v[i + 1][c] - v[0][c] } else { v[i][c] };
+                }
+            }
+            if !lf {
+                for c in 0..n {
+                    let mean = (0..na).map(|i| xi[i * n + c]).sum::<f64>() / na as f64;
+                    for i in 0..na {
+                        xi[i * n + c] -= mean;
+                    }
+                }
+            }
+            Matrix::from_fn(dim, dim, |i, j| xi[i] * xi[j])
+        }
+        InitialState::Random { scale } => {
+            let s2 = scale * scale;
+            Matrix::from_fn(dim, dim, |i, j| {
+                if i % n != j % n {
+                    0.0
+                } else if lf {
+                    s2 * (if i == j { 2.0 } else { 1.0 })
+                } else {
+                    s2 * (if i / n == j / n { 1.0 } else { 0.0 } - 1.0 / na as f64)
+                }
+            })
+        }
+    }
+}
+
+/// The largest `N·n` for which `rcons simulate` computes the exact `D(k)`
+/// (each step costs about `20 (N·n)²` operations).
+pub const TRAJECTORY_DIMENSION_LIMIT: usize = 200;
+
+/// Options of the exact analysis.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ExactOptions {
+    /// Compute `best_alpha` even where it is not cheap.
+    pub best_alpha: bool,
+}
+
+/// The most reduced agents for which `best_alpha` is computed by default.
+pub const BEST_ALPHA_DEFAULT_AGENTS: usize = 12;
+/// Memory budget of the exact analysis, bytes.
+pub const MEMORY_LIMIT: f64 = 2.0 * 1024.0 * 1024.0 * 1024.0;
+
+/// The certificate of the verdict.
+#[derive(Debug, Clone, Serialize)]
+pub struct Certificate {
+    /// `"lyapunov"` (stable), `"mean-unstable"` or `"perron"` (unstable).
+    pub kind: &'static str,
+    /// What was checked.
+    pub statement: String,
+    /// Stable: `1 − max_i (M(1)w)_i/w_i`; unstable (perron): `min_i (M(1)w)_i/w_i − 1`.
+    pub margin: Option<f64>,
+}
+
+/// `best_alpha`: the α minimising ρ and the α maximising `s*`, K fixed.
+#[derive(Debug, Clone, Serialize)]
+pub struct BestAlpha {
+    /// α minimising ρ.
+    pub alpha_min_radius: f64,
+    /// That ρ.
+    pub min_radius: f64,
+    /// α maximising `s*`.
+    pub alpha_max_scale: f64,
+    /// That `s*`.
+    pub max_scale: f64,
+    /// Remark 2's α (as applied, i.e. divided by μ), when a theorem gives one.
+    pub remark2_alpha: Option<f64>,
+    /// ρ at Remark 2's α.
+    pub remark2_radius: Option<f64>,
+    /// `s*` at Remark 2's α.
+    pub remark2_scale: Option<f64>,
+    /// `max s* / s*(Remark 2)`.
+    pub scale_gain: Option<f64>,
+    /// `ρ(Remark 2) − min ρ`.
+    pub radius_gain: Option<f64>,
+}
+
+/// The `exact` object of `rcons analyze --json`.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct ExactReport {
+    /// Whether it was skipped.
+    pub skipped: bool,
+    /// Why it was skipped.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// Memory it would need, bytes (when skipped for size).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory_needed_bytes: Option<f64>,
+    /// `"modal"` or `"markov"`.
+    pub method: Option<&'static str>,
+    /// ρ(T).
+    pub spectral_radius: Option<f64>,
+    /// Bracket of ρ(T).
+    pub spectral_radius_bracket: Option<[f64; 2]>,
+    /// ρ < 1.
+    pub mean_square_stable: Option<bool>,
+    /// ρ(T₀) of the mean dynamics.
+    pub mean_radius: Option<f64>,
+    /// The certificate.
+    pub certificate: Option<Certificate>,
+    /// `s*` (null: unbounded or not computed; see `critical_scale_note`).
+    pub critical_scale: Option<f64>,
+    /// Why `s*` is what it is.
+    pub critical_scale_note: Option<String>,
+    /// `s*·σ²_max`.
+    pub critical_sigma2_max: Option<f64>,
+    /// Dropout: the smallest delivery probability keeping stability.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critical_delivery: Option<Option<f64>>,
+    /// `critical_sigma2_max / certified_sigma2_max`.
+    pub conservatism: Option<f64>,
+    /// See [`BestAlpha`]; null when not computed (`best_alpha_note`).
+    pub best_alpha: Option<BestAlpha>,
+    /// Why `best_alpha` is null.
+    pub best_alpha_note: Option<String>,
+    /// Wall time, seconds.
+    pub seconds: Option<f64>,
+}
+
+/// What the analysis of a scenario passes in.
+#[derive(Debug, Clone, Copy)]
+pub struct Context {
+    /// The theorem's `σ²_max` (Theorem 3: ϱ²).
+    pub sigma2_max: f64,
+    /// The theorem's certified `σ²_max` for this design, if certified.
+    pub certified_sigma2_max: Option<f64>,
+    /// Remark 2's α (effective), if a theorem gives one.
+    pub remark2_alpha: Option<f64>,
+    /// The links' common mean (α effective = α·μ).
+    pub mean: f64,
+}
+
+/// Estimated bytes of the exact analysis.
+pub fn memory_estimate(s: &Scenario) -> f64 {
+    let n = s.agent.states() as f64;
+    let na = s.graph.agents() as f64;
+    let groups = na
+        + if s.channels.coupling() == crate::channel::Coupling::Reciprocal {
+            s.graph.edges().len() as f64
+        } else {
+            0.0
+        };
+    8.0 * (4.0 * na * na + 2.0 * groups * groups + 3.0 * na * n * groups)
+}
+
+/// The model of a scenario with a design.
+pub fn model_of(s: &Scenario, channels: &Channels, d: &Design) -> Result<MomentModel, NotCovered> {
+    MomentModel::new(&s.graph, channels, &s.agent.a, &s.agent.b, &d.k, d.alpha)
+}
+
+fn skipped(reason: String, memory: Option<f64>) -> ExactReport {
+    ExactReport {
+        skipped: true,
+        reason: Some(reason),
+        memory_needed_bytes: memory,
+        ..Default::default()
+    }
+}
+
+/// The whole exact analysis of a scenario and its design.
+pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions) -> ExactReport {
+    let start = std::time::Instant::now();
+    let mem = memory_estimate(s);
+    if mem > MEMORY_LIMIT {
+        return skipped(
+            format!(
+                "{} agents: the exact analysis would need about {:.1} GiB (limit {:.0} GiB)",
+                s.graph.agents(),
+                mem / 1073741824.0,
+                MEMORY_LIMIT / 1073741824.0
+            ),
+            Some(mem),
+        );
+    }
+    let model = match model_of(s, &s.channels, d) {
+        Ok(m) => m,
+        Err(e) => return skipped(e.to_string(), None),
+    };
+    let ex = Exact::new(model);
+    let mut rep = ExactReport {
+        method: Some(match ex.structure {
+            Structure::Modal { .. } => "modal",
+            Structure::Markov => "markov",
+        }),
+        mean_radius: Some(ex.mean_radius),
+        ..Default::default()
+    };
+    let (radius, unit) = ex.spectral_radius_and_unit();
+    rep.spectral_radius = Some(radius.value);
+    rep.spectral_radius_bracket = Some(radius.bracket);
+    let stable = radius.value < 1.0 && ex.mean_radius < 1.0;
+    rep.mean_square_stable = Some(stable);
+    if ex.mean_radius >= 1.0 {
+        let (re, im) = ex.slowest_mode;
+        rep.certificate = Some(Certificate {
+            kind: "mean-unstable",
+            statement: format!(
+                "ρ(T₀) = {:.6} ≥ 1: the mean dynamics A + αλ b kᵀ are not Schur at the Laplacian eigenvalue λ = {re:.6}{}; no PD X with T(X) ≺ X exists",
+                ex.mean_radius,
+                if im != 0.0 {
+                    format!(" {im:+.6}i")
+                } else {
+                    String::new()
+                }
+            ),
+            margin: None,
+        });
+        rep.critical_scale = Some(0.0);
+        rep.critical_scale_note = Some("the mean dynamics are already unstable (ρ(T₀) ≥ 1)".into());
+        rep.critical_sigma2_max = Some(0.0);
+    } else if !ex.model.has_noise() {
+        rep.certificate = Some(Certificate {
+            kind: "lyapunov",
+            statement: format!(
+                "no noise: T = T₀ with ρ(T₀) = {:.6} < 1; X = Σ T₀ᵏ(I) ≻ 0",
+                ex.mean_radius
+            ),
+            margin: Some(1.0 - ex.mean_radius),
+        });
+        rep.critical_scale_note = Some("no channel has a variance to scale".into());
+    } else if let Some((red, p)) = unit.or_else(|| ex.phi(1.0, None)) {
+        rep.certificate = Some(if p.upper < 1.0 {
+            Certificate {
+                kind: "lyapunov",
+                statement: format!(
+                    "ρ(T₀) = {:.6} < 1 and a positive w on the {} noise coordinates with M(1)w ≤ {:.6}·w, so X = (I − T₀)⁻¹(Y(w) + εI) ≻ 0 has T(X) ≺ X",
+                    ex.mean_radius,
+                    p.vector.len(),
+                    p.upper
+                ),
+                margin: Some(1.0 - p.upper),
+            }
+        } else {
+            Certificate {
+                kind: "perron",
+                statement: format!(
+                    "a nonnegative w with M(1)w ≥ {:.6}·w ≥ w: ρ(M(1)) ≥ 1, so no PD X with T(X) ≺ X exists",
+                    p.lower
+                ),
+                margin: Some(p.lower - 1.0),
+            }
+        });
+        let sstar = ex.critical_scale(&red);
+        rep.critical_scale = sstar;
+        rep.critical_scale_note = Some(match sstar {
+            Some(_) => {
+                "every link and input variance multiplied by s stays mean-square stable for s < s*".into()
+            }
+            None => "unbounded: no noise term reaches the disagreement".into(),
+        });
+        rep.critical_sigma2_max = sstar.map(|v| v * ctx.sigma2_max);
+    }
+    rep.conservatism = match (rep.critical_sigma2_max, ctx.certified_sigma2_max) {
+        (Some(c), Some(cert)) if cert > 0.0 => Some(c / cert),
+        _ => None,
+    };
+    // Dropout: critical delivery.
+    let models = s.channels.models();
+    let used: Vec<&ChannelModel> = s
+        .channels
+        .link_model()
+        .iter()
+        .map(|&i| &models[i as usize])
+        .collect();
+    if !used.is_empty() && used.iter().all(|m| matches!(m, ChannelModel::Dropout { .. })) {
+        rep.critical_delivery = Some(critical_delivery(s, d));
+    }
+    let agents = ex.model.agents;
+    if opts.best_alpha || agents <= BEST_ALPHA_DEFAULT_AGENTS {
+        rep.best_alpha = Some(best_alpha(&ex, ctx));
+    } else {
+        rep.best_alpha_note = Some(format!(
+            "not computed by default above {BEST_ALPHA_DEFAULT_AGENTS} agents (it costs about 100 exact analyses); use --best-alpha"
+        ));
+    }
+    rep.seconds = Some(start.elapsed().as_secs_f64());
+    rep
+}
+
+/// The smallest common delivery probability q keeping mean-square
+/// stability, α and K kept (bisection to 1e-9 on the stable interval ending
+/// at q = 1; None when q = 1 itself is unstable).
+pub fn critical_delivery(s: &Scenario, d: &Design) -> Option<f64> {
+    let stable_at = |q: f64| -> bool {
+        let ch = s
+            .channels
+            .with_uniform_model(ChannelModel::Dropout { delivery: q });
+        match model_of(s, &ch, d) {
+            Ok(m) => Exact::new(m).stable(),
+            Err(_) => false,
+        }
+    };
+    if !stable_at(1.0) {
+        return None;
+    }
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    while hi - lo > 1e-9 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= 0.0 {
+            break;
+        }
+        if stable_at(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    Some(hi)
+}
+
+/// `best_alpha` by a log-spaced scan over `[α/30, 30α]` refined by golden
+/// sections around the best grid points.
+pub fn best_alpha(ex: &Exact, ctx: Context) -> BestAlpha {
+    let a0 = ex.model.alpha;
+    let radius = |a: f64| ex.with_alpha(a).spectral_radius().value;
+    let scale = |a: f64| -> f64 {
+        let e = ex.with_alpha(a);
+        if e.mean_radius >= 1.0 {
+            return 0.0;
+        }
+        match e.phi(1.0, None) {
+            Some((red, _)) => e.critical_scale(&red).unwrap_or(f64::INFINITY),
+            None => 0.0,
+        }
+    };
+    let grid: Vec<f64> = (0..=40)
+        .map(|i| a0 / 30.0 * 900f64.powf(i as f64 / 40.0))
+        .collect();
+    let refine = |f: &dyn Fn(f64) -> f64, sign: f64| -> (f64, f64) {
+        let vals: Vec<f64> = grid.iter().map(|&a| sign * f(a)).collect();
+        let (bi, _) = vals.iter().enumerate().fold(
+            (0, f64::INFINITY),
+            |acc, (i, &v)| if v < acc.1 { (i, v) } else { acc },
+        );
+        let (mut l, mut h) = (
+            grid[bi.saturating_sub(1)].ln(),
+            grid[(bi + 1).min(grid.len() - 1)].ln(),
+        );
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        let (mut c, mut dd) = (h - g * (h - l), l + g * (h - l));
+        let (mut fc, mut fd) = (sign * f(c.exp()), sign * f(dd.exp()));
+        for _ in 0..40 {
+            if fc < fd {
+                h = dd;
+                dd = c;
+                fd = fc;
+                c = h - g * (h - l);
+                fc = sign * f(c.exp());
+            } else {
+                l = c;
+                c = dd;
+                fc = fd;
+                dd = l + g * (h - l);
+                fd = sign * f(dd.exp());
+            }
+            if h - l < 1e-9 {
+                break;
+            }
+        }
+        let (a, v) = if fc < fd { (c.exp(), fc) } else { (dd.exp(), fd) };
+        if vals[bi] < v {
+            (grid[bi], sign * vals[bi])
+        } else {
+            (a, sign * v)
+        }
+    };
+    let (alpha_min_radius, min_radius) = refine(&radius, 1.0);
+    let (alpha_max_scale, max_scale) = refine(&scale, -1.0);
+    let r2 = ctx.remark2_alpha.map(|a| a / ctx.mean);
+    let remark2_radius = r2.map(radius);
+    let remark2_scale = r2.map(scale);
+    BestAlpha {
+        alpha_min_radius,
+        min_radius,
+        alpha_max_scale,
+        max_scale,
+        remark2_alpha: r2,
+        remark2_radius,
+        remark2_scale,
+        scale_gain: remark2_scale.filter(|&s| s > 0.0).map(|s| max_scale / s),
+        radius_gain: remark2_radius.map(|r| r - min_radius),
+    }
+}

@@ -1,0 +1,513 @@
+//! The reduced operator `M(θ) = T₁(θ − T₀)⁻¹` on the noise coordinates,
+//! by the modal kernel (symmetric `L_μ`) or by Markov parameters (any graph).
+//! The derivations are in the module docs of [`super`].
+
+use faer::{Accum, Par};
+use rayon::prelude::*;
+
+use super::model::MomentModel;
+use crate::linalg::Matrix;
+
+/// `M(θ)` split by how its terms scale with the variances:
+/// `M = M₁ + M₂` with `M₂` the input × link cross terms.
+#[derive(Debug, Clone)]
+pub struct Reduced {
+    /// Terms of power 1.
+    pub m1: Matrix,
+    /// Terms of power 2.
+    pub m2: Matrix,
+    /// Whether any power-2 term is present.
+    pub has_m2: bool,
+}
+
+impl Reduced {
+    /// `s M₁ + s² M₂`.
+    pub fn combined(&self, s: f64) -> Matrix {
+        if self.has_m2 {
+            Matrix::from_fn(self.m1.nrows(), self.m1.ncols(), |i, j| {
+                s * self.m1[(i, j)] + s * s * self.m2[(i, j)]
+            })
+        } else if s == 1.0 {
+            self.m1.clone()
+        } else {
+            crate::linalg::scale(self.m1.as_ref(), s)
+        }
+    }
+}
+
+/// What the operator needs precomputed: the modes (fast path) or nothing.
+#[derive(Debug, Clone)]
+pub enum Structure {
+    /// Eigenpairs of `L_μ` on the disagreement space.
+    Modal {
+        /// Eigenvalues λ_k.
+        lambda: Vec<f64>,
+        /// Orthonormal eigenvectors (agents × modes).
+        u: Matrix,
+    },
+    /// Time-domain sums with the sparse closed loop.
+    Markov,
+}
+
+impl Structure {
+    /// The modes of a symmetric `L_μ` (for the projected case the constant
+    /// vector is lifted to an eigenvalue above the spectrum and dropped).
+    pub fn of(model: &MomentModel) -> Structure {
+        if !model.symmetric {
+            return Structure::Markov;
+        }
+        let na = model.agents;
+        let mut l = model.laplacian_dense();
+        let lift = if model.projected {
+            let bound = (0..na)
+                .map(|i| (0..na).map(|j| l[(i, j)].abs()).sum::<f64>())
+                .fold(0.0, f64::max);
+            let c = 2.0 * bound + 1.0;
+            for i in 0..na {
+                for j in 0..na {
+                    l[(i, j)] += c / na as f64;
+                }
+            }
+            true
+        } else {
+            false
+        };
+        let e = match l.self_adjoint_eigen(faer::Side::Lower) {
+            Ok(e) => e,
+            Err(_) => return Structure::Markov,
+        };
+        let s = e.S().column_vector();
+        let modes = if lift { na - 1 } else { na };
+        let lambda: Vec<f64> = (0..modes).map(|k| s[k]).collect();
+        let u = e.U().subcols(0, modes).to_owned();
+        Structure::Modal { lambda, u }
+    }
+
+    /// The disagreement modes' eigenvalues of `L_μ` (complex for the Markov
+    /// case), as `(re, im)`.
+    pub fn mode_eigenvalues(&self, model: &MomentModel) -> Vec<(f64, f64)> {
+        match self {
+            Structure::Modal { lambda, .. } => lambda.iter().map(|&l| (l, 0.0)).collect(),
+            Structure::Markov => {
+                let ev = crate::linalg::eigenvalues(model.laplacian_dense().as_ref());
+                let mut v: Vec<(f64, f64)> = ev.iter().map(|c| (c.re, c.im)).collect();
+                if model.projected && !v.is_empty() {
+                    // Drop one eigenvalue 0: the consensus direction.
+                    let (idx, _) = v
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &(re, im))| (i, re.hypot(im)))
+                        .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+                    v.remove(idx);
+                }
+                v
+            }
+        }
+    }
+}
+
+/// `ρ(T₀) = max_k ρ(A + αλ_k b kᵀ)²` over the disagreement modes, and the
+/// mode attaining it.
+pub fn mean_radius(model: &MomentModel, modes: &[(f64, f64)]) -> (f64, usize) {
+    let n = model.n;
+    let mut best = (0.0f64, 0usize);
+    for (idx, &(re, im)) in modes.iter().enumerate() {
+        // [[Re F, −Im F], [Im F, Re F]] has the eigenvalues of F and F̄.
+        let m = Matrix::from_fn(2 * n, 2 * n, |r, c| {
+            let (rr, cc) = (r % n, c % n);
+            let bk = model.alpha * model.b[rr] * model.k[cc];
+            let re_f = model.a[(rr, cc)] + re * bk;
+            let im_f = im * bk;
+            match (r < n, c < n) {
+                (true, true) | (false, false) => re_f,
+                (true, false) => -im_f,
+                (false, true) => im_f,
+            }
+        });
+        let rho = crate::linalg::spectral_radius(m.as_ref());
+        if rho * rho > best.0 {
+            best = (rho * rho, idx);
+        }
+    }
+    best
+}
+
+/// Solves `Z − F_k Z F_lᵀ/θ = bbᵀ/θ` and returns `kᵀ Z k`.
+fn kernel_entry(fk: &[f64], fl: &[f64], b: &[f64], k: &[f64], theta: f64, work: &mut Vec<f64>) -> f64 {
+    let n = b.len();
+    let d = n * n;
+    // Unknown vec(Z) column-major: Z[r, c] at c·n + r. (F_l ⊗ F_k)[(c,r),(c',r')] = F_l[c,c'] F_k[r,r'].
+    work.clear();
+    work.resize(d * (d + 1), 0.0);
+    let w = d + 1;
+    for c in 0..n {
+        for r in 0..n {
+            let row = c * n + r;
+            for c2 in 0..n {
+                for r2 in 0..n {
+                    let col = c2 * n + r2;
+                    let v = -fl[c * n + c2] * fk[r * n + r2] / theta;
+                    work[row * w + col] = v + if row == col { 1.0 } else { 0.0 };
+                }
+            }
+            work[row * w + d] = b[r] * b[c] / theta;
+        }
+    }
+    // Gaussian elimination with partial pivoting.
+    for p in 0..d {
+        let (mut piv, mut big) = (p, work[p * w + p].abs());
+        for r in p + 1..d {
+            let v = work[r * w + p].abs();
+            if v > big {
+                (piv, big) = (r, v);
+            }
+        }
+        if big == 0.0 {
+            return f64::INFINITY;
+        }
+        if piv != p {
+            for c in 0..w {
+                work.swap(p * w + c, piv * w + c);
+            }
+        }
+        let inv = 1.0 / work[p * w + p];
+        for r in p + 1..d {
+            let f = work[r * w + p] * inv;
+            if f != 0.0 {
+                for c in p..w {
+                    work[r * w + c] -= f * work[p * w + c];
+                }
+            }
+        }
+    }
+    let mut z = vec![0.0; d];
+    for p in (0..d).rev() {
+        let mut v = work[p * w + d];
+        for c in p + 1..d {
+            v -= work[p * w + c] * z[c];
+        }
+        z[p] = v / work[p * w + p];
+    }
+    let mut out = 0.0;
+    for c in 0..n {
+        for r in 0..n {
+            out += k[r] * z[c * n + r] * k[c];
+        }
+    }
+    out
+}
+
+/// The pivoted-Cholesky factor `G` (modes × rank) of the kernel matrix
+/// `z_θ(k, l)`, to relative accuracy `tol` on its diagonal.
+fn kernel_factor(model: &MomentModel, lambda: &[f64], theta: f64, tol: f64) -> Option<Vec<Vec<f64>>> {
+    let n = model.n;
+    let f: Vec<Vec<f64>> = lambda
+        .iter()
+        .map(|&l| {
+            let m = model.closed_loop(l);
+            (0..n * n).map(|i| m[(i / n, i % n)]).collect()
+        })
+        .collect();
+    let modes = lambda.len();
+    let diag: Vec<f64> = (0..modes)
+        .into_par_iter()
+        .map_init(Vec::new, |w, j| {
+            kernel_entry(&f[j], &f[j], &model.b, &model.k, theta, w)
+        })
+        .collect();
+    if diag.iter().any(|d| !d.is_finite()) {
+        return None;
+    }
+    let diag: Vec<f64> = diag.into_iter().map(|d| d.max(0.0)).collect();
+    let top = diag.iter().copied().fold(0.0, f64::max);
+    let mut res = diag.clone();
+    let mut cols: Vec<Vec<f64>> = Vec::new();
+    while cols.len() < modes {
+        let (p, rp) = res
+            .iter()
+            .copied()
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+        if rp <= tol * top || rp <= 0.0 {
+            break;
+        }
+        let col: Vec<f64> = (0..modes)
+            .into_par_iter()
+            .map_init(Vec::new, |w, j| {
+                kernel_entry(&f[j], &f[p], &model.b, &model.k, theta, w)
+            })
+            .collect();
+        let s = rp.sqrt();
+        let g: Vec<f64> = (0..modes)
+            .map(|j| {
+                let mut v = col[j];
+                for c in &cols {
+                    v -= c[j] * c[p];
+                }
+                v / s
+            })
+            .collect();
+        for j in 0..modes {
+            res[j] -= g[j] * g[j];
+        }
+        res[p] = 0.0;
+        cols.push(g);
+    }
+    Some(cols)
+}
+
+/// Accumulates `M[h, g] += w (vᵀ H u_g)²` for every term and group.
+fn accumulate(model: &MomentModel, h: &Matrix, red: &mut Reduced, scale: f64) {
+    let groups = model.groups.len();
+    let na = h.nrows();
+    let cols: Vec<(Vec<f64>, Vec<f64>)> = (0..groups)
+        .into_par_iter()
+        .map(|g| {
+            let mut c1 = vec![0.0; groups];
+            let mut c2 = vec![0.0; groups];
+            // y = H u_g, then q = vᵀ y for every term.
+            let mut y = vec![0.0; na];
+            for &(b, ub) in &model.groups[g] {
+                for (yi, hib) in y.iter_mut().zip(h.col(b).iter()) {
+                    *yi += ub * hib;
+                }
+            }
+            for t in &model.terms {
+                let q: f64 = t.v.iter().map(|&(a, va)| va * y[a]).sum();
+                let v = scale * t.w * q * q;
+                if t.power == 1 {
+                    c1[t.group] += v;
+                } else {
+                    c2[t.group] += v;
+                }
+            }
+            (c1, c2)
+        })
+        .collect();
+    for (g, (c1, c2)) in cols.into_iter().enumerate() {
+        for (hh, v) in c1.into_iter().enumerate() {
+            red.m1[(hh, g)] += v;
+        }
+        if red.has_m2 {
+            for (hh, v) in c2.into_iter().enumerate() {
+                red.m2[(hh, g)] += v;
+            }
+        }
+    }
+}
+
+/// `M(θ)` for `θ > ρ(T₀)`; `None` when θ is not above the mean dynamics'
+/// radius (a Stein equation is singular or the sums do not converge).
+pub fn reduced(model: &MomentModel, structure: &Structure, theta: f64) -> Option<Reduced> {
+    let g = model.groups.len();
+    let mut red = Reduced {
+        m1: Matrix::zeros(g, g),
+        m2: Matrix::zeros(g, g),
+        has_m2: model.terms.iter().any(|t| t.power == 2 && t.w > 0.0),
+    };
+    match structure {
+        Structure::Modal { lambda, u } => {
+            let factor = kernel_factor(model, lambda, theta, 1e-15)?;
+            let na = model.agents;
+            let mut h = Matrix::zeros(na, na);
+            for gcol in &factor {
+                let ug = Matrix::from_fn(na, lambda.len(), |i, k| u[(i, k)] * gcol[k]);
+                faer::linalg::matmul::matmul(
+                    h.as_mut(),
+                    Accum::Replace,
+                    ug.as_ref(),
+                    u.transpose(),
+                    1.0,
+                    Par::rayon(0),
+                );
+                accumulate(model, &h, &mut red, 1.0);
+            }
+        }
+        Structure::Markov => {
+            let d = (model.agents * model.n) as f64;
+            if d * d * d * model.groups.len() as f64 * 60.0 <= 3e9 {
+                doubling(model, theta, &mut red)?
+            } else {
+                markov(model, theta, &mut red)?
+            }
+        }
+    }
+    Some(red)
+}
+
+/// `(ΠĀ) X` for a block of state vectors (columns of `x`, each `N·n`).
+pub fn apply_closed_loop(model: &MomentModel, x: &Matrix) -> Matrix {
+    apply_abar(model, x, model.projected)
+}
+
+/// `Ā X`, projected by Π when `project`.
+pub fn apply_abar(model: &MomentModel, x: &Matrix, project_out: bool) -> Matrix {
+    let (na, n) = (model.agents, model.n);
+    let cols = x.ncols();
+    let mut out = Matrix::zeros(na * n, cols);
+    for c in 0..cols {
+        let xc = x.col(c);
+        // kᵀ x_j per agent.
+        let kx: Vec<f64> = (0..na)
+            .map(|j| (0..n).map(|s| model.k[s] * xc[j * n + s]).sum())
+            .collect();
+        for i in 0..na {
+            let lk: f64 = model.laplacian[i].iter().map(|&(j, v)| v * kx[j]).sum();
+            for r in 0..n {
+                let mut v = model.alpha * model.b[r] * lk;
+                for s in 0..n {
+                    v += model.a[(r, s)] * xc[i * n + s];
+                }
+                out[(i * n + r, c)] = v;
+            }
+        }
+        if project_out {
+            project(&mut out, c, na, n);
+        }
+    }
+    out
+}
+
+/// Applies Π to column `c` of `m` in place.
+pub fn project(m: &mut Matrix, c: usize, na: usize, n: usize) {
+    for r in 0..n {
+        let mean = (0..na).map(|i| m[(i * n + r, c)]).sum::<f64>() / na as f64;
+        for i in 0..na {
+            m[(i * n + r, c)] -= mean;
+        }
+    }
+}
+
+/// The Stein equations `X_g − ÂX_gÂᵀ/θ = q_g q_gᵀ/θ` (`Â = ΠĀ`,
+/// `q_g = Π(u_g ⊗ b)`) solved by Smith doubling
+/// (`X ← X + PXPᵀ`, `P ← P²`, `P₀ = Â/√θ`), one per group; exact for any
+/// θ above ρ(T₀) in `log₂` of the number of steps the sums would need.
+fn doubling(model: &MomentModel, theta: f64, red: &mut Reduced) -> Option<()> {
+    let (na, n) = (model.agents, model.n);
+    let d = na * n;
+    let a_hat = crate::linalg::scale(
+        apply_closed_loop(model, &Matrix::identity(d, d)).as_ref(),
+        theta.sqrt().recip(),
+    );
+    // Powers P_k = Â^{2^k}/θ^{2^{k−1}}, shared by every group.
+    let mut powers = vec![a_hat];
+    for (gi, u) in model.groups.iter().enumerate() {
+        let mut q = Matrix::zeros(d, 1);
+        for &(a, ua) in u {
+            for r in 0..n {
+                q[(a * n + r, 0)] += ua * model.b[r];
+            }
+        }
+        if model.projected {
+            project(&mut q, 0, na, n);
+        }
+        let mut x = crate::linalg::scale((&q * q.transpose()).as_ref(), 1.0 / theta);
+        let mut k = 0;
+        loop {
+            if k == powers.len() {
+                let last = &powers[k - 1];
+                let next = last * last;
+                if !crate::linalg::max_abs(next.as_ref()).is_finite() {
+                    return None;
+                }
+                powers.push(next);
+            }
+            let p = &powers[k];
+            let inc = p * (&x * p.transpose());
+            let big = crate::linalg::max_abs(inc.as_ref());
+            x += &inc;
+            let size = crate::linalg::max_abs(x.as_ref());
+            if !size.is_finite() || k > 64 {
+                return None;
+            }
+            k += 1;
+            if big <= 1e-17 * size {
+                break;
+            }
+        }
+        for t in &model.terms {
+            let mut s = 0.0;
+            for &(a, va) in &t.v {
+                for &(b2, vb) in &t.v {
+                    let mut q2 = 0.0;
+                    for r in 0..n {
+                        for c in 0..n {
+                            q2 += model.k[r] * x[(a * n + r, b2 * n + c)] * model.k[c];
+                        }
+                    }
+                    s += va * vb * q2;
+                }
+            }
+            let v = t.w * s;
+            if t.power == 1 {
+                red.m1[(t.group, gi)] += v;
+            } else {
+                red.m2[(t.group, gi)] += v;
+            }
+        }
+    }
+    Some(())
+}
+
+/// The time-domain sums `M[h, g] = Σ_c∈h w_c Σ_t θ^{−(t+1)} ((v_c ⊗ k)ᵀ (ΠĀ)ᵗ Π(u_g ⊗ b))²`.
+fn markov(model: &MomentModel, theta: f64, red: &mut Reduced) -> Option<()> {
+    let (na, n) = (model.agents, model.n);
+    let g = model.groups.len();
+    let mut q = Matrix::zeros(na * n, g);
+    for (gi, u) in model.groups.iter().enumerate() {
+        for &(a, ua) in u {
+            for r in 0..n {
+                q[(a * n + r, gi)] += ua * model.b[r];
+            }
+        }
+        if model.projected {
+            project(&mut q, gi, na, n);
+        }
+    }
+    let weight = 1.0 / theta;
+    let mut quiet = 0;
+    // A work budget of about 4e8 operations per evaluation: the sums need
+    // about 40/(1 − ρ(T₀)/θ) steps, so θ within ~1e-4 of ρ(T₀) is out of
+    // reach (reported as an open bracket).
+    let nnz: usize = model.laplacian.iter().map(Vec::len).sum::<usize>() + na;
+    let per_step = g * (model.terms.len() * 3 + nnz * n * 2 + na * n * n) + 1;
+    let max_steps = (400_000_000 / per_step).max(10_000);
+    for _ in 0..max_steps {
+        // kᵀ-projection per agent and group.
+        let kq = Matrix::from_fn(na, g, |i, gi| {
+            (0..n).map(|s| model.k[s] * q[(i * n + s, gi)]).sum()
+        });
+        let mut step_max = 0.0f64;
+        for t in &model.terms {
+            for gi in 0..g {
+                let r: f64 = t.v.iter().map(|&(a, va)| va * kq[(a, gi)]).sum();
+                let v = weight * t.w * r * r;
+                step_max = step_max.max(v);
+                if t.power == 1 {
+                    red.m1[(t.group, gi)] += v;
+                } else {
+                    red.m2[(t.group, gi)] += v;
+                }
+            }
+        }
+        let total = crate::linalg::max_abs(red.m1.as_ref()).max(crate::linalg::max_abs(red.m2.as_ref()));
+        if !total.is_finite() {
+            return None;
+        }
+        if step_max <= 1e-18 * total {
+            quiet += 1;
+            if quiet >= 30 {
+                return Some(());
+            }
+        } else {
+            quiet = 0;
+        }
+        // q ← ΠĀq/√θ keeps the weight θ^{−(t+1)} inside q (no overflow).
+        q = apply_closed_loop(model, &q);
+        let s = theta.sqrt().recip();
+        for c in 0..g {
+            q.col_mut(c).iter_mut().for_each(|v| *v *= s);
+        }
+    }
+    None
+}
