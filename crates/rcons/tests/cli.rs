@@ -701,3 +701,21 @@ fn robust_paper() -> String {
     let o = rcons(&["example", "paper"]);
     stdout(&o)
 }
+
+#[test]
+fn exact_analysis_is_skipped_with_its_memory_for_the_large_grid() {
+    let j = json(&[
+        "analyze",
+        examples().join("grid-90000.toml").to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(j["exact"]["skipped"], true);
+    assert!(j["exact"]["reason"].as_str().unwrap().contains("GiB"));
+    assert!(j["exact"]["memory_needed_bytes"].as_f64().unwrap() > 1e10);
+    assert!(
+        j["graph"]["lambda_min"].as_f64().is_some(),
+        "the rest is still reported"
+    );
+    let j = json(&["analyze", "--json", "--no-exact"]);
+    assert!(j["exact"].is_null());
+}

@@ -492,3 +492,21 @@ fn exact_mean_square_trajectory_matches_the_dense_recursion() {
         x = &t * &x;
     }
 }
+
+#[test]
+fn critical_delivery_is_the_stability_boundary() {
+    let s = case(
+        "topology = \"undirected\"\nagents = 6\nfamily = \"cycle\"",
+        "model = \"dropout\"\ndelivery = 0.7",
+    );
+    let d = design(&s);
+    let q = robust_consensus::exact::critical_delivery(&s, &d).expect("stable at q = 1");
+    assert!(q > 0.0 && q < 1.0, "q* = {q}");
+    let stable_at = |q: f64| {
+        let ch = s
+            .channels
+            .with_uniform_model(robust_consensus::channel::ChannelModel::Dropout { delivery: q });
+        Exact::new(model_of(&s, &ch, &d).unwrap()).stable()
+    };
+    assert!(stable_at(q + 1e-6) && !stable_at(q - 1e-6), "q* = {q}");
+}
