@@ -211,13 +211,16 @@ impl Exact {
         // Known points: lo (ρ(M) > 1, g > 0) and hi (g < 0), in x = ln(θ − r0).
         let mut lo: Option<(f64, f64)> = None;
         let mut hi: Option<(f64, f64)> = None;
-        let mut last: Vec<(f64, f64)> = Vec::new();
+        let mut side = 0i32;
+        let mut step = 0.0f64;
+        let mut seen: Vec<(f64, f64)> = Vec::new();
         let mut theta = if r0 < 1.0 { 1.0 } else { 1.5 * r0 + 1e-300 };
-        for _ in 0..200 {
+        for _ in 0..300 {
             let x = x_of(theta);
             match eval(theta, &mut warm) {
                 Some((g, l, u)) => {
-                    if l <= 1.0 && 1.0 <= u {
+                    seen.push((x, g));
+                    if (l <= 1.0 && 1.0 <= u) || g.abs() <= 1e-14 {
                         let w = (u - l).max(1e-14);
                         return (
                             Radius {
@@ -228,45 +231,65 @@ impl Exact {
                         );
                     }
                     if g > 0.0 {
+                        if side == 1
+                            && let Some(h) = hi.as_mut()
+                        {
+                            h.1 *= 0.5;
+                        }
                         lo = Some((x, g));
+                        side = 1;
                     } else {
+                        if side == -1
+                            && let Some(l) = lo.as_mut()
+                        {
+                            l.1 *= 0.5;
+                        }
                         hi = Some((x, g));
+                        side = -1;
                     }
-                    last.push((x, g));
                 }
                 None => {
                     lo = Some((x, 50.0));
+                    side = 1;
                 }
             }
-            // Next x from the model ρ(M(θ)) ≈ a + c/(θ − ρ(T₀)) (a simple pole
-            // at the slowest mean mode over a smooth background) fitted to the
-            // last two points; the secant in (x, g) when the fit fails.
-            let next = match last.as_slice() {
-                [.., (x1, g1), (x2, g2)] if g1 != g2 => {
-                    let (d1, d2) = (x1.exp(), x2.exp());
-                    let (p1, p2) = (g1.exp(), g2.exp());
-                    let c = (p1 - p2) / (1.0 / d1 - 1.0 / d2);
-                    let a = p1 - c / d1;
-                    if c > 0.0 && a < 1.0 {
-                        (c / (1.0 - a)).ln()
-                    } else {
-                        x2 - g2 * (x2 - x1) / (g2 - g1)
-                    }
-                }
-                [.., (x1, g1)] => x1 + g1, // the pole model: slope −1
-                [] => x - 1.0,
-            };
+            // Before a bracket: the pole model ρ(M) ∝ 1/(θ − ρ(T₀)) (slope −1
+            // in x), at most 8 e-folds a step. Then Illinois regula falsi.
             let next = match (lo, hi) {
-                (Some((xl, _)), Some((xh, _))) => {
-                    if next > xl.min(xh) && next < xl.max(xh) {
-                        next
-                    } else {
-                        0.5 * (xl + xh)
+                (Some((xl, gl)), Some((xh, gh))) => {
+                    let inside = |t: f64| t > xl.min(xh) && t < xl.max(xh);
+                    // The pole-plus-background model ρ(M) ≈ a + c/(θ − ρ(T₀))
+                    // through the last two evaluations, else Illinois.
+                    let model = match seen.as_slice() {
+                        [.., (x1, g1), (x2, g2)] => {
+                            let (d1, d2) = (x1.exp(), x2.exp());
+                            let (p1, p2) = (g1.exp(), g2.exp());
+                            let c = (p1 - p2) / (1.0 / d1 - 1.0 / d2);
+                            let a = p1 - c / d1;
+                            (c > 0.0 && a < 1.0).then(|| (c / (1.0 - a)).ln())
+                        }
+                        _ => None,
+                    };
+                    match model {
+                        Some(t) if inside(t) => t,
+                        _ => {
+                            let t = xh - gh * (xh - xl) / (gh - gl);
+                            if inside(t) { t } else { 0.5 * (xl + xh) }
+                        }
                     }
                 }
-                (None, Some((xh, _))) => next.min(xh - 1e-3).max(xh - 8.0),
-                (Some((xl, _)), None) => next.max(xl + 1e-3).min(xl + 8.0),
-                (None, None) => next,
+                // The pole step, growing at least geometrically.
+                (None, Some((xh, gh))) => {
+                    let s = (-gh).max(2.0 * step).clamp(1e-3, 8.0);
+                    step = s;
+                    xh - s
+                }
+                (Some((xl, gl)), None) => {
+                    let s = gl.max(2.0 * step).clamp(1e-3, 8.0);
+                    step = s;
+                    xl + s
+                }
+                (None, None) => x - 1.0,
             };
             if next < x_min {
                 // The noise does not raise ρ above ρ(T₀) measurably.
@@ -279,7 +302,6 @@ impl Exact {
                     unit,
                 );
             }
-            let new_theta = r0 + next.exp();
             if let (Some((xl, _)), Some((xh, _))) = (lo, hi) {
                 let (a, b) = (r0 + xl.min(xh).exp(), r0 + xl.max(xh).exp());
                 if b - a <= 1e-14 * b {
@@ -292,14 +314,28 @@ impl Exact {
                     );
                 }
             }
-            if (new_theta - theta).abs() <= 1e-15 * theta {
+            let new_theta = r0 + next.exp();
+            if new_theta > 1e300 {
                 break;
+            }
+            if let (Some((xl, _)), Some((xh, _))) = (lo, hi)
+                && (new_theta - theta).abs() <= 1e-13 * theta
+            {
+                // The step is below the accuracy asked for.
+                let (a, b) = (r0 + xl.min(xh).exp(), r0 + xl.max(xh).exp());
+                return (
+                    Radius {
+                        value: new_theta.clamp(a, b),
+                        bracket: [a, b],
+                    },
+                    unit,
+                );
             }
             theta = new_theta;
         }
         let (a, b) = match (lo, hi) {
             (Some((xl, _)), Some((xh, _))) => (r0 + xl.exp().min(xh.exp()), r0 + xl.exp().max(xh.exp())),
-            _ => (theta, theta),
+            _ => (theta, f64::INFINITY),
         };
         (
             Radius {
