@@ -3,18 +3,22 @@
 //!
 //! Exit status: 0 on success (also when consensus is not guaranteed: that is
 //! a result), 2 on bad input (arguments, scenario files), 1 on an internal
-//! failure.
+//! failure, 130 when a sweep was stopped by Ctrl-C (rerun it to resume).
 
 mod plot;
 mod report;
 mod simulate;
+mod sweep;
+#[cfg(feature = "mpi")]
+mod sweep_mpi;
+mod sweep_plot;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use robust_consensus::analysis::{AnalyzeOptions, analyze_with};
-use robust_consensus::exact::ExactOptions;
+use robust_consensus::exact::{BestAlphaPolicy, ExactOptions};
 use robust_consensus::scenario::{PAPER_EXAMPLE, Scenario, riccati_problem};
 
 /// Mean-square consensus of multi-agent systems over stochastic uncertain
@@ -93,6 +97,39 @@ enum Command {
         #[arg(long)]
         per_link_noise: bool,
     },
+    /// Parameter sweep: every point of the grid of the file's [sweep]
+    /// section, analysed (theorem, exact ρ and s*) and optionally simulated,
+    /// into DIR/results.csv (resumable: rerun to continue), with figures.
+    Sweep {
+        /// Scenario file with a [sweep] section.
+        file: PathBuf,
+        /// Output folder (one per shard).
+        #[arg(long, default_value = "rcons-sweep")]
+        out: PathBuf,
+        /// Run only the points p with p mod n = i (default: from
+        /// SLURM_ARRAY_TASK_ID/SLURM_ARRAY_TASK_COUNT when set, else all).
+        #[arg(long, value_name = "i/n")]
+        shard: Option<String>,
+        /// Worker threads (default: all cores). Results do not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress, no closing lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Merge the folders of a sweep's shards into the results.csv a single
+    /// run gives (refuses different sweeps and missing points).
+    Merge {
+        /// Shard folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// No closing lines.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Print a built-in scenario file.
     Example {
         /// Which example: `paper` (the paper's Section 6).
@@ -102,6 +139,7 @@ enum Command {
 }
 
 /// An error with its exit status.
+#[derive(Debug)]
 pub(crate) struct Failure {
     pub(crate) status: u8,
     pub(crate) message: String,
@@ -119,7 +157,12 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
-            eprintln!("error: {}", f.message.trim_end());
+            if f.status == 130 {
+                // Interrupted on request: not an error, a way to resume.
+                eprintln!("{}", f.message.trim_end());
+            } else if !f.message.is_empty() {
+                eprintln!("error: {}", f.message.trim_end());
+            }
             ExitCode::from(f.status)
         }
     }
@@ -161,7 +204,14 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let (scenario, source) = load(file.as_deref())?;
             let opts = AnalyzeOptions {
                 exact: !no_exact,
-                exact_options: ExactOptions { best_alpha },
+                exact_options: ExactOptions {
+                    best_alpha: if best_alpha {
+                        BestAlphaPolicy::Always
+                    } else {
+                        BestAlphaPolicy::Auto
+                    },
+                    ..ExactOptions::default()
+                },
             };
             let analysis = analyze_with(&scenario, opts).map_err(bad_input)?.0;
             if json {
@@ -174,6 +224,20 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 print!("{}", report::analysis(&analysis, &source));
             }
         }
+        Command::Sweep {
+            file,
+            out,
+            shard,
+            threads,
+            quiet,
+        } => sweep::run(sweep::Args {
+            file,
+            out,
+            shard,
+            threads,
+            quiet,
+        })?,
+        Command::Merge { dirs, out, quiet } => sweep::merge(&dirs, &out, quiet)?,
         Command::Riccati { file, json } => {
             let text = read_text(&file)?;
             let mare = riccati_problem(&text).map_err(|e| bad_input(format!("{}: {e}", file.display())))?;

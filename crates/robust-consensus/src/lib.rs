@@ -22,6 +22,7 @@
 //! | [`exact`] | exact mean-square analysis: second-moment operator, ρ, critical variance, exact D(k) |
 //! | [`analysis`] | the full analysis report of a scenario |
 //! | [`simulation`] | Monte Carlo of the protocol over random channel models |
+//! | [`sweep`] | parameter sweeps: axes, points, resumable results, shards and merging |
 //!
 //! Linear algebra is done with [`faer`] (see [`linalg`]).
 #![deny(missing_docs)]
@@ -37,3 +38,4 @@ pub mod linalg;
 pub mod riccati;
 pub mod scenario;
 pub mod simulation;
+pub mod sweep;

@@ -507,10 +507,34 @@ pub fn initial_covariance(s: &Scenario, model: &MomentModel) -> Matrix {
 pub const TRAJECTORY_DIMENSION_LIMIT: usize = 200;
 
 /// Options of the exact analysis.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 pub struct ExactOptions {
-    /// Compute `best_alpha` even where it is not cheap.
-    pub best_alpha: bool,
+    /// When to compute `best_alpha`.
+    pub best_alpha: BestAlphaPolicy,
+    /// Compute `critical_delivery` for dropout channels (a bisection of
+    /// about 30 stability tests).
+    pub critical_delivery: bool,
+}
+
+impl Default for ExactOptions {
+    fn default() -> Self {
+        ExactOptions {
+            best_alpha: BestAlphaPolicy::Auto,
+            critical_delivery: true,
+        }
+    }
+}
+
+/// When `best_alpha` (about 100 exact analyses) is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BestAlphaPolicy {
+    /// Up to [`BEST_ALPHA_DEFAULT_AGENTS`] agents.
+    #[default]
+    Auto,
+    /// Always (`rcons analyze --best-alpha`).
+    Always,
+    /// Never (sweeps).
+    Never,
 }
 
 /// The most reduced agents for which `best_alpha` is computed by default.
@@ -739,12 +763,22 @@ pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions)
         .iter()
         .map(|&i| &models[i as usize])
         .collect();
-    if !used.is_empty() && used.iter().all(|m| matches!(m, ChannelModel::Dropout { .. })) {
+    if opts.critical_delivery
+        && !used.is_empty()
+        && used.iter().all(|m| matches!(m, ChannelModel::Dropout { .. }))
+    {
         rep.critical_delivery = Some(critical_delivery(s, d));
     }
     let agents = ex.model.agents;
-    if opts.best_alpha || agents <= BEST_ALPHA_DEFAULT_AGENTS {
+    let wanted = match opts.best_alpha {
+        BestAlphaPolicy::Always => true,
+        BestAlphaPolicy::Auto => agents <= BEST_ALPHA_DEFAULT_AGENTS,
+        BestAlphaPolicy::Never => false,
+    };
+    if wanted {
         rep.best_alpha = Some(best_alpha(&ex, ctx));
+    } else if opts.best_alpha == BestAlphaPolicy::Never {
+        rep.best_alpha_note = Some("not requested".into());
     } else {
         rep.best_alpha_note = Some(format!(
             "not computed by default above {BEST_ALPHA_DEFAULT_AGENTS} agents (it costs about 100 exact analyses); use --best-alpha"

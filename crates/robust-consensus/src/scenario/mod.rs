@@ -33,6 +33,10 @@
 //! alpha = 0.25                   # | "optimal" (default) | "remark2" | "variance-free"
 //! delta = 0.9                    # | "auto" (default)
 //! Q = 3.0                        # scalar q (q·I, default 1) or a matrix
+//!
+//! # [simulation] runs, steps, seed, x0: see SimulationSettings
+//! # [sweep]      axes and options of `rcons sweep`: see crate::sweep
+//! #              (the scenario itself ignores this section)
 //! ```
 //!
 //! **Edges.** Undirected: `[i, j]` in either order, once. Directed:
@@ -206,6 +210,20 @@ pub enum ScenarioError {
     },
 }
 
+/// The text of a scenario file and its folder (which resolves relative
+/// `edges_file` paths).
+pub fn read_file(path: &Path) -> Result<(String, PathBuf), ScenarioError> {
+    let bytes = std::fs::read(path).map_err(|source| ScenarioError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let text = String::from_utf8(bytes).map_err(|e| ScenarioError::NotUtf8 {
+        path: path.to_owned(),
+        offset: e.utf8_error().valid_up_to(),
+    })?;
+    Ok((text, path.parent().map(Path::to_path_buf).unwrap_or_default()))
+}
+
 /// Line numbers from byte offsets.
 struct Lines<'a>(&'a str);
 
@@ -228,15 +246,7 @@ impl Scenario {
     /// Reads and validates a scenario file; relative `edges_file` paths are
     /// resolved against the file's folder.
     pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
-        let bytes = std::fs::read(path).map_err(|source| ScenarioError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        let text = String::from_utf8(bytes).map_err(|e| ScenarioError::NotUtf8 {
-            path: path.to_owned(),
-            offset: e.utf8_error().valid_up_to(),
-        })?;
-        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let (text, base) = read_file(path)?;
         Self::from_toml(&text, &base)
     }
 

@@ -22,6 +22,8 @@ pub struct RawScenario {
     /// `[simulation]` (optional: defaults).
     #[serde(default)]
     pub simulation: RawSimulation,
+    /// `[sweep]`: read by [`crate::sweep`]; the scenario itself ignores it.
+    pub sweep: Option<toml::Value>,
 }
 
 /// The parameters of a channel model, shared by `[channel]` and

@@ -1,0 +1,474 @@
+//! Sweep axes: the grammar of an axis (a list, a linear or a log range) and
+//! the numeric scenario fields an axis may vary, addressed by dotted names.
+//!
+//! ```toml
+//! [sweep]
+//! "channel.variance" = { from = 0.0, to = 3.0, steps = 31 }   # linear, ends included
+//! "protocol.alpha" = [0.15, 0.2, 0.25, 0.3]                   # a list
+//! "graph.agents" = [10, 20, 50]                               # integer field
+//! "channel.input_variance" = { from = 1e-3, to = 10, steps = 9, log = true }
+//! "agent.A[1][2]" = [0.5, 1.0]                                # a matrix entry (1-based)
+//! ```
+//!
+//! A linear range has the values `from + (to − from)·i/(steps − 1)`,
+//! `i = 0..steps` (the last one exactly `to`; `steps = 1` gives `from`);
+//! a log range `from·(to/from)^(i/(steps − 1))`, with `from, to > 0`.
+//! Integer fields take integer values: a range over one is rounded to the
+//! nearest integers, which must all differ.
+
+use toml::Value;
+
+/// What an axis is wrong about.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("sweep axis \"{axis}\": {problem}")]
+pub struct AxisError {
+    /// The axis name as written.
+    pub axis: String,
+    /// What is wrong.
+    pub problem: String,
+}
+
+fn err(axis: &str, problem: impl Into<String>) -> AxisError {
+    AxisError {
+        axis: axis.to_string(),
+        problem: problem.into(),
+    }
+}
+
+/// The kind of number a field holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FieldKind {
+    /// A real number.
+    Float,
+    /// An integer.
+    Integer,
+}
+
+/// One step of a dotted path: a key, then 1-based indices.
+#[derive(Debug, Clone, PartialEq)]
+struct Segment {
+    key: String,
+    indices: Vec<usize>,
+}
+
+/// The numeric fields, as `(section, key, indices, kind)`; `indices` is
+/// the number of `[i]` an entry needs (matrices 2, tables of arrays 1).
+const FLOAT: FieldKind = FieldKind::Float;
+const INT: FieldKind = FieldKind::Integer;
+const MODEL_PARAMETERS: [&str; 9] = [
+    "variance",
+    "delivery",
+    "half_width",
+    "k_factor",
+    "omega",
+    "p_good_to_bad",
+    "p_bad_to_good",
+    "loss_good",
+    "loss_bad",
+];
+
+/// The names an axis may use, for messages.
+pub const NUMERIC_FIELDS: &str = "agent.A[i][j], agent.B[i][j], graph.{agents, seed, rows, cols, neighbors, degree, p, rewire, radius}, \
+channel.{variance, delivery, half_width, k_factor, omega, p_good_to_bad, p_bad_to_good, loss_good, loss_bad, input_variance}, \
+channel.link[k].<model parameter>, channel.input[k].variance, protocol.{alpha, delta, Q}, protocol.Q[i][j], \
+simulation.{runs, steps, seed, x0_scale}, simulation.x0[i][j]";
+
+fn parse_path(name: &str) -> Option<Vec<Segment>> {
+    let mut out = Vec::new();
+    for part in name.split('.') {
+        let (key, mut rest) = match part.find('[') {
+            Some(i) => (&part[..i], &part[i..]),
+            None => (part, ""),
+        };
+        if key.is_empty() || !key.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return None;
+        }
+        let mut indices = Vec::new();
+        while !rest.is_empty() {
+            let close = rest.find(']')?;
+            if !rest.starts_with('[') {
+                return None;
+            }
+            let i: usize = rest[1..close].parse().ok()?;
+            if i == 0 {
+                return None;
+            }
+            indices.push(i);
+            rest = &rest[close + 1..];
+        }
+        out.push(Segment {
+            key: key.to_string(),
+            indices,
+        });
+    }
+    Some(out)
+}
+
+/// The kind of the field `name`, or why it cannot be an axis.
+fn field_kind(name: &str, path: &[Segment]) -> Result<FieldKind, AxisError> {
+    let shape: Vec<(&str, usize)> = path.iter().map(|s| (s.key.as_str(), s.indices.len())).collect();
+    let kind = match shape.as_slice() {
+        [("agent", 0), ("A" | "B", 2)] => Some(FLOAT),
+        [("graph", 0), (k, 0)] => match *k {
+            "agents" | "seed" | "rows" | "cols" | "neighbors" | "degree" => Some(INT),
+            "p" | "rewire" | "radius" => Some(FLOAT),
+            _ => None,
+        },
+        [("channel", 0), (k, 0)] if MODEL_PARAMETERS.contains(k) || *k == "input_variance" => Some(FLOAT),
+        [("channel", 0), ("link", 1), (k, 0)] if MODEL_PARAMETERS.contains(k) => Some(FLOAT),
+        [("channel", 0), ("input", 1), ("variance", 0)] => Some(FLOAT),
+        [("protocol", 0), ("alpha" | "delta", 0)] => Some(FLOAT),
+        [("protocol", 0), ("Q", 0 | 2)] => Some(FLOAT),
+        [("simulation", 0), ("runs" | "steps" | "seed", 0)] => Some(INT),
+        [("simulation", 0), ("x0_scale", 0)] => Some(FLOAT),
+        [("simulation", 0), ("x0", 2)] => Some(FLOAT),
+        _ => None,
+    };
+    kind.ok_or_else(|| {
+        err(
+            name,
+            format!("not a numeric field of the scenario; an axis can vary {NUMERIC_FIELDS}"),
+        )
+    })
+}
+
+/// One axis of a sweep: a numeric field and its values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Axis {
+    /// The dotted name, as written (`"channel.variance"`).
+    pub name: String,
+    /// The values, in order.
+    pub values: Vec<f64>,
+    /// The field's kind (integer values for integer fields).
+    pub kind: FieldKind,
+    path: Vec<Segment>,
+}
+
+impl Axis {
+    /// Parses `name = value` of the `[sweep]` section.
+    pub fn parse(name: &str, spec: &Value) -> Result<Self, AxisError> {
+        let path = parse_path(name).ok_or_else(|| {
+            err(
+                name,
+                "not a dotted field name like \"channel.variance\" or \"agent.A[1][2]\" (indices from 1)",
+            )
+        })?;
+        let kind = field_kind(name, &path)?;
+        let values = match spec {
+            Value::Array(items) => {
+                if items.is_empty() {
+                    return Err(err(name, "the list of values is empty"));
+                }
+                items
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| match v {
+                        Value::Float(x) => Ok(*x),
+                        Value::Integer(x) => Ok(*x as f64),
+                        other => Err(err(
+                            name,
+                            format!("value {} is {}, not a number", i + 1, other.type_str()),
+                        )),
+                    })
+                    .collect::<Result<Vec<_>, _>>()?
+            }
+            Value::Table(t) => range(name, t)?,
+            other => {
+                return Err(err(
+                    name,
+                    format!(
+                        "is {}; give a list [v1, v2, …] or a range {{ from = …, to = …, steps = … [, log = true] }}",
+                        other.type_str()
+                    ),
+                ));
+            }
+        };
+        if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+            return Err(err(name, format!("{v} is not a finite number")));
+        }
+        let values = match kind {
+            FieldKind::Float => values,
+            FieldKind::Integer => {
+                let rounded: Vec<f64> = values.iter().map(|v| v.round()).collect();
+                if matches!(spec, Value::Array(_))
+                    && let Some(v) = values.iter().find(|v| v.fract() != 0.0)
+                {
+                    return Err(err(
+                        name,
+                        format!("{v} is not an integer, and {name} is an integer field"),
+                    ));
+                }
+                for w in 1..rounded.len() {
+                    if rounded[..w].contains(&rounded[w]) {
+                        return Err(err(
+                            name,
+                            format!("the value {} repeats (after rounding to integers)", rounded[w]),
+                        ));
+                    }
+                }
+                rounded
+            }
+        };
+        Ok(Axis {
+            name: name.to_string(),
+            values,
+            kind,
+            path,
+        })
+    }
+
+    /// The `i`-th value as it appears in `results.csv`.
+    pub fn format(&self, i: usize) -> String {
+        let v = self.values[i];
+        match self.kind {
+            FieldKind::Integer => format!("{}", v as i64),
+            FieldKind::Float => super::number(v),
+        }
+    }
+
+    /// Writes the `i`-th value into a scenario table.
+    pub fn set(&self, table: &mut toml::Table, i: usize) -> Result<(), AxisError> {
+        let value = match self.kind {
+            FieldKind::Integer => Value::Integer(self.values[i] as i64),
+            FieldKind::Float => Value::Float(self.values[i]),
+        };
+        let name = &self.name;
+        let mut here = table;
+        let last = self.path.len() - 1;
+        for (depth, seg) in self.path.iter().enumerate() {
+            if seg.indices.is_empty() {
+                if depth == last {
+                    here.insert(seg.key.clone(), value);
+                    return Ok(());
+                }
+                let next = here
+                    .entry(seg.key.clone())
+                    .or_insert_with(|| Value::Table(toml::Table::new()));
+                here = match next {
+                    Value::Table(t) => t,
+                    other => {
+                        return Err(err(
+                            name,
+                            format!("{} is {}, not a section", seg.key, other.type_str()),
+                        ));
+                    }
+                };
+                continue;
+            }
+            let mut slot = here
+                .get_mut(&seg.key)
+                .ok_or_else(|| err(name, format!("the scenario has no {} to index", seg.key)))?;
+            if depth == last && seg.key == "Q" && matches!(slot, Value::Float(_) | Value::Integer(_)) {
+                return Err(err(
+                    name,
+                    "protocol.Q is a scalar in the scenario: use the axis \"protocol.Q\"",
+                ));
+            }
+            for &i in &seg.indices {
+                slot = match slot {
+                    Value::Array(a) => {
+                        let len = a.len();
+                        a.get_mut(i - 1).ok_or_else(|| {
+                            err(
+                                name,
+                                format!("index {i} is out of range: {} has {len} entries", seg.key),
+                            )
+                        })?
+                    }
+                    other => {
+                        return Err(err(
+                            name,
+                            format!("{} is {}, not an array", seg.key, other.type_str()),
+                        ));
+                    }
+                };
+            }
+            if depth == last {
+                *slot = value;
+                return Ok(());
+            }
+            here = match slot {
+                Value::Table(t) => t,
+                other => {
+                    return Err(err(
+                        name,
+                        format!("{} entry is {}, not a table", seg.key, other.type_str()),
+                    ));
+                }
+            };
+        }
+        unreachable!("the loop returns at the last segment")
+    }
+}
+
+fn range(name: &str, t: &toml::Table) -> Result<Vec<f64>, AxisError> {
+    for k in t.keys() {
+        if !matches!(k.as_str(), "from" | "to" | "steps" | "log") {
+            return Err(err(
+                name,
+                format!("unknown key `{k}` in the range (keys: from, to, steps, log)"),
+            ));
+        }
+    }
+    let number = |k: &str| -> Result<f64, AxisError> {
+        match t.get(k) {
+            Some(Value::Float(x)) => Ok(*x),
+            Some(Value::Integer(x)) => Ok(*x as f64),
+            Some(other) => Err(err(name, format!("`{k}` is {}, not a number", other.type_str()))),
+            None => Err(err(name, format!("the range needs `{k}`"))),
+        }
+    };
+    let (from, to) = (number("from")?, number("to")?);
+    let steps = match t.get("steps") {
+        Some(Value::Integer(s)) if *s >= 1 => *s as usize,
+        Some(Value::Integer(s)) => {
+            return Err(err(
+                name,
+                format!("`steps` = {s}: the range needs at least 1 step"),
+            ));
+        }
+        Some(other) => {
+            return Err(err(
+                name,
+                format!("`steps` is {}, not an integer", other.type_str()),
+            ));
+        }
+        None => return Err(err(name, "the range needs `steps`")),
+    };
+    let log = match t.get("log") {
+        None => false,
+        Some(Value::Boolean(b)) => *b,
+        Some(other) => {
+            return Err(err(
+                name,
+                format!("`log` is {}, not true or false", other.type_str()),
+            ));
+        }
+    };
+    if log && (from <= 0.0 || to <= 0.0) {
+        return Err(err(
+            name,
+            format!("a log range needs from > 0 and to > 0 (from = {from}, to = {to})"),
+        ));
+    }
+    if steps > 1 && from == to {
+        return Err(err(
+            name,
+            format!("from = to = {from} with {steps} steps: every value would repeat"),
+        ));
+    }
+    if !(from.is_finite() && to.is_finite()) {
+        return Err(err(name, "from and to must be finite"));
+    }
+    Ok((0..steps)
+        .map(|i| {
+            if i == 0 {
+                from
+            } else if i == steps - 1 {
+                to
+            } else {
+                let s = i as f64 / (steps - 1) as f64;
+                if log {
+                    (from.ln() + s * (to.ln() - from.ln())).exp()
+                } else {
+                    from + s * (to - from)
+                }
+            }
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn axis(name: &str, spec: &str) -> Result<Axis, AxisError> {
+        let v: toml::Table = toml::from_str(&format!("x = {spec}")).unwrap();
+        Axis::parse(name, &v["x"])
+    }
+
+    #[test]
+    fn ranges_lists_and_logs() {
+        let a = axis("channel.variance", "{ from = 0.0, to = 3.0, steps = 31 }").unwrap();
+        assert_eq!(a.values.len(), 31);
+        assert_eq!(a.values[0], 0.0);
+        assert_eq!(a.values[30], 3.0);
+        assert!((a.values[10] - 1.0).abs() < 1e-15);
+        let l = axis(
+            "channel.input_variance",
+            "{ from = 1e-3, to = 10, steps = 5, log = true }",
+        )
+        .unwrap();
+        for (v, e) in l.values.iter().zip([1e-3, 1e-2, 1e-1, 1.0, 10.0]) {
+            assert!((v / e - 1.0).abs() < 1e-12, "{v} vs {e}");
+        }
+        let g = axis("graph.agents", "[10, 20, 50]").unwrap();
+        assert_eq!(g.kind, FieldKind::Integer);
+        assert_eq!(g.format(2), "50");
+        let r = axis("graph.agents", "{ from = 10, to = 1000, steps = 3, log = true }").unwrap();
+        assert_eq!(r.values, vec![10.0, 100.0, 1000.0]);
+        let m = axis("agent.A[1][2]", "[0.5, 1]").unwrap();
+        assert_eq!(m.format(1), "1");
+        assert_eq!(
+            axis("protocol.alpha", "{ from = 0.2, to = 0.2, steps = 1 }")
+                .unwrap()
+                .values,
+            vec![0.2]
+        );
+    }
+
+    #[test]
+    fn bad_axes_are_named() {
+        for (name, spec, needle) in [
+            ("graph.family", "[1, 2]", "not a numeric field"),
+            ("graph.nodes", "[1, 2]", "not a numeric field"),
+            ("channel..variance", "[1]", "dotted field name"),
+            ("agent.A[0][1]", "[1]", "dotted field name"),
+            ("channel.variance", "[]", "empty"),
+            (
+                "channel.variance",
+                "{ from = 0, to = 1, steps = 0 }",
+                "at least 1 step",
+            ),
+            ("channel.variance", "{ from = 0, to = 1 }", "needs `steps`"),
+            (
+                "channel.variance",
+                "{ from = 0, to = 1, steps = 3, stride = 2 }",
+                "unknown key `stride`",
+            ),
+            (
+                "channel.variance",
+                "{ from = 0, to = 1, steps = 3, log = true }",
+                "log range",
+            ),
+            ("channel.variance", "[0.1, \"high\"]", "value 2 is string"),
+            ("channel.variance", "\"0.5\"", "give a list"),
+            ("graph.agents", "[10, 12.5]", "not an integer"),
+            ("graph.agents", "{ from = 10, to = 11, steps = 5 }", "repeats"),
+        ] {
+            let e = axis(name, spec).unwrap_err();
+            assert_eq!(e.axis, name);
+            assert!(e.to_string().contains(needle), "{name} = {spec}: {e}");
+        }
+    }
+
+    #[test]
+    fn values_are_written_at_their_path() {
+        let mut t: toml::Table = toml::from_str(
+            "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\n[[channel.link]]\nfrom = 1\nto = 2\nvariance = 0.1\n",
+        )
+        .unwrap();
+        axis("agent.A[2][1]", "[0.25]").unwrap().set(&mut t, 0).unwrap();
+        axis("channel.link[1].variance", "[0.5]")
+            .unwrap()
+            .set(&mut t, 0)
+            .unwrap();
+        axis("protocol.alpha", "[0.3]").unwrap().set(&mut t, 0).unwrap();
+        assert_eq!(t["agent"]["A"][1][0].as_float(), Some(0.25));
+        assert_eq!(t["channel"]["link"][0]["variance"].as_float(), Some(0.5));
+        assert_eq!(t["protocol"]["alpha"].as_float(), Some(0.3));
+        let e = axis("agent.A[3][1]", "[1]").unwrap().set(&mut t, 0).unwrap_err();
+        assert!(e.problem.contains("out of range"), "{e}");
+    }
+}
