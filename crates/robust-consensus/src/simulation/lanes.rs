@@ -22,7 +22,7 @@
 //! machine and thread count (no fused multiply-add is used).
 
 /// Runs per lane group.
-pub const LANES: usize = 4;
+pub const LANES: usize = 8;
 
 /// A value per lane.
 pub type V = [f64; LANES];
@@ -263,7 +263,7 @@ mod tests {
     #[test]
     fn lane_generator_matches_the_reference_xoshiro() {
         use rand::{RngCore, SeedableRng};
-        let seeds = [1u64, 2, 3, 99];
+        let seeds: [u64; LANES] = std::array::from_fn(|l| [1u64, 2, 3, 99][l % 4] + 1000 * (l as u64 / 4));
         let mut lanes = LaneRng::new(seeds);
         for (l, &seed) in seeds.iter().enumerate() {
             let st = xoshiro_state(seed);
@@ -282,7 +282,7 @@ mod tests {
 
     #[test]
     fn normals_have_the_normal_law() {
-        let mut g = LaneRng::new([7, 8, 9, 10]);
+        let mut g = LaneRng::new(std::array::from_fn(|l| 7 + l as u64));
         let n = 400_000;
         let mut xs = Vec::with_capacity(n);
         while xs.len() < n {

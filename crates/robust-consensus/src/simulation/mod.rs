@@ -438,10 +438,27 @@ impl Simulator {
         relative: &mut [f64],
     ) -> Vec<RunRecord> {
         #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the processor supports AVX-512F (checked just above).
+            return unsafe { self.lane_block_avx512(runs, opts, recorded, relative) };
+        }
+        #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the processor supports AVX2 (checked just above).
             return unsafe { self.lane_block_avx2(runs, opts, recorded, relative) };
         }
+        self.lane_block_impl(runs, opts, recorded, relative)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn lane_block_avx512(
+        &self,
+        runs: std::ops::Range<usize>,
+        opts: &RunOptions,
+        recorded: &[usize],
+        relative: &mut [f64],
+    ) -> Vec<RunRecord> {
         self.lane_block_impl(runs, opts, recorded, relative)
     }
 
@@ -493,16 +510,13 @@ impl Simulator {
             }
         }
         let mut xn = x.clone();
-        let mut y: Vec<V> = vec![[0.0; LANES]; na];
-        let mut z: Vec<V> = vec![
-            [0.0; LANES];
-            if self.kernel == Kernel::AggregatedGaussian {
-                na
-            } else {
-                0
-            }
-        ];
-        let mut zi: Vec<V> = vec![[0.0; LANES]; if self.input_sd.is_empty() { 0 } else { na }];
+        let gaussian = self.kernel == Kernel::AggregatedGaussian;
+        let mut scratch = LaneScratch {
+            y: vec![[0.0; LANES]; na],
+            z: vec![[0.0; LANES]; if gaussian { na } else { 0 }],
+            zi: vec![[0.0; LANES]; if self.input_sd.is_empty() { 0 } else { na }],
+            sums: vec![[0.0; LANES]; n],
+        };
         let mut records: Vec<RunRecord> = (0..active)
             .map(|l| RunRecord {
                 run: r0 + l,
@@ -514,8 +528,19 @@ impl Simulator {
         let mut alive = [false; LANES];
         alive[..active].iter_mut().for_each(|a| *a = true);
         let mut next_rec = 0;
+        // Column sums of the state (the centre of the disagreement), for
+        // k = 0 here and then accumulated by `lane_step` as it writes x(k+1),
+        // in the same agent order (the same bits as a separate pass).
+        for i in 0..na {
+            for (c, sc) in scratch.sums.iter_mut().enumerate() {
+                let v = &x[i * n + c];
+                for l in 0..LANES {
+                    sc[l] += v[l];
+                }
+            }
+        }
         for k in 0..=opts.steps {
-            let (d, norm2) = self.lane_disagreement(&x);
+            let (d, norm2) = self.lane_disagreement(&x, &scratch.sums);
             let record_now = next_rec < recorded.len() && recorded[next_rec] == k;
             for l in 0..active {
                 if !alive[l] {
@@ -546,7 +571,7 @@ impl Simulator {
             if k == opts.steps || !alive.iter().any(|&a| a) {
                 break;
             }
-            self.lane_step(&x, &mut xn, &mut y, &mut z, &mut zi, &mut rng);
+            self.lane_step(&x, &mut xn, &mut scratch, &mut rng);
             std::mem::swap(&mut x, &mut xn);
         }
         records
@@ -554,24 +579,17 @@ impl Simulator {
 
     /// [`Simulator::disagreement`] of every lane.
     #[inline(always)]
-    fn lane_disagreement(&self, x: &[lanes::V]) -> (lanes::V, lanes::V) {
+    fn lane_disagreement(&self, x: &[lanes::V], sums: &[lanes::V]) -> (lanes::V, lanes::V) {
         use lanes::LANES;
         let (na, n) = (self.agents, self.n);
         let mut d = [0.0; LANES];
         let mut norm2 = [0.0; LANES];
         for s in 0..n {
-            let mut c = [0.0; LANES];
-            if self.leader_follower {
-                c = x[s];
+            let c = if self.leader_follower {
+                x[s]
             } else {
-                for i in 0..na {
-                    let v = &x[i * n + s];
-                    for l in 0..LANES {
-                        c[l] += v[l];
-                    }
-                }
-                c.iter_mut().for_each(|v| *v /= na as f64);
-            }
+                sums[s].map(|v| v / na as f64)
+            };
             for i in 0..na {
                 let v = &x[i * n + s];
                 for l in 0..LANES {
@@ -591,13 +609,13 @@ impl Simulator {
         &self,
         x: &[lanes::V],
         xn: &mut [lanes::V],
-        y: &mut [lanes::V],
-        z: &mut [lanes::V],
-        zi: &mut [lanes::V],
+        scratch: &mut LaneScratch,
         rng: &mut lanes::LaneRng,
     ) {
+        let LaneScratch { y, z, zi, sums } = scratch;
         use lanes::LANES;
         let (na, n) = (self.agents, self.n);
+        sums.iter_mut().for_each(|v| *v = [0.0; LANES]);
         if self.kernel == Kernel::AggregatedGaussian {
             rng.fill_normals(z);
         }
@@ -612,7 +630,7 @@ impl Simulator {
             }
             y[i] = acc;
         }
-        let t32 = self.dropout_threshold as f64;
+        let threshold = self.dropout_threshold;
         if !self.input_sd.is_empty() {
             rng.fill_normals(zi);
         }
@@ -642,11 +660,7 @@ impl Simulator {
                         let yj = &y[j as usize];
                         let r = rng.next_u32();
                         for l in 0..LANES {
-                            let g = if lanes::small_u64_to_f64(r[l]) < t32 {
-                                1.0
-                            } else {
-                                0.0
-                            };
+                            let g = if r[l] < threshold { 1.0 } else { 0.0 };
                             u[l] += g * (yi[l] - yj[l]);
                         }
                     }
@@ -677,8 +691,10 @@ impl Simulator {
                     }
                 }
                 let b = self.b[r];
+                let sr = &mut sums[r];
                 for l in 0..LANES {
                     v[l] += b * u[l];
+                    sr[l] += v[l];
                 }
                 xn[i * n + r] = v;
             }
@@ -895,6 +911,15 @@ impl Simulator {
             }
         }
     }
+}
+
+/// Per-step buffers of a lane block: `y = Kx`, the link and input normals,
+/// and the column sums of the state written last.
+struct LaneScratch {
+    y: Vec<lanes::V>,
+    z: Vec<lanes::V>,
+    zi: Vec<lanes::V>,
+    sums: Vec<lanes::V>,
 }
 
 struct BlockResult {
