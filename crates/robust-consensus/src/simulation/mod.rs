@@ -427,8 +427,9 @@ impl Simulator {
     }
 
     /// Up to [`LANES`](lanes::LANES) runs side by side (module docs of
-    /// [`lanes`]), compiled for AVX2 when the processor has it. Without fused
-    /// multiply-adds and with the same operation order, the AVX2 and the
+    /// [`lanes`]), compiled for AVX-512F or AVX2 when the processor has it
+    /// (chosen at run time). Without fused multiply-adds and with the same
+    /// operation order, the AVX-512, the AVX2 and the
     /// baseline code give the same bits.
     fn lane_block(
         &self,
