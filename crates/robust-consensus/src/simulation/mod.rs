@@ -938,3 +938,68 @@ pub fn run_seed(seed: u64, run: u64) -> u64 {
     }
     mix(mix(seed) ^ run)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::{AnalyzeOptions, analyze_with};
+
+    /// The AVX-512, AVX2 and plain builds of the lane kernels give the same
+    /// bits (what makes results independent of the machine's vector unit).
+    #[test]
+    fn every_instruction_set_gives_the_same_bits() {
+        let scenarios = [
+            crate::scenario::PAPER_EXAMPLE.to_string(),
+            crate::scenario::PAPER_EXAMPLE.replace("variance = 1.5", "model = \"dropout\"\ndelivery = 0.7"),
+        ];
+        for text in &scenarios {
+            let s = Scenario::from_toml(text, std::path::Path::new(".")).unwrap();
+            let opts_a = AnalyzeOptions {
+                exact: false,
+                ..AnalyzeOptions::default()
+            };
+            let (_, design) = analyze_with(&s, opts_a).unwrap();
+            let sim = Simulator::new(&s, &design, NoiseSampling::Aggregated);
+            assert!(sim.vectorised());
+            let mut opts = RunOptions::from_scenario(&s);
+            opts.steps = 60;
+            opts.x0 = InitialState::Random { scale: 1.0 };
+            let recorded: Vec<usize> = (0..=opts.steps).collect();
+            let (na, n) = (s.graph.agents(), s.agent.states());
+            let runs = 0..lanes::LANES - 1;
+            let mut rel_plain = vec![0.0; recorded.len() * na * n];
+            let plain = sim.lane_block_impl(runs.clone(), &opts, &recorded, &mut rel_plain);
+            let bits = |r: &[RunRecord]| -> Vec<Vec<u64>> {
+                r.iter()
+                    .map(|x| x.disagreement.iter().map(|v| v.to_bits()).collect())
+                    .collect()
+            };
+            assert!(plain.iter().all(|r| r.disagreement.len() == opts.steps + 1));
+            #[cfg(target_arch = "x86_64")]
+            for (name, present) in [
+                ("avx2", std::is_x86_feature_detected!("avx2")),
+                ("avx512f", std::is_x86_feature_detected!("avx512f")),
+            ] {
+                if !present {
+                    continue;
+                }
+                let mut rel = vec![0.0; recorded.len() * na * n];
+                // SAFETY: the processor has the feature (checked above).
+                let out = unsafe {
+                    if name == "avx2" {
+                        sim.lane_block_avx2(runs.clone(), &opts, &recorded, &mut rel)
+                    } else {
+                        sim.lane_block_avx512(runs.clone(), &opts, &recorded, &mut rel)
+                    }
+                };
+                assert_eq!(bits(&out), bits(&plain), "{name}");
+                assert!(
+                    rel.iter()
+                        .zip(&rel_plain)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{name}: relative states"
+                );
+            }
+        }
+    }
+}
