@@ -45,6 +45,12 @@ pub(crate) fn store_failure(e: store::StoreError) -> Failure {
     }
 }
 
+/// An error opening or merging folders: all of them, I/O included, are
+/// about the folders the user named (exit 2).
+pub(crate) fn folder_failure(e: store::StoreError) -> Failure {
+    bad_input(e)
+}
+
 /// Ctrl-C: the first stops after the current points, the second exits at
 /// once (rows already written are complete; the rerun resumes from them).
 pub(crate) fn install_interrupt() {
@@ -170,7 +176,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let sweep = load(&args.file)?;
     let shard = shard_of(args.shard.as_deref())?;
     let pool = pool(args.threads)?;
-    let store = Store::open(&args.out, &sweep, shard).map_err(store_failure)?;
+    let store = Store::open(&args.out, &sweep, shard).map_err(folder_failure)?;
     if store.dropped_partial() && !args.quiet {
         eprintln!("note: dropped an incomplete last row left by an interrupted run");
     }
@@ -302,7 +308,7 @@ pub(crate) fn finish(
 /// `rcons merge DIR… --out DIR`.
 pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<(), Failure> {
     let started = Instant::now();
-    let merged = store::merge(dirs, out).map_err(store_failure)?;
+    let merged = store::merge(dirs, out).map_err(folder_failure)?;
     let axes: Vec<(String, Vec<f64>)> = merged.definition["axes"]
         .as_array()
         .map(|a| {

@@ -22,7 +22,9 @@ use rayon::prelude::*;
 use robust_consensus::sweep::store::{Shard, Store};
 
 use crate::Failure;
-use crate::sweep::{Args, Progress, STOP, conclude, install_interrupt, load, pool, store_failure};
+use crate::sweep::{
+    Args, Progress, STOP, conclude, folder_failure, install_interrupt, load, pool, store_failure,
+};
 
 /// Whether the process was started by an MPI launcher.
 pub fn launched() -> bool {
@@ -68,7 +70,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
     if is_root && status == 0 {
         match Store::open(&args.out, prepared.as_ref().expect("checked"), Shard::WHOLE) {
             Ok(s) => store = Some(s),
-            Err(e) => return finish_error(&root, store_failure(e)),
+            Err(e) => return finish_error(&root, folder_failure(e)),
         }
     }
     root.broadcast_into(&mut status);

@@ -524,6 +524,11 @@ fn bad_sweep_definitions_and_shards_exit_2_naming_them() {
             stderr(&o)
         );
     }
+    // An --out that is a file.
+    let file_out = write(&d, "not-a-folder", "x");
+    let o = sweep(&f, &file_out, &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not-a-folder"), "{}", stderr(&o));
     let o = rcons()
         .args([
             "sweep",
