@@ -13,7 +13,7 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use robust_consensus::sweep::Sweep;
-use robust_consensus::sweep::store::{self, RESULTS_FILE, Shard, Store};
+use robust_consensus::sweep::store::{self, Layout, RESULTS_FILE, Shard, Store};
 
 use crate::{Failure, bad_input};
 
@@ -246,22 +246,13 @@ pub(crate) fn conclude(
     }
     finish(
         &sweep.header(),
-        &sweep_axes(sweep),
+        &Layout::of(sweep).axes,
         &rows,
         out,
         shard,
         work,
         quiet,
     )
-}
-
-/// Axis names and their values, for the figures.
-pub(crate) fn sweep_axes(sweep: &Sweep) -> Vec<(String, Vec<f64>)> {
-    sweep
-        .axes
-        .iter()
-        .map(|a| (a.name.clone(), a.values.clone()))
-        .collect()
 }
 
 /// The closing lines and, for a whole sweep, the figures.
@@ -274,8 +265,9 @@ pub(crate) fn finish(
     (computed, started): (usize, Instant),
     quiet: bool,
 ) -> Result<(), Failure> {
+    let columns = crate::sweep_plot::Columns::parse(header, rows);
     let figures = if shard == Shard::WHOLE {
-        crate::sweep_plot::figures(out, header, axes, rows).map_err(internal)?
+        crate::sweep_plot::figures(out, axes, &columns).map_err(internal)?
     } else {
         crate::sweep_plot::Figures {
             files: Vec::new(),
@@ -286,7 +278,7 @@ pub(crate) fn finish(
         return Ok(());
     }
     let secs = started.elapsed().as_secs_f64();
-    let (stable, total) = crate::sweep_plot::stable_count(header, rows);
+    let (stable, total) = crate::sweep_plot::stable_count(&columns);
     println!(
         "sweep: {} points in {} ({computed} computed in {:.2} s)",
         rows.len(),
@@ -309,25 +301,9 @@ pub(crate) fn finish(
 pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<(), Failure> {
     let started = Instant::now();
     let merged = store::merge(dirs, out).map_err(folder_failure)?;
-    let axes: Vec<(String, Vec<f64>)> = merged.definition["axes"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .map(|x| {
-                    (
-                        x["name"].as_str().unwrap_or_default().to_string(),
-                        x["values"]
-                            .as_array()
-                            .map(|v| v.iter().filter_map(|y| y.as_f64()).collect())
-                            .unwrap_or_default(),
-                    )
-                })
-                .collect()
-        })
-        .unwrap_or_default();
     finish(
         &merged.header,
-        &axes,
+        &merged.axes,
         &merged.rows,
         out,
         Shard::WHOLE,

@@ -35,13 +35,14 @@ pub struct Figures {
 }
 
 /// Numeric columns of the rows: "" and text are NaN, booleans 0/1.
-struct Columns {
+pub struct Columns {
     names: Vec<String>,
     values: Vec<Vec<f64>>,
 }
 
 impl Columns {
-    fn parse(header: &str, rows: &BTreeMap<usize, String>) -> Self {
+    /// Parses the rows under their header.
+    pub fn parse(header: &str, rows: &BTreeMap<usize, String>) -> Self {
         let names: Vec<String> = header.split(',').map(str::to_string).collect();
         let mut values = vec![Vec::with_capacity(rows.len()); names.len()];
         for row in rows.values() {
@@ -63,13 +64,12 @@ impl Columns {
 }
 
 /// Points where the exact analysis says stable, and all points.
-pub fn stable_count(header: &str, rows: &BTreeMap<usize, String>) -> (Option<usize>, usize) {
-    let c = Columns::parse(header, rows);
+pub fn stable_count(c: &Columns) -> (Option<usize>, usize) {
     let stable = c.get("mean_square_stable").and_then(|v| {
         let known = v.iter().filter(|x| !x.is_nan()).count();
         (known > 0).then(|| v.iter().filter(|&&x| x == 1.0).count())
     });
-    (stable, rows.len())
+    (stable, c.values.first().map_or(0, Vec::len))
 }
 
 fn log_spaced(v: &[f64]) -> bool {
@@ -109,14 +109,8 @@ fn range(vals: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
 }
 
 /// Draws the figures of a whole sweep into `dir`.
-pub fn figures(
-    dir: &Path,
-    header: &str,
-    axes: &[(String, Vec<f64>)],
-    rows: &BTreeMap<usize, String>,
-) -> Result<Figures, String> {
+pub fn figures(dir: &Path, axes: &[(String, Vec<f64>)], c: &Columns) -> Result<Figures, String> {
     register();
-    let c = Columns::parse(header, rows);
     let mut files = Vec::new();
     match axes {
         [(name, values)] => {
@@ -128,14 +122,14 @@ pub fn figures(
                         SVGBackend::new(&p, (1000, 1100)).into_drawing_area(),
                         &x,
                         &label,
-                        &c,
+                        c,
                     )?;
                 } else {
                     one_axis(
                         BitMapBackend::new(&p, (1000, 1100)).into_drawing_area(),
                         &x,
                         &label,
-                        &c,
+                        c,
                     )?;
                 }
                 files.push(p);
@@ -159,14 +153,14 @@ pub fn figures(
                         SVGBackend::new(&p, (1100, 850)).into_drawing_area(),
                         (&x, &lx),
                         (&y, &ly),
-                        &c,
+                        c,
                     )?;
                 } else {
                     map(
                         BitMapBackend::new(&p, (1100, 850)).into_drawing_area(),
                         (&x, &lx),
                         (&y, &ly),
-                        &c,
+                        c,
                     )?;
                 }
                 files.push(p);

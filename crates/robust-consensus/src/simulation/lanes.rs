@@ -226,13 +226,6 @@ fn box_muller(a: [u64; LANES], b: [u64; LANES]) -> (V, V) {
     (z1, z2)
 }
 
-/// `k as f64` for `k < 2⁵²`, branch-free (vectorises without 64-bit
-/// integer conversions).
-#[inline(always)]
-pub fn small_u64_to_f64(k: u64) -> f64 {
-    f64::from_bits(MAGIC | k) - TWO52
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

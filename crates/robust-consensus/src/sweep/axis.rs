@@ -45,6 +45,16 @@ pub enum FieldKind {
     Integer,
 }
 
+impl FieldKind {
+    /// A value of this kind as written in `results.csv`.
+    pub fn format(self, v: f64) -> String {
+        match self {
+            FieldKind::Integer => format!("{}", v as i64),
+            FieldKind::Float => super::number(v),
+        }
+    }
+}
+
 /// One step of a dotted path: a key, then 1-based indices.
 #[derive(Debug, Clone, PartialEq)]
 struct Segment {
@@ -220,11 +230,7 @@ impl Axis {
 
     /// The `i`-th value as it appears in `results.csv`.
     pub fn format(&self, i: usize) -> String {
-        let v = self.values[i];
-        match self.kind {
-            FieldKind::Integer => format!("{}", v as i64),
-            FieldKind::Float => super::number(v),
-        }
+        self.kind.format(self.values[i])
     }
 
     /// Writes the `i`-th value into a scenario table.

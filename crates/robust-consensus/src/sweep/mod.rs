@@ -388,6 +388,7 @@ impl Sweep {
             num(exact.and_then(|e| e.critical_scale)),
             num(exact.and_then(|e| e.critical_sigma2_max)),
         ];
+        let mc = values.len();
         for (slot, v) in m.iter_mut().zip(values) {
             *slot = v;
         }
@@ -397,9 +398,9 @@ impl Sweep {
             run.seed = point_seed(s.simulation.seed, p as u64);
             let r = sim.run(&run, &|_| {});
             let last = r.steps;
-            m[13] = num(Some(r.mean_square[last]));
-            m[14] = num(Some(r.std_error[last]));
-            m[15] = r.diverged.len().to_string();
+            m[mc] = num(Some(r.mean_square[last]));
+            m[mc + 1] = num(Some(r.std_error[last]));
+            m[mc + 2] = r.diverged.len().to_string();
         }
         Ok(())
     }

@@ -212,6 +212,8 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> StoreError + '_ {
 pub struct Layout {
     /// The header of `results.csv`.
     pub header: String,
+    /// Per axis, its name and values (for the figures).
+    pub axes: Vec<(String, Vec<f64>)>,
     /// Per axis, its values as written.
     pub axis_values: Vec<Vec<String>>,
     /// Points of the whole grid.
@@ -223,6 +225,11 @@ impl Layout {
     pub fn of(sweep: &Sweep) -> Self {
         Layout {
             header: sweep.header(),
+            axes: sweep
+                .axes
+                .iter()
+                .map(|a| (a.name.clone(), a.values.clone()))
+                .collect(),
             axis_values: sweep
                 .axes
                 .iter()
@@ -234,29 +241,28 @@ impl Layout {
 
     fn from_definition(def: &serde_json::Value) -> Option<Self> {
         let header = def.get("columns")?.as_str()?.to_string();
+        let mut axes = Vec::new();
         let mut axis_values = Vec::new();
         let mut points = 1usize;
         for a in def.get("axes")?.as_array()? {
-            let integer = a.get("kind")?.as_str()? == "integer";
-            let vals: Vec<String> = a
+            let name = a.get("name")?.as_str()?.to_string();
+            let kind = match a.get("kind")?.as_str()? {
+                "integer" => super::FieldKind::Integer,
+                _ => super::FieldKind::Float,
+            };
+            let values: Vec<f64> = a
                 .get("values")?
                 .as_array()?
                 .iter()
-                .map(|v| {
-                    v.as_f64().map(|x| {
-                        if integer {
-                            format!("{}", x as i64)
-                        } else {
-                            super::number(x)
-                        }
-                    })
-                })
+                .map(|v| v.as_f64())
                 .collect::<Option<_>>()?;
-            points = points.checked_mul(vals.len())?;
-            axis_values.push(vals);
+            points = points.checked_mul(values.len())?;
+            axis_values.push(values.iter().map(|&v| kind.format(v)).collect());
+            axes.push((name, values));
         }
         Some(Layout {
             header,
+            axes,
             axis_values,
             points,
         })
@@ -559,6 +565,8 @@ fn table(header: &str, rows: &BTreeMap<usize, String>) -> String {
 pub struct Merged {
     /// The header.
     pub header: String,
+    /// The axes' names and values.
+    pub axes: Vec<(String, Vec<f64>)>,
     /// Every point's row.
     pub rows: BTreeMap<usize, String>,
     /// The definition.
@@ -629,6 +637,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Merged, StoreError> {
     write_atomic(&out.join(RESULTS_FILE), table(&layout.header, &rows).as_bytes())?;
     Ok(Merged {
         header: layout.header,
+        axes: layout.axes,
         rows,
         definition: def,
     })
