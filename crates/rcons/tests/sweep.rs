@@ -351,6 +351,38 @@ fn shards_merged_equal_one_run_and_threads_do_not_matter() {
 }
 
 #[test]
+fn axis_values_survive_sweep_json_exactly() {
+    // 0.05 + 0.45·i/27 has values like 0.11666666666666668 whose decimal
+    // form must be read back from sweep.json to the same bits, or resuming
+    // and merging would refuse the sweep's own folders.
+    let d = scratch("roundtrip");
+    let text = FAST.replace("[0.1, 0.2, 0.3]", "{ from = 0.05, to = 0.5, steps = 28 }");
+    let f = write(&d, "fine.toml", &text);
+    let want = reference(&d, &f);
+    let mut dirs = Vec::new();
+    for i in 0..2 {
+        let dir = d.join(format!("shard-{i}"));
+        let o = sweep(&f, &dir, &["--shard", &format!("{i}/2")]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        // A rerun on the finished shard is accepted (same definition).
+        let o = sweep(&f, &dir, &["--shard", &format!("{i}/2")]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        dirs.push(dir.display().to_string());
+    }
+    let merged = d.join("merged");
+    let o = run(&[
+        "merge",
+        &dirs[0],
+        &dirs[1],
+        "--out",
+        merged.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(results(&merged), want);
+}
+
+#[test]
 fn slurm_array_variables_choose_the_shard() {
     let d = scratch("slurm");
     let f = write(&d, "fast.toml", FAST);
