@@ -68,22 +68,26 @@ fn large_grid_spectrum_by_lanczos() {
     assert!(rel(s.lambda_max, lmax) < 1e-6, "λ_max {} vs {lmax}", s.lambda_max);
 }
 
-/// A large ring lattice and a large leader-follower path on the sparse path:
-/// ring lattice `λ_k = Σ_{d=1..K} (2 − 2cos(2πdk/N))`; pinned path (leader
-/// at one end) `L₁` has `λ_k = 2 − 2cos((2k−1)π/(2N'+1))`, `N'` followers.
+/// A large ring lattice on the circulant path and a large leader-follower
+/// path on the sparse path: ring lattice `λ_k = Σ_{d=1..K} (2 −
+/// 2cos(2πdk/N))` (written here with the neighbour distances, not the
+/// offsets the library finds); pinned path (leader at one end) `L₁` has
+/// `λ_k = 2 − 2cos((2k−1)π/(2N'+1))`, `N'` followers.
 #[test]
 fn large_ring_and_leader_follower_by_lanczos() {
     let n = 3000;
     let g = undirected(Family::RingLattice { neighbors: 3 }, n);
+    assert_eq!(g.circulant_offsets(), Some(vec![1, 2, 3, n - 3, n - 2, n - 1]));
     let s = g.spectrum().unwrap();
+    assert_eq!(s.method, "circulant");
     let ring = |k: usize| {
         (1..=3)
             .map(|d| 2.0 - 2.0 * (2.0 * PI * (d * k) as f64 / n as f64).cos())
             .sum::<f64>()
     };
     let exact_max = (0..n).map(ring).fold(0.0, f64::max);
-    assert!(rel(s.lambda_min, ring(1)) < 1e-6);
-    assert!(rel(s.lambda_max, exact_max) < 1e-6);
+    assert!(rel(s.lambda_min, ring(1)) < 1e-12);
+    assert!(rel(s.lambda_max, exact_max) < 1e-12);
 
     let f = 2500;
     let edges: Vec<_> = (1..f).map(|i| (i, i + 1)).collect();
@@ -93,6 +97,37 @@ fn large_ring_and_leader_follower_by_lanczos() {
     let l = |k: usize| 2.0 - 2.0 * ((2 * k - 1) as f64 * PI / (2 * f + 1) as f64).cos();
     assert!(rel(s.lambda_min, l(1)) < 1e-6, "{} vs {}", s.lambda_min, l(1));
     assert!(rel(s.lambda_max, l(f)) < 1e-6);
+}
+
+/// The circulant closed form against the dense eigensolver (an
+/// independent algorithm) on small circulant graphs, and graphs that are
+/// not circulant are recognised as such.
+#[test]
+fn circulant_spectrum_matches_dense() {
+    use robust_consensus::graph::circulant_spectrum;
+    for (family, n) in [
+        (Family::RingLattice { neighbors: 2 }, 40),
+        (Family::RingLattice { neighbors: 5 }, 57),
+        (Family::Complete, 12),
+    ] {
+        let name = format!("{family:?}");
+        let g = undirected(family, n);
+        let offsets = g.circulant_offsets().expect("circulant");
+        let c = circulant_spectrum(n, &offsets);
+        let d = g.spectrum().unwrap();
+        assert_eq!(d.method, "dense");
+        assert!(rel(c.lambda_min, d.lambda_min) < 1e-12, "{name}");
+        assert!(rel(c.lambda_max, d.lambda_max) < 1e-12, "{name}");
+    }
+    let path: Vec<_> = (0..29).map(|i| (i, i + 1)).collect();
+    assert_eq!(Graph::undirected(30, &path).unwrap().circulant_offsets(), None);
+    let mut chord: Vec<_> = (0..30).map(|i| (i, (i + 1) % 30)).collect();
+    assert_eq!(
+        Graph::undirected(30, &chord).unwrap().circulant_offsets(),
+        Some(vec![1, 29])
+    );
+    chord.push((0, 15));
+    assert_eq!(Graph::undirected(30, &chord).unwrap().circulant_offsets(), None);
 }
 
 #[test]

@@ -25,7 +25,7 @@ use serde::Serialize;
 
 pub use generators::{Family, FamilyError};
 pub use laplacian::SparseMatrix;
-pub use spectrum::{Spectrum, SpectrumError};
+pub use spectrum::{Spectrum, SpectrumError, circulant_spectrum};
 
 /// The three topologies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -2,6 +2,11 @@
 //! of `L`, or the smallest of `L₁`) and `λ_max`.
 //!
 //! * Up to [`DENSE_MAX_AGENTS`] agents: faer's dense symmetric eigensolver.
+//! * Larger undirected circulant graphs (every agent `i` linked to
+//!   `i ± d mod N` for the same offsets `d ∈ D`: cycles, ring lattices,
+//!   complete graphs): the closed form `λ_k = Σ_{d∈D} (1 − cos 2πkd/N)`,
+//!   `k = 0, …, N − 1` (the Laplacian is a circulant matrix, diagonalised by
+//!   the Fourier basis), in `O(N·|D|)`; [`Graph::circulant_offsets`].
 //! * Larger graphs: Lanczos with full reorthogonalisation on *inverse*
 //!   operators applied by faer's sparse Cholesky factorisation (supernodal,
 //!   AMD ordering), which converges in a few dozen steps even where plain
@@ -48,7 +53,7 @@ pub struct Spectrum {
     pub lambda_max: f64,
     /// `λ_min / λ_max`.
     pub eigenratio: f64,
-    /// `"dense"` or `"lanczos"`.
+    /// `"dense"`, `"circulant"` or `"lanczos"`.
     pub method: &'static str,
 }
 
@@ -114,6 +119,9 @@ impl Graph {
                     let ev = symmetric_eigenvalues(m.to_dense().as_ref());
                     return Ok(Spectrum::new(ev[1], ev[n - 1], "dense"));
                 }
+                if let Some(offsets) = self.circulant_offsets() {
+                    return Ok(circulant_spectrum(n, &offsets));
+                }
                 let lmin = 1.0 / laplacian_pinv_largest(&m)?;
                 let lmax = largest_by_shift_invert(&m)?;
                 Ok(Spectrum::new(lmin, lmax, "lanczos"))
@@ -131,6 +139,52 @@ impl Graph {
             }
         }
     }
+}
+
+impl Graph {
+    /// The offsets `D` (in `1..N`, both `d` and `N − d`) when the graph is
+    /// undirected and circulant: the in-neighbours of every agent `i` are
+    /// exactly `i + d mod N`, `d ∈ D`. `None` otherwise.
+    pub fn circulant_offsets(&self) -> Option<Vec<usize>> {
+        if self.topology() != Topology::Undirected {
+            return None;
+        }
+        let n = self.agents();
+        let links = self.links();
+        let offsets = |i: usize, at: &mut usize| -> Vec<usize> {
+            let mut d = Vec::new();
+            while *at < links.len() && links[*at].to == i {
+                d.push((links[*at].from + n - i) % n);
+                *at += 1;
+            }
+            d.sort_unstable();
+            d
+        };
+        let mut at = 0;
+        let first = offsets(0, &mut at);
+        for i in 1..n {
+            if offsets(i, &mut at) != first {
+                return None;
+            }
+        }
+        (at == links.len()).then_some(first)
+    }
+}
+
+/// `λ_min` (over `k ≠ 0`) and `λ_max` of the circulant Laplacian with
+/// offsets `D` (module docs); method `"circulant"`.
+pub fn circulant_spectrum(n: usize, offsets: &[usize]) -> Spectrum {
+    let (mut lmin, mut lmax) = (f64::INFINITY, 0.0f64);
+    for k in 1..n {
+        let lk: f64 = offsets
+            .iter()
+            // The angle reduced mod 2π exactly, in integers.
+            .map(|&d| 1.0 - (2.0 * std::f64::consts::PI * ((k * d) % n) as f64 / n as f64).cos())
+            .sum();
+        lmin = lmin.min(lk);
+        lmax = lmax.max(lk);
+    }
+    Spectrum::new(lmin, lmax, "circulant")
 }
 
 impl Spectrum {

@@ -3,23 +3,42 @@
 //!
 //! Each lane is one run with its own xoshiro256++ generator (the state
 //! words of all lanes side by side, so one update advances every lane), and
-//! its own stream of standard normals by the Box–Muller transform. No crate
-//! offers a lane-parallel, bit-deterministic normal sampler, so the
-//! transform is written here with its own `ln` and `sin`/`cos`:
+//! its own stream of standard normals by the ziggurat method (Marsaglia &
+//! Tsang, 2000) with 256 layers. No crate offers a lane-parallel,
+//! bit-deterministic normal sampler (`rand_distr`'s ziggurat draws one
+//! value at a time and its tables are private), so it is written here:
 //!
-//! * `u₁ = (⌊a/2¹¹⌋ + ½)·2⁻⁵³ ∈ (0, 1)`, `u₂` from the top 53 bits of `b`;
-//!   `z₁ = √(−2 ln u₁) cos 2πu₂`, `z₂ = √(−2 ln u₁) sin 2πu₂`.
+//! * A draw is one 64-bit word `b` of the lane: layer `i = b mod 256`,
+//!   `u = 2 + ⌊b/2¹²⌋·2⁻⁵² − 3 ∈ [−1, 1)` and `x = u·X[i]`. If
+//!   `|x| < X[i+1]` (about 98.8 % of draws) `x` is the normal.
+//! * Otherwise, in layer 0 the value lies in the tail beyond `R = X[1]`:
+//!   `a = −ln(U₁)/R`, `c = −ln(U₂)` until `2c > a²`, giving `±(R + a)`; in a
+//!   layer `i ≥ 1` the wedge test accepts `x` when
+//!   `f(X[i]) + (f(X[i+1]) − f(X[i]))·U < f(x)`, `f(x) = e^{−x²/2}`, with one
+//!   more word `U`; a rejected draw starts again with a new word.
+//! * `X[1] = R = 3.654152885361009`, every layer has area
+//!   `V = 0.00492867323399` (the constants of Marsaglia & Tsang):
+//!   `X[0] = V/f(R)` (the base strip with the tail), `f(X[i+1]) = f(X[i]) +
+//!   V/X[i]`, `X[256] = 0`. The tables are computed at first use with this
+//!   module's own `ln` and `exp`, so they are the same bits on every machine.
 //! * `ln u = e·ln 2 + ln m` with `u = 2ᵉm`, `m ∈ [√½, √2)`, and
 //!   `ln m = 2 atanh s = 2(s + s³/3 + … + s²³/23)`, `s = (m − 1)/(m + 1)`,
-//!   `|s| ≤ 0.172` (error below 1e-17 relative).
-//! * `2πu₂`: the top two bits of `u₂` give the quadrant, the rest an angle
-//!   `θ ∈ [0, π/2)`; `sin` and `cos` of `t = θ − π/4 ∈ [−π/4, π/4)` by their
-//!   Taylor series to `t¹⁹` and `t¹⁸` (error below 1e-17), rotated back.
+//!   `|s| ≤ 0.172` (error below 1e-17 relative); `eᵗ = 2ᵏ eʳ`,
+//!   `|r| ≤ ln2/2`, by Taylor to `r¹³` (below 1e-16 relative).
 //!
-//! The tests compare `ln`, `sin`, `cos` with the standard library and the
-//! samples' moments and distribution function with the normal law. The
-//! output is a pure function of the lane's seed: bit-identical on every
-//! machine and thread count (no fused multiply-add is used).
+//! The fast path of 8 lanes at once is written with AVX-512 intrinsics
+//! ([`LaneRng::fill_normals`] picks it at run time), because the compiler's
+//! automatic vectorisation of the table look-ups and of the rare
+//! per-lane retries proved fragile; every other machine runs the same
+//! algorithm lane by lane. Both give the same bits (a test checks it): only
+//! the order in which lanes are served differs, and lanes never interact.
+//! The tests compare `ln` and `exp` with the standard library, the tables
+//! with their defining recurrence, and the samples' moments and
+//! distribution function with the normal law. No fused multiply-add is
+//! used, so the output is a pure function of the lane's seed on every
+//! machine and thread count.
+
+use std::sync::LazyLock;
 
 /// Runs per lane group.
 pub const LANES: usize = 8;
@@ -27,13 +46,13 @@ pub const LANES: usize = 8;
 /// A value per lane.
 pub type V = [f64; LANES];
 
+/// The xoshiro256++ state words of every lane.
+type State = [[u64; LANES]; 4];
+
 /// xoshiro256++ per lane.
 #[derive(Debug, Clone)]
 pub struct LaneRng {
-    s: [[u64; LANES]; 4],
-    /// A cached second Box–Muller normal per lane.
-    spare: V,
-    have_spare: bool,
+    s: State,
     /// A cached upper 32-bit half per lane.
     half: [u64; LANES],
     have_half: bool,
@@ -53,6 +72,31 @@ pub fn xoshiro_state(seed: u64) -> [u64; 4] {
     [next(), next(), next(), next()]
 }
 
+/// Layers of the ziggurat.
+const LAYERS: usize = 256;
+/// `X[1]`, where the tail begins.
+const ZIG_R: f64 = 3.654_152_885_361_009;
+/// The area of every layer.
+const ZIG_AREA: f64 = 0.004_928_673_233_99;
+
+/// Layer edges `X[i]` and `f(X[i])` (module docs).
+struct Ziggurat {
+    x: [f64; LAYERS + 1],
+    f: [f64; LAYERS + 1],
+}
+
+static ZIGGURAT: LazyLock<Ziggurat> = LazyLock::new(|| {
+    let f = |x: f64| exp(-0.5 * x * x);
+    let mut x = [0.0; LAYERS + 1];
+    x[0] = ZIG_AREA / f(ZIG_R);
+    x[1] = ZIG_R;
+    for i in 1..LAYERS - 1 {
+        x[i + 1] = (-2.0 * ln(f(x[i]) + ZIG_AREA / x[i])).sqrt();
+    }
+    x[LAYERS] = 0.0;
+    Ziggurat { x, f: x.map(f) }
+});
+
 impl LaneRng {
     /// One generator per lane from the lanes' seeds.
     pub fn new(seeds: [u64; LANES]) -> Self {
@@ -65,8 +109,6 @@ impl LaneRng {
         }
         LaneRng {
             s,
-            spare: [0.0; LANES],
-            have_spare: false,
             half: [0; LANES],
             have_half: false,
         }
@@ -90,6 +132,26 @@ impl LaneRng {
         out
     }
 
+    /// The next 64 random bits of lane `l` alone.
+    #[inline]
+    fn lane_u64(&mut self, l: usize) -> u64 {
+        let [s0, s1, s2, s3] = &mut self.s;
+        let out = s0[l].wrapping_add(s3[l]).rotate_left(23).wrapping_add(s0[l]);
+        let t = s1[l] << 17;
+        s2[l] ^= s0[l];
+        s3[l] ^= s1[l];
+        s1[l] ^= s2[l];
+        s0[l] ^= s3[l];
+        s2[l] ^= t;
+        s3[l] = s3[l].rotate_left(45);
+        out
+    }
+
+    /// A uniform in `(0, 1)` of lane `l`: `(2k + 1)·2⁻⁵³`, `k` the top 52 bits.
+    fn lane_open01(&mut self, l: usize) -> f64 {
+        f64::from_bits(ONE | (self.lane_u64(l) >> 12)) - (1.0 - 1.0 / (1u64 << 53) as f64)
+    }
+
     /// 32 random bits per lane (halves of one 64-bit draw, low half first).
     #[inline(always)]
     pub fn next_u32(&mut self) -> [u64; LANES] {
@@ -108,43 +170,184 @@ impl LaneRng {
         }
     }
 
-    /// Fills `out` with standard normals per lane (pairs in order; a
-    /// pending spare from [`LaneRng::normal`] is used first).
-    #[inline(always)]
+    /// Fills `out` with standard normals, `out[k][l]` the `k`-th normal of
+    /// lane `l` (module docs).
     pub fn fill_normals(&mut self, out: &mut [V]) {
-        let mut rest = out;
-        if self.have_spare && !rest.is_empty() {
-            rest[0] = self.spare;
-            self.have_spare = false;
-            rest = &mut rest[1..];
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the processor supports AVX-512F (checked just above).
+            unsafe { self.fill_normals_avx512(out) };
+            return;
         }
-        let mut pairs = rest.chunks_exact_mut(2);
-        for p in &mut pairs {
-            let a = self.next_u64();
-            let b = self.next_u64();
-            let (z1, z2) = box_muller(a, b);
-            p[0] = z1;
-            p[1] = z2;
-        }
-        if let [last] = pairs.into_remainder() {
-            *last = self.normal();
+        self.fill_normals_by_lane(out);
+    }
+
+    /// [`LaneRng::fill_normals`] lane after lane (the reference).
+    fn fill_normals_by_lane(&mut self, out: &mut [V]) {
+        let z = &*ZIGGURAT;
+        for l in 0..LANES {
+            for o in out.iter_mut() {
+                let b = self.lane_u64(l);
+                let i = (b & 0xff) as usize;
+                let u = f64::from_bits(TWO | (b >> 12)) - 3.0;
+                let x = u * z.x[i];
+                o[l] = if x.abs() < z.x[i + 1] {
+                    x
+                } else {
+                    self.lane_normal_slow(l, i, u, x)
+                };
+            }
         }
     }
 
-    /// A standard normal per lane.
-    #[inline(always)]
-    pub fn normal(&mut self) -> V {
-        if self.have_spare {
-            self.have_spare = false;
-            return self.spare;
+    /// The rest of one lane's draw after the fast test failed for layer
+    /// `i`, `u` and `x = u·X[i]` (module docs).
+    #[cold]
+    #[inline(never)]
+    fn lane_normal_slow(&mut self, l: usize, mut i: usize, mut u: f64, mut x: f64) -> f64 {
+        let z = &*ZIGGURAT;
+        loop {
+            if i == 0 {
+                let tail = loop {
+                    let a = -ln(self.lane_open01(l)) / ZIG_R;
+                    let c = -ln(self.lane_open01(l));
+                    if 2.0 * c > a * a {
+                        break ZIG_R + a;
+                    }
+                };
+                return if u < 0.0 { -tail } else { tail };
+            }
+            let w = f64::from_bits(ONE | (self.lane_u64(l) >> 12)) - 1.0;
+            if z.f[i] + (z.f[i + 1] - z.f[i]) * w < exp(-0.5 * x * x) {
+                return x;
+            }
+            let b = self.lane_u64(l);
+            i = (b & 0xff) as usize;
+            u = f64::from_bits(TWO | (b >> 12)) - 3.0;
+            x = u * z.x[i];
+            if x.abs() < z.x[i + 1] {
+                return x;
+            }
         }
-        let a = self.next_u64();
-        let b = self.next_u64();
-        let (z1, z2) = box_muller(a, b);
-        self.spare = z2;
-        self.have_spare = true;
-        z1
     }
+
+    /// [`LaneRng::fill_normals`] with the eight lanes in one AVX-512
+    /// register; the rare rejected lanes go through
+    /// [`LaneRng::lane_normal_slow`].
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn fill_normals_avx512(&mut self, out: &mut [V]) {
+        use std::arch::x86_64::*;
+        const _: () = assert!(LANES == 8);
+        let z = &*ZIGGURAT;
+        let load = |w: &[u64; LANES]| {
+            // SAFETY: 8 u64 are 64 bytes; unaligned load.
+            unsafe { _mm512_loadu_si512(w.as_ptr().cast()) }
+        };
+        let [mut s0, mut s1, mut s2, mut s3] = self.s.each_ref().map(load);
+        let byte = _mm512_set1_epi64(0xff);
+        let two = _mm512_set1_epi64(TWO as i64);
+        let three = _mm512_set1_pd(3.0);
+        let abs = _mm512_set1_epi64(0x7fff_ffff_ffff_ffff);
+        for o in out.iter_mut() {
+            // xoshiro256++ on every lane (as `next_u64`).
+            let b = _mm512_add_epi64(_mm512_rol_epi64::<23>(_mm512_add_epi64(s0, s3)), s0);
+            let t = _mm512_slli_epi64::<17>(s1);
+            s2 = _mm512_xor_si512(s2, s0);
+            s3 = _mm512_xor_si512(s3, s1);
+            s1 = _mm512_xor_si512(s1, s2);
+            s0 = _mm512_xor_si512(s0, s3);
+            s2 = _mm512_xor_si512(s2, t);
+            s3 = _mm512_rol_epi64::<45>(s3);
+            let i = _mm512_and_si512(b, byte);
+            // SAFETY: the indices are below 256 and the tables have 257 entries.
+            let (xi, xi1) = unsafe {
+                (
+                    _mm512_i64gather_pd::<8>(i, z.x.as_ptr().cast()),
+                    _mm512_i64gather_pd::<8>(i, z.x.as_ptr().add(1).cast()),
+                )
+            };
+            let u = _mm512_sub_pd(
+                _mm512_castsi512_pd(_mm512_or_si512(_mm512_srli_epi64::<12>(b), two)),
+                three,
+            );
+            let x = _mm512_mul_pd(u, xi);
+            let ax = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(x), abs));
+            let ok = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ax, xi1);
+            // SAFETY: `o` is 8 f64; unaligned store.
+            unsafe { _mm512_storeu_pd(o.as_mut_ptr(), x) };
+            if ok != 0xff {
+                let store = |w: &mut [u64; LANES], v: __m512i| {
+                    // SAFETY: as for the load.
+                    unsafe { _mm512_storeu_si512(w.as_mut_ptr().cast(), v) }
+                };
+                for (w, v) in self.s.iter_mut().zip([s0, s1, s2, s3]) {
+                    store(w, v);
+                }
+                let mut bits = [0u64; LANES];
+                let mut us = [0.0; LANES];
+                store(&mut bits, b);
+                // SAFETY: as for `o`.
+                unsafe { _mm512_storeu_pd(us.as_mut_ptr(), u) };
+                for l in 0..LANES {
+                    if ok & (1 << l) == 0 {
+                        o[l] = self.lane_normal_slow(l, (bits[l] & 0xff) as usize, us[l], o[l]);
+                    }
+                }
+                [s0, s1, s2, s3] = self.s.each_ref().map(load);
+            }
+        }
+        for (w, v) in self.s.iter_mut().zip([s0, s1, s2, s3]) {
+            // SAFETY: as for the load.
+            unsafe { _mm512_storeu_si512(w.as_mut_ptr().cast(), v) };
+        }
+    }
+}
+
+/// The input of agent `i` under aggregated Gaussian links (the simulation
+/// module's docs): `u = Σⱼ cⱼ + √(Σⱼ σⱼ² cⱼ²)·z` with `cⱼ = yᵢ − yⱼ` over the
+/// incoming links `from` with variances `var`.
+#[inline(always)]
+pub fn aggregated(y: &[V], from: &[u32], var: &[f64], z: &V, i: usize) -> V {
+    let yi = y[i];
+    let mut s1 = [0.0; LANES];
+    let mut s2 = [0.0; LANES];
+    for (&j, &v) in from.iter().zip(var) {
+        let yj = &y[j as usize];
+        for l in 0..LANES {
+            let c = yi[l] - yj[l];
+            s1[l] += c;
+            s2[l] += v * (c * c);
+        }
+    }
+    std::array::from_fn(|l| s1[l] + s2[l].sqrt() * z[l])
+}
+
+/// [`aggregated`] in AVX-512 registers (the same operations in the same
+/// order, so the same bits).
+///
+/// # Safety
+/// The processor must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub unsafe fn aggregated_avx512(y: &[V], from: &[u32], var: &[f64], z: &V, i: usize) -> V {
+    use std::arch::x86_64::*;
+    // SAFETY (all loads and stores): a `V` is 8 contiguous f64; unaligned.
+    let yi = unsafe { _mm512_loadu_pd(y[i].as_ptr()) };
+    let mut s1 = _mm512_setzero_pd();
+    let mut s2 = _mm512_setzero_pd();
+    for (&j, &v) in from.iter().zip(var) {
+        let yj = unsafe { _mm512_loadu_pd(y[j as usize].as_ptr()) };
+        let c = _mm512_sub_pd(yi, yj);
+        s1 = _mm512_add_pd(s1, c);
+        s2 = _mm512_add_pd(s2, _mm512_mul_pd(_mm512_set1_pd(v), _mm512_mul_pd(c, c)));
+    }
+    let zv = unsafe { _mm512_loadu_pd(z.as_ptr()) };
+    let u = _mm512_add_pd(s1, _mm512_mul_pd(_mm512_sqrt_pd(s2), zv));
+    let mut out = [0.0; LANES];
+    unsafe { _mm512_storeu_pd(out.as_mut_ptr(), u) };
+    out
 }
 
 /// `ln 2` split as in fdlibm: a high part with trailing zero bits and the rest.
@@ -154,6 +357,7 @@ const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 const MAGIC: u64 = 0x4330_0000_0000_0000;
 const TWO52: f64 = 4_503_599_627_370_496.0;
 const ONE: u64 = 0x3ff0_0000_0000_0000;
+const TWO: u64 = 0x4000_0000_0000_0000;
 
 /// `ln u` for `u > 0` finite and normal (module docs); branch-free.
 #[inline(always)]
@@ -174,56 +378,28 @@ pub fn ln(u: f64) -> f64 {
     ef * LN2_HI + (ef * LN2_LO + 2.0 * s * p)
 }
 
-/// `(sin t, cos t)` for `|t| ≤ π/4`.
-#[inline(always)]
-fn sincos_small(t: f64) -> (f64, f64) {
-    let t2 = t * t;
-    // sin t = t(1 − t²/3! + … − t¹⁸/19!), cos t = 1 − t²/2! + … + t¹⁸/18!.
-    let mut s = 0.0;
-    let mut c = 0.0;
-    for k in (1..10).rev() {
-        let sk = 1.0 / ((2 * k) as f64 * (2 * k + 1) as f64);
-        let ck = 1.0 / ((2 * k - 1) as f64 * (2 * k) as f64);
-        s = sk * (1.0 - t2 * s);
-        c = ck * (1.0 - t2 * c);
+/// `eᵗ` for `−700 ≤ t ≤ 700` (module docs).
+pub fn exp(t: f64) -> f64 {
+    // 1.5·2⁵²: adding it rounds to an integer held in the low bits.
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    let kb = (t * std::f64::consts::LOG2_E + ROUND).to_bits();
+    let k = f64::from_bits(kb) - ROUND;
+    let r = (t - k * LN2_HI) - k * LN2_LO;
+    const INV: [f64; 14] = {
+        let mut a = [0.0; 14];
+        let mut j = 1;
+        while j < 14 {
+            a[j] = 1.0 / j as f64;
+            j += 1;
+        }
+        a
+    };
+    let mut p = 1.0;
+    for j in (1..=13).rev() {
+        p = 1.0 + p * (r * INV[j]);
     }
-    (t * (1.0 - t2 * s), 1.0 - t2 * c)
-}
-
-/// `(cos 2πv, sin 2πv)` with the quadrant in the top two bits of `b` and
-/// the angle within it in the next 52 bits; branch-free.
-#[inline(always)]
-fn cis(b: u64) -> (f64, f64) {
-    let frac = f64::from_bits(ONE | ((b << 2) >> 12)) - 1.0;
-    let t = (frac - 0.5) * std::f64::consts::FRAC_PI_2;
-    let (st, ct) = sincos_small(t);
-    // θ = t + π/4.
-    let h = std::f64::consts::FRAC_1_SQRT_2;
-    let (s, c) = (h * (st + ct), h * (ct - st));
-    // Quadrant q: (cos, sin) of θ + qπ/2 = rotate by q quarter turns.
-    let odd = (b >> 62) & 1 == 1;
-    let neg = (b >> 63) << 63;
-    let (c1, s1) = if odd { (-s, c) } else { (c, s) };
-    (
-        f64::from_bits(c1.to_bits() ^ neg),
-        f64::from_bits(s1.to_bits() ^ neg),
-    )
-}
-
-/// Box–Muller on one pair of 64-bit draws per lane.
-#[inline(always)]
-fn box_muller(a: [u64; LANES], b: [u64; LANES]) -> (V, V) {
-    let mut z1 = [0.0; LANES];
-    let mut z2 = [0.0; LANES];
-    for l in 0..LANES {
-        // (2k + 1)·2⁻⁵³ ∈ (0, 1), k the top 52 bits (an exact subtraction).
-        let u1 = f64::from_bits(ONE | (a[l] >> 12)) - (1.0 - 1.0 / (1u64 << 53) as f64);
-        let r = (-2.0 * ln(u1)).sqrt();
-        let (c, s) = cis(b[l]);
-        z1[l] = r * c;
-        z2[l] = r * s;
-    }
-    (z1, z2)
+    // 2ᵏ from the integer k in the low bits of kb (two's complement).
+    p * f64::from_bits((kb.wrapping_add(1023) << 52) & 0x7ff0_0000_0000_0000)
 }
 
 #[cfg(test)]
@@ -231,7 +407,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ln_and_trigonometry_match_std() {
+    fn ln_and_exp_match_std() {
         let mut worst: f64 = 0.0;
         for i in 1..20000 {
             let u = i as f64 / 20000.0;
@@ -243,14 +419,66 @@ mod tests {
             assert!((ln(u) - u.ln()).abs() <= 4e-16 * u.ln().abs().max(1.0), "{u}");
         }
         let mut worst: f64 = 0.0;
-        for i in 0..4096u64 {
-            let bits = i << 52;
-            let v = i as f64 / 4096.0;
-            let (c, s) = cis(bits);
-            let a = 2.0 * std::f64::consts::PI * v;
-            worst = worst.max((c - a.cos()).abs()).max((s - a.sin()).abs());
+        for i in -8000..8000 {
+            let t = i as f64 / 16.0 + 1e-3;
+            worst = worst.max((exp(t) - t.exp()).abs() / t.exp());
         }
-        assert!(worst < 1e-15, "cis: {worst}");
+        assert!(worst < 4e-16, "exp: {worst}");
+    }
+
+    /// The tables satisfy their definition: every layer (and the base strip
+    /// with the tail) has area V, and the top layer closes at f = 1.
+    #[test]
+    fn ziggurat_tables_have_equal_layers() {
+        let z = &*ZIGGURAT;
+        let f = |x: f64| (-0.5 * x * x).exp();
+        // ∫_R^∞ e^{−x²/2} dx = √(π/2)·erfc(R/√2).
+        let tail = (std::f64::consts::PI / 2.0).sqrt() * (1.0 - erf(ZIG_R / std::f64::consts::SQRT_2));
+        assert!((ZIG_R * f(ZIG_R) + tail - ZIG_AREA).abs() < 1e-11, "base strip");
+        assert_eq!(z.x[1], ZIG_R);
+        for i in 1..LAYERS - 1 {
+            let area = z.x[i] * (f(z.x[i + 1]) - f(z.x[i]));
+            assert!((area - ZIG_AREA).abs() < 1e-12, "layer {i}: {area}");
+            assert!(z.x[i + 1] < z.x[i] && (z.f[i] - f(z.x[i])).abs() < 1e-15);
+        }
+        let top = z.x[LAYERS - 1] * (1.0 - f(z.x[LAYERS - 1]));
+        assert!((top - ZIG_AREA).abs() < 1e-9 * ZIG_AREA, "top layer {top}");
+        assert!((z.x[0] * f(ZIG_R) - ZIG_AREA).abs() < 1e-15, "base width");
+    }
+
+    /// The AVX-512 fill and the lane-by-lane fill give the same bits,
+    /// including the rare wedge and tail draws (400 000 normals per lane
+    /// reach the tail about a hundred times).
+    #[test]
+    fn every_fill_gives_the_same_bits() {
+        let seeds = std::array::from_fn(|l| 11 + 3 * l as u64);
+        let mut reference = LaneRng::new(seeds);
+        let mut out_ref = vec![[0.0; LANES]; 50_000];
+        for _ in 0..8 {
+            reference.fill_normals_by_lane(&mut out_ref);
+        }
+        let mut tails = 0;
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            let mut fast = LaneRng::new(seeds);
+            let mut out = vec![[0.0; LANES]; 50_000];
+            let mut again = LaneRng::new(seeds);
+            let mut out_again = vec![[0.0; LANES]; 50_000];
+            for _ in 0..8 {
+                // SAFETY: checked just above.
+                unsafe { fast.fill_normals_avx512(&mut out) };
+                again.fill_normals_by_lane(&mut out_again);
+                assert!(
+                    out.iter()
+                        .flatten()
+                        .zip(out_again.iter().flatten())
+                        .all(|(a, b)| a.to_bits() == b.to_bits())
+                );
+                tails += out.iter().flatten().filter(|v| v.abs() >= ZIG_R).count();
+            }
+            assert_eq!(fast.s, reference.s);
+            assert!(tails > 20, "{tails} tail draws");
+        }
     }
 
     #[test]
@@ -278,8 +506,10 @@ mod tests {
         let mut g = LaneRng::new(std::array::from_fn(|l| 7 + l as u64));
         let n = 400_000;
         let mut xs = Vec::with_capacity(n);
+        let mut buf = vec![[0.0; LANES]; 1000];
         while xs.len() < n {
-            xs.extend_from_slice(&g.normal());
+            g.fill_normals(&mut buf);
+            xs.extend(buf.iter().flatten());
         }
         let m = xs.iter().sum::<f64>() / n as f64;
         let v = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n as f64;

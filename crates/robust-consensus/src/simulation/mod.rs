@@ -448,7 +448,7 @@ impl Simulator {
             // SAFETY: the processor supports AVX2 (checked just above).
             return unsafe { self.lane_block_avx2(runs, opts, recorded, relative) };
         }
-        self.lane_block_impl(runs, opts, recorded, relative)
+        self.lane_block_impl::<false>(runs, opts, recorded, relative)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -460,7 +460,7 @@ impl Simulator {
         recorded: &[usize],
         relative: &mut [f64],
     ) -> Vec<RunRecord> {
-        self.lane_block_impl(runs, opts, recorded, relative)
+        self.lane_block_impl::<true>(runs, opts, recorded, relative)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -472,11 +472,11 @@ impl Simulator {
         recorded: &[usize],
         relative: &mut [f64],
     ) -> Vec<RunRecord> {
-        self.lane_block_impl(runs, opts, recorded, relative)
+        self.lane_block_impl::<false>(runs, opts, recorded, relative)
     }
 
     #[inline(always)]
-    fn lane_block_impl(
+    fn lane_block_impl<const WIDE: bool>(
         &self,
         runs: std::ops::Range<usize>,
         opts: &RunOptions,
@@ -502,22 +502,36 @@ impl Simulator {
                 }
             }
             InitialState::Random { scale } => {
+                rng.fill_normals(&mut x);
                 for xi in x.iter_mut() {
-                    let z = rng.normal();
-                    for l in 0..LANES {
-                        xi[l] = scale * z[l];
+                    for v in xi.iter_mut() {
+                        *v *= scale;
                     }
                 }
             }
         }
-        let mut xn = x.clone();
         let gaussian = self.kernel == Kernel::AggregatedGaussian;
+        let chunk = CHUNK.min(na);
         let mut scratch = LaneScratch {
             y: vec![[0.0; LANES]; na],
-            z: vec![[0.0; LANES]; if gaussian { na } else { 0 }],
-            zi: vec![[0.0; LANES]; if self.input_sd.is_empty() { 0 } else { na }],
+            y_next: vec![[0.0; LANES]; na],
+            z: vec![[0.0; LANES]; if gaussian { chunk } else { 0 }],
+            zi: vec![[0.0; LANES]; if self.input_sd.is_empty() { 0 } else { chunk }],
+            xi: vec![[0.0; LANES]; n],
             sums: vec![[0.0; LANES]; n],
+            sums_next: vec![[0.0; LANES]; n],
         };
+        // y = αK x(0) and the column sums of x(0); afterwards `lane_step`
+        // produces both for the state it writes.
+        for i in 0..na {
+            scratch.y[i] = self.lane_gain(&x[i * n..(i + 1) * n]);
+            for (c, sc) in scratch.sums.iter_mut().enumerate() {
+                let v = &x[i * n + c];
+                for l in 0..LANES {
+                    sc[l] += v[l];
+                }
+            }
+        }
         let mut records: Vec<RunRecord> = (0..active)
             .map(|l| RunRecord {
                 run: r0 + l,
@@ -528,21 +542,31 @@ impl Simulator {
             .collect();
         let mut alive = [false; LANES];
         alive[..active].iter_mut().for_each(|a| *a = true);
+        let saving = r0 < opts.save_runs;
+        // x(k) as it was before the step overwrote it, at the steps whose
+        // states are recorded or saved.
+        let mut before: Vec<V> = Vec::new();
         let mut next_rec = 0;
-        // Column sums of the state (the centre of the disagreement), for
-        // k = 0 here and then accumulated by `lane_step` as it writes x(k+1),
-        // in the same agent order (the same bits as a separate pass).
-        for i in 0..na {
-            for (c, sc) in scratch.sums.iter_mut().enumerate() {
-                let v = &x[i * n + c];
-                for l in 0..LANES {
-                    sc[l] += v[l];
-                }
-            }
-        }
         for k in 0..=opts.steps {
-            let (d, norm2) = self.lane_disagreement(&x, &scratch.sums);
             let record_now = next_rec < recorded.len() && recorded[next_rec] == k;
+            let last = k == opts.steps;
+            let keep = (record_now || saving) && !last;
+            if keep {
+                before.clone_from(&x);
+            }
+            // D(k) and ‖x(k)‖², and x(k + 1) unless this is the last step.
+            let (d, norm2) = if last {
+                self.lane_disagreement(&x, &scratch.sums)
+            } else {
+                match n {
+                    1 => self.lane_step::<WIDE, 1>(&mut x, &mut scratch, &mut rng),
+                    2 => self.lane_step::<WIDE, 2>(&mut x, &mut scratch, &mut rng),
+                    3 => self.lane_step::<WIDE, 3>(&mut x, &mut scratch, &mut rng),
+                    4 => self.lane_step::<WIDE, 4>(&mut x, &mut scratch, &mut rng),
+                    _ => self.lane_step::<WIDE, 0>(&mut x, &mut scratch, &mut rng),
+                }
+            };
+            let xk = if keep { &before } else { &x };
             for l in 0..active {
                 if !alive[l] {
                     continue;
@@ -555,46 +579,71 @@ impl Simulator {
                 }
                 rec.disagreement.push(d[l]);
                 if rec.run < opts.save_runs {
-                    rec.path.extend(x.iter().map(|v| v[l]));
+                    rec.path.extend(xk.iter().map(|v| v[l]));
                 }
-                if record_now {
-                    let base = next_rec * na * n;
-                    for i in 0..na {
-                        for c in 0..n {
-                            relative[base + i * n + c] += x[i * n + c][l] - x[c][l];
+            }
+            if record_now {
+                // Run by run in lane order into each entry (the order of
+                // the scalar kernel and of any other block size).
+                let lanes: Vec<usize> = (0..active).filter(|&l| alive[l]).collect();
+                let rel = &mut relative[next_rec * na * n..(next_rec + 1) * na * n];
+                for (ri, xi) in rel.chunks_exact_mut(n).zip(xk.chunks_exact(n)) {
+                    for ((r, v), v1) in ri.iter_mut().zip(xi).zip(&xk[..n]) {
+                        let mut acc = *r;
+                        for &l in &lanes {
+                            acc += v[l] - v1[l];
                         }
+                        *r = acc;
                     }
                 }
-            }
-            if next_rec < recorded.len() && recorded[next_rec] == k {
                 next_rec += 1;
             }
-            if k == opts.steps || !alive.iter().any(|&a| a) {
+            if last || !alive.iter().any(|&a| a) {
                 break;
             }
-            self.lane_step(&x, &mut xn, &mut scratch, &mut rng);
-            std::mem::swap(&mut x, &mut xn);
         }
         records
     }
 
-    /// [`Simulator::disagreement`] of every lane.
+    /// `y_i = αK x_i` of every lane (single input).
+    #[inline(always)]
+    fn lane_gain(&self, xi: &[lanes::V]) -> lanes::V {
+        let mut acc = [0.0; lanes::LANES];
+        for (&k, xv) in self.ak.iter().zip(xi) {
+            for l in 0..lanes::LANES {
+                acc[l] += k * xv[l];
+            }
+        }
+        acc
+    }
+
+    /// The centre of the disagreement: the mean of the agents' states
+    /// (`sums / N`), or the leader's state.
+    #[inline(always)]
+    fn lane_centre(&self, x: &[lanes::V], sums: &[lanes::V], c: &mut [lanes::V]) {
+        let na = self.agents as f64;
+        for (s, cs) in c.iter_mut().enumerate() {
+            *cs = if self.leader_follower {
+                x[s]
+            } else {
+                sums[s].map(|v| v / na)
+            };
+        }
+    }
+
+    /// [`Simulator::disagreement`] of every lane, summed agent by agent in
+    /// the order of [`Simulator::lane_step`] (the same bits).
     #[inline(always)]
     fn lane_disagreement(&self, x: &[lanes::V], sums: &[lanes::V]) -> (lanes::V, lanes::V) {
         use lanes::LANES;
-        let (na, n) = (self.agents, self.n);
+        let mut c = vec![[0.0; LANES]; self.n];
+        self.lane_centre(x, sums, &mut c);
         let mut d = [0.0; LANES];
         let mut norm2 = [0.0; LANES];
-        for s in 0..n {
-            let c = if self.leader_follower {
-                x[s]
-            } else {
-                sums[s].map(|v| v / na as f64)
-            };
-            for i in 0..na {
-                let v = &x[i * n + s];
+        for xi in x.chunks_exact(self.n) {
+            for (v, cs) in xi.iter().zip(&c) {
                 for l in 0..LANES {
-                    let e = v[l] - c[l];
+                    let e = v[l] - cs[l];
                     d[l] += e * e;
                     norm2[l] += v[l] * v[l];
                 }
@@ -603,103 +652,139 @@ impl Simulator {
         (d, norm2)
     }
 
-    /// One step of every lane (single input). `z` and `zi` are scratch
-    /// buffers of `N` normals per lane.
+    /// One step of every lane (single input), in place: returns `D(k)` and
+    /// `‖x(k)‖²` of the state it reads, overwrites it with `x(k + 1)`, and
+    /// leaves `y = αK x(k + 1)` and the column sums of `x(k + 1)` in the
+    /// scratch. One pass over the agents, in chunks of [`CHUNK`] whose
+    /// normals are drawn together.
+    ///
+    /// `NS` is the state dimension when it is known at compile time (1 to
+    /// 4, so the small loops over it unroll), or 0.
     #[inline(always)]
-    fn lane_step(
+    fn lane_step<const WIDE: bool, const NS: usize>(
         &self,
-        x: &[lanes::V],
-        xn: &mut [lanes::V],
+        x: &mut [lanes::V],
         scratch: &mut LaneScratch,
         rng: &mut lanes::LaneRng,
-    ) {
-        let LaneScratch { y, z, zi, sums } = scratch;
+    ) -> (lanes::V, lanes::V) {
         use lanes::LANES;
-        let (na, n) = (self.agents, self.n);
-        sums.iter_mut().for_each(|v| *v = [0.0; LANES]);
-        if self.kernel == Kernel::AggregatedGaussian {
-            rng.fill_normals(z);
-        }
-        for i in 0..na {
-            let mut acc = [0.0; LANES];
-            for t in 0..n {
-                let k = self.ak[t];
-                let xv = &x[i * n + t];
-                for l in 0..LANES {
-                    acc[l] += k * xv[l];
-                }
-            }
-            y[i] = acc;
-        }
+        let na = self.agents;
+        let n = if NS > 0 { NS } else { self.n };
+        let (a_mat, b_col, ak) = (&self.a[..n * n], &self.b[..n], &self.ak[..n]);
+        let mut c = [[0.0; LANES]; 4];
+        let mut c_long;
+        let c: &mut [lanes::V] = if n <= 4 {
+            &mut c[..n]
+        } else {
+            c_long = vec![[0.0; LANES]; n];
+            &mut c_long
+        };
+        self.lane_centre(x, &scratch.sums, c);
+        let LaneScratch {
+            y,
+            y_next,
+            z,
+            zi,
+            xi,
+            sums_next,
+            ..
+        } = scratch;
+        sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
+        let mut d = [0.0; LANES];
+        let mut norm2 = [0.0; LANES];
         let threshold = self.dropout_threshold;
-        if !self.input_sd.is_empty() {
-            rng.fill_normals(zi);
-        }
-        for i in 0..na {
-            let (s, e) = (self.in_start[i], self.in_start[i + 1]);
-            let yi = y[i];
-            let mut u = [0.0; LANES];
-            match self.kernel {
-                Kernel::AggregatedGaussian => {
-                    let mut s1 = [0.0; LANES];
-                    let mut s2 = [0.0; LANES];
-                    for (&j, &v) in self.in_from[s..e].iter().zip(&self.in_var[s..e]) {
-                        let yj = &y[j as usize];
-                        for l in 0..LANES {
-                            let c = yi[l] - yj[l];
-                            s1[l] += c;
-                            s2[l] += v * (c * c);
-                        }
-                    }
-                    let zv = &z[i];
-                    for l in 0..LANES {
-                        u[l] = s1[l] + s2[l].sqrt() * zv[l];
-                    }
-                }
-                Kernel::Dropout => {
-                    for &j in &self.in_from[s..e] {
-                        let yj = &y[j as usize];
-                        let r = rng.next_u32();
-                        for l in 0..LANES {
-                            let g = if r[l] < threshold { 1.0 } else { 0.0 };
-                            u[l] += g * (yi[l] - yj[l]);
-                        }
-                    }
-                }
-                _ => {
-                    for (&j, &mu) in self.in_from[s..e].iter().zip(&self.in_mean[s..e]) {
-                        let yj = &y[j as usize];
-                        for l in 0..LANES {
-                            u[l] += mu * (yi[l] - yj[l]);
-                        }
-                    }
-                }
+        let chunk = z.len().max(zi.len()).max(1);
+        for c0 in (0..na).step_by(chunk) {
+            let c1 = (c0 + chunk).min(na);
+            if self.kernel == Kernel::AggregatedGaussian {
+                rng.fill_normals(&mut z[..c1 - c0]);
             }
             if !self.input_sd.is_empty() {
-                let sd = self.input_sd[i];
-                let zv = &zi[i];
-                for l in 0..LANES {
-                    u[l] *= 1.0 + sd * zv[l];
-                }
+                rng.fill_normals(&mut zi[..c1 - c0]);
             }
-            for r in 0..n {
-                let mut v = [0.0; LANES];
-                for t in 0..n {
-                    let a = self.a[r * n + t];
-                    let xv = &x[i * n + t];
-                    for l in 0..LANES {
-                        v[l] += a * xv[l];
+            for i in c0..c1 {
+                let (s, e) = (self.in_start[i], self.in_start[i + 1]);
+                let yi = y[i];
+                let mut u = [0.0; LANES];
+                match self.kernel {
+                    Kernel::AggregatedGaussian => {
+                        let (from, var) = (&self.in_from[s..e], &self.in_var[s..e]);
+                        #[cfg(target_arch = "x86_64")]
+                        if WIDE {
+                            // SAFETY: `WIDE` is set only by `lane_block_avx512`.
+                            u = unsafe { lanes::aggregated_avx512(y, from, var, &z[i - c0], i) };
+                        } else {
+                            u = lanes::aggregated(y, from, var, &z[i - c0], i);
+                        }
+                        #[cfg(not(target_arch = "x86_64"))]
+                        {
+                            u = lanes::aggregated(y, from, var, &z[i - c0], i);
+                        }
+                    }
+                    Kernel::Dropout => {
+                        for &j in &self.in_from[s..e] {
+                            let yj = &y[j as usize];
+                            let r = rng.next_u32();
+                            for l in 0..LANES {
+                                let g = if r[l] < threshold { 1.0 } else { 0.0 };
+                                u[l] += g * (yi[l] - yj[l]);
+                            }
+                        }
+                    }
+                    _ => {
+                        for (&j, &mu) in self.in_from[s..e].iter().zip(&self.in_mean[s..e]) {
+                            let yj = &y[j as usize];
+                            for l in 0..LANES {
+                                u[l] += mu * (yi[l] - yj[l]);
+                            }
+                        }
                     }
                 }
-                let b = self.b[r];
-                let sr = &mut sums[r];
-                for l in 0..LANES {
-                    v[l] += b * u[l];
-                    sr[l] += v[l];
+                if !self.input_sd.is_empty() {
+                    let sd = self.input_sd[i];
+                    let zv = &zi[i - c0];
+                    for l in 0..LANES {
+                        u[l] *= 1.0 + sd * zv[l];
+                    }
                 }
-                xn[i * n + r] = v;
+                let state = &mut x[i * n..(i + 1) * n];
+                let mut xi_small = [[0.0; LANES]; 4];
+                let xi: &mut [lanes::V] = if n <= 4 { &mut xi_small[..n] } else { &mut xi[..] };
+                xi.copy_from_slice(state);
+                for (v, cs) in xi.iter().zip(c.iter()) {
+                    for l in 0..LANES {
+                        let e = v[l] - cs[l];
+                        d[l] += e * e;
+                        norm2[l] += v[l] * v[l];
+                    }
+                }
+                for (r, out) in state.iter_mut().enumerate() {
+                    let mut v = [0.0; LANES];
+                    for (&a, xv) in a_mat[r * n..(r + 1) * n].iter().zip(xi.iter()) {
+                        for l in 0..LANES {
+                            v[l] += a * xv[l];
+                        }
+                    }
+                    let b = b_col[r];
+                    let sr = &mut sums_next[r];
+                    for l in 0..LANES {
+                        v[l] += b * u[l];
+                        sr[l] += v[l];
+                    }
+                    *out = v;
+                }
+                let mut acc = [0.0; LANES];
+                for (&k, xv) in ak.iter().zip(state.iter()) {
+                    for l in 0..LANES {
+                        acc[l] += k * xv[l];
+                    }
+                }
+                y_next[i] = acc;
             }
         }
+        std::mem::swap(y, y_next);
+        std::mem::swap(&mut scratch.sums, &mut scratch.sums_next);
+        (d, norm2)
     }
 
     /// One run; adds its relative states into `relative`.
@@ -914,13 +999,21 @@ impl Simulator {
     }
 }
 
-/// Per-step buffers of a lane block: `y = Kx`, the link and input normals,
-/// and the column sums of the state written last.
+/// Agents per chunk of [`Simulator::lane_step`]: their link and input
+/// normals are drawn together into buffers that stay in the L1 cache.
+const CHUNK: usize = 64;
+
+/// Per-step buffers of a lane block: `y = αKx` of the current and of the
+/// next state, a chunk's link and input normals, one agent's state, and
+/// the column sums of the current and of the next state.
 struct LaneScratch {
     y: Vec<lanes::V>,
+    y_next: Vec<lanes::V>,
     z: Vec<lanes::V>,
     zi: Vec<lanes::V>,
+    xi: Vec<lanes::V>,
     sums: Vec<lanes::V>,
+    sums_next: Vec<lanes::V>,
 }
 
 struct BlockResult {
@@ -968,7 +1061,7 @@ mod tests {
             let (na, n) = (s.graph.agents(), s.agent.states());
             let runs = 0..lanes::LANES - 1;
             let mut rel_plain = vec![0.0; recorded.len() * na * n];
-            let plain = sim.lane_block_impl(runs.clone(), &opts, &recorded, &mut rel_plain);
+            let plain = sim.lane_block_impl::<false>(runs.clone(), &opts, &recorded, &mut rel_plain);
             let bits = |r: &[RunRecord]| -> Vec<Vec<u64>> {
                 r.iter()
                     .map(|x| x.disagreement.iter().map(|v| v.to_bits()).collect())
