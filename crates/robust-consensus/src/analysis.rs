@@ -67,7 +67,7 @@ pub struct GraphReport {
     pub lambda_max: Option<f64>,
     /// `λ_min/λ_max`.
     pub eigenratio: Option<f64>,
-    /// `"dense"` or `"lanczos"`.
+    /// `"dense"`, `"circulant"` or `"lanczos"`.
     pub spectrum_method: Option<&'static str>,
     /// Why the spectrum is missing.
     pub spectrum_error: Option<String>,

@@ -16,11 +16,27 @@
 //!
 //! Run `r` draws from its own generator (xoshiro256++), seeded from
 //! `(seed, r)` only, in a fixed order: first the random initial state (if
-//! any), then per step the link gains in link order (or edge order), then
-//! per agent the aggregated normal or input gain. Runs are grouped in blocks
-//! of [`RUNS_PER_BLOCK`] consecutive runs; blocks run in parallel and their
+//! any), then per step, in the scalar kernel, the link gains in link order
+//! (or edge order) and per agent the aggregated normal or input gain; in
+//! the lane kernels ([`lanes`]: single input, Gaussian aggregated,
+//! dropout or noise-free links) per chunk of 64 agents the chunk's
+//! aggregated normals, then its input normals, then the dropout draws link
+//! by link. Normals are drawn by the ziggurat method in the lane kernels and
+//! by `rand_distr`'s in the scalar one. Runs are grouped in blocks of
+//! [`RUNS_PER_BLOCK`] consecutive runs; blocks run in parallel and their
 //! statistics are merged in block order, so the result is bit-identical for
 //! any number of threads.
+//!
+//! # The lane kernels
+//!
+//! One pass over the agents per step, in place: for agent `i` it adds
+//! `‖xᵢ(k) − x̄(k)‖²` to `D(k)` (the centre `x̄(k)` from the column sums left
+//! by the previous pass), forms `uᵢ(k)` from `y = αK x(k)` of the
+//! neighbours, writes `xᵢ(k+1)` over `xᵢ(k)`, and stores `αK xᵢ(k+1)` in a
+//! second `y` buffer and its share of the column sums of `x(k+1)`. So the
+//! state is read and written once per step, and the two `y` buffers
+//! alternate. Divergence of `x(k)` is known after the pass; the states of
+//! recorded steps are copied before it.
 //!
 //! # Aggregated Gaussian noise
 //!
