@@ -4,22 +4,27 @@
 //! Each lane is one run with its own xoshiro256++ generator (the state
 //! words of all lanes side by side, so one update advances every lane), and
 //! its own stream of standard normals by the ziggurat method (Marsaglia &
-//! Tsang, 2000) with 256 layers. No crate offers a lane-parallel,
-//! bit-deterministic normal sampler (`rand_distr`'s ziggurat draws one
-//! value at a time and its tables are private), so it is written here:
+//! Tsang, 2000) with 1024 layers (so that only about 0.3 % of draws need the
+//! slow path: with 8 lanes, 256 layers sent 9 % of the vectors there). No
+//! crate offers a lane-parallel, bit-deterministic normal sampler
+//! (`rand_distr`'s ziggurat draws one value at a time and its tables are
+//! private), so it is written here:
 //!
-//! * A draw is one 64-bit word `b` of the lane: layer `i = b mod 256`,
+//! * A draw is one 64-bit word `b` of the lane: layer `i = b mod 1024`,
 //!   `u = 2 + ⌊b/2¹²⌋·2⁻⁵² − 3 ∈ [−1, 1)` and `x = u·X[i]`. If
-//!   `|x| < X[i+1]` (about 98.8 % of draws) `x` is the normal.
+//!   `|x| < X[i+1]` (about 99.7 % of draws) `x` is the normal.
 //! * Otherwise, in layer 0 the value lies in the tail beyond `R = X[1]`:
 //!   `a = −ln(U₁)/R`, `c = −ln(U₂)` until `2c > a²`, giving `±(R + a)`; in a
 //!   layer `i ≥ 1` the wedge test accepts `x` when
 //!   `f(X[i]) + (f(X[i+1]) − f(X[i]))·U < f(x)`, `f(x) = e^{−x²/2}`, with one
 //!   more word `U`; a rejected draw starts again with a new word.
-//! * `X[1] = R = 3.654152885361009`, every layer has area
-//!   `V = 0.00492867323399` (the constants of Marsaglia & Tsang):
+//! * `X[1] = R = 4.038849846109504`, every layer has area
+//!   `V = R f(R) + √(π/2) erfc(R/√2) = 0.0012263246463530893`:
 //!   `X[0] = V/f(R)` (the base strip with the tail), `f(X[i+1]) = f(X[i]) +
-//!   V/X[i]`, `X[256] = 0`. The tables are computed at first use with this
+//!   V/X[i]`, `X[1024] = 0`. `R` is the root, found by bisection (as
+//!   Marsaglia & Tsang found theirs for 128 and 256 layers; the same search
+//!   reproduces their R = 3.654152885361009 for 256), for which the top layer
+//!   closes with area `V` (to 1.4e-11 relative). The tables are computed at first use with this
 //!   module's own `ln` and `exp`, so they are the same bits on every machine.
 //! * `ln u = e·ln 2 + ln m` with `u = 2ᵉm`, `m ∈ [√½, √2)`, and
 //!   `ln m = 2 atanh s = 2(s + s³/3 + … + s²³/23)`, `s = (m − 1)/(m + 1)`,
@@ -73,11 +78,13 @@ pub fn xoshiro_state(seed: u64) -> [u64; 4] {
 }
 
 /// Layers of the ziggurat.
-const LAYERS: usize = 256;
+const LAYERS: usize = 1024;
+/// The layer bits of a draw.
+const LAYER_MASK: u64 = LAYERS as u64 - 1;
 /// `X[1]`, where the tail begins.
-const ZIG_R: f64 = 3.654_152_885_361_009;
+const ZIG_R: f64 = 4.038_849_846_109_504;
 /// The area of every layer.
-const ZIG_AREA: f64 = 0.004_928_673_233_99;
+const ZIG_AREA: f64 = 0.001_226_324_646_353_089_3;
 
 /// Layer edges `X[i]` and `f(X[i])` (module docs).
 struct Ziggurat {
@@ -188,7 +195,7 @@ impl LaneRng {
         for l in 0..LANES {
             for o in out.iter_mut() {
                 let b = self.lane_u64(l);
-                let i = (b & 0xff) as usize;
+                let i = (b & LAYER_MASK) as usize;
                 let u = f64::from_bits(TWO | (b >> 12)) - 3.0;
                 let x = u * z.x[i];
                 o[l] = if x.abs() < z.x[i + 1] {
@@ -222,7 +229,7 @@ impl LaneRng {
                 return x;
             }
             let b = self.lane_u64(l);
-            i = (b & 0xff) as usize;
+            i = (b & LAYER_MASK) as usize;
             u = f64::from_bits(TWO | (b >> 12)) - 3.0;
             x = u * z.x[i];
             if x.abs() < z.x[i + 1] {
@@ -245,7 +252,7 @@ impl LaneRng {
             unsafe { _mm512_loadu_si512(w.as_ptr().cast()) }
         };
         let [mut s0, mut s1, mut s2, mut s3] = self.s.each_ref().map(load);
-        let byte = _mm512_set1_epi64(0xff);
+        let byte = _mm512_set1_epi64(LAYER_MASK as i64);
         let two = _mm512_set1_epi64(TWO as i64);
         let three = _mm512_set1_pd(3.0);
         let abs = _mm512_set1_epi64(0x7fff_ffff_ffff_ffff);
@@ -260,7 +267,7 @@ impl LaneRng {
             s2 = _mm512_xor_si512(s2, t);
             s3 = _mm512_rol_epi64::<45>(s3);
             let i = _mm512_and_si512(b, byte);
-            // SAFETY: the indices are below 256 and the tables have 257 entries.
+            // SAFETY: the indices are below LAYERS and the tables have LAYERS + 1 entries.
             let (xi, xi1) = unsafe {
                 (
                     _mm512_i64gather_pd::<8>(i, z.x.as_ptr().cast()),
@@ -291,7 +298,7 @@ impl LaneRng {
                 unsafe { _mm512_storeu_pd(us.as_mut_ptr(), u) };
                 for l in 0..LANES {
                     if ok & (1 << l) == 0 {
-                        o[l] = self.lane_normal_slow(l, (bits[l] & 0xff) as usize, us[l], o[l]);
+                        o[l] = self.lane_normal_slow(l, (bits[l] & LAYER_MASK) as usize, us[l], o[l]);
                     }
                 }
                 [s0, s1, s2, s3] = self.s.each_ref().map(load);
@@ -434,7 +441,7 @@ mod tests {
         let f = |x: f64| (-0.5 * x * x).exp();
         // ∫_R^∞ e^{−x²/2} dx = √(π/2)·erfc(R/√2).
         let tail = (std::f64::consts::PI / 2.0).sqrt() * (1.0 - erf(ZIG_R / std::f64::consts::SQRT_2));
-        assert!((ZIG_R * f(ZIG_R) + tail - ZIG_AREA).abs() < 1e-11, "base strip");
+        assert!((ZIG_R * f(ZIG_R) + tail - ZIG_AREA).abs() < 1e-12, "base strip");
         assert_eq!(z.x[1], ZIG_R);
         for i in 1..LAYERS - 1 {
             let area = z.x[i] * (f(z.x[i + 1]) - f(z.x[i]));
@@ -447,8 +454,8 @@ mod tests {
     }
 
     /// The AVX-512 fill and the lane-by-lane fill give the same bits,
-    /// including the rare wedge and tail draws (400 000 normals per lane
-    /// reach the tail about a hundred times).
+    /// including the rare wedge and tail draws (3.2 million normals reach
+    /// the tail beyond R about 170 times).
     #[test]
     fn every_fill_gives_the_same_bits() {
         let seeds = std::array::from_fn(|l| 11 + 3 * l as u64);
