@@ -718,6 +718,21 @@ impl Simulator {
             if !self.input_sd.is_empty() {
                 rng.fill_normals(&mut zi[..c1 - c0]);
             }
+            #[cfg(target_arch = "x86_64")]
+            if WIDE && NS > 0 && self.kernel == Kernel::AggregatedGaussian {
+                let chunk = GaussianChunk {
+                    x: &mut x[c0 * n..c1 * n],
+                    y,
+                    y_next: &mut y_next[c0..c1],
+                    z: &z[..c1 - c0],
+                    zi: &zi[..if zi.is_empty() { 0 } else { c1 - c0 }],
+                    first: c0,
+                    centre: c,
+                };
+                // SAFETY: `WIDE` is set only by `lane_block_avx512`.
+                unsafe { self.gaussian_chunk_avx512::<NS>(chunk, &mut d, &mut norm2, sums_next) };
+                continue;
+            }
             for i in c0..c1 {
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
                 let yi = y[i];
@@ -801,6 +816,84 @@ impl Simulator {
         std::mem::swap(y, y_next);
         std::mem::swap(&mut scratch.sums, &mut scratch.sums_next);
         (d, norm2)
+    }
+
+    /// The agents of one chunk under aggregated Gaussian links, in AVX-512
+    /// registers: what the generic loop of [`Simulator::lane_step`] does for
+    /// them, with the same operations in the same order (so the same bits;
+    /// the instruction-set test checks it), written out because the
+    /// compiler's register allocation of the generic loop proved fragile.
+    /// `NS` (1 to 4) is the state dimension.
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn gaussian_chunk_avx512<const NS: usize>(
+        &self,
+        p: GaussianChunk<'_>,
+        d: &mut lanes::V,
+        norm2: &mut lanes::V,
+        sums: &mut [lanes::V],
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY (every load and store below): a `V` is 8 contiguous f64,
+        // accessed unaligned.
+        let load = |v: &lanes::V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
+        let store = |v: &mut lanes::V, r: __m512d| unsafe { _mm512_storeu_pd(v.as_mut_ptr(), r) };
+        let a: [[__m512d; NS]; NS] =
+            std::array::from_fn(|r| std::array::from_fn(|t| _mm512_set1_pd(self.a[r * NS + t])));
+        let b: [__m512d; NS] = std::array::from_fn(|r| _mm512_set1_pd(self.b[r]));
+        let k: [__m512d; NS] = std::array::from_fn(|t| _mm512_set1_pd(self.ak[t]));
+        let c: [__m512d; NS] = std::array::from_fn(|t| load(&p.centre[t]));
+        let mut acc_sums: [__m512d; NS] = std::array::from_fn(|r| load(&sums[r]));
+        let mut acc_d = load(d);
+        let mut acc_q = load(norm2);
+        let zero = _mm512_setzero_pd();
+        let one = _mm512_set1_pd(1.0);
+        for (q, (xq, yq)) in p.x.chunks_exact_mut(NS).zip(p.y_next.iter_mut()).enumerate() {
+            let i = p.first + q;
+            let (s, e) = (self.in_start[i], self.in_start[i + 1]);
+            let yi = load(&p.y[i]);
+            let mut s1 = zero;
+            let mut s2 = zero;
+            for (&j, &v) in self.in_from[s..e].iter().zip(&self.in_var[s..e]) {
+                let cj = _mm512_sub_pd(yi, load(&p.y[j as usize]));
+                s1 = _mm512_add_pd(s1, cj);
+                s2 = _mm512_add_pd(s2, _mm512_mul_pd(_mm512_set1_pd(v), _mm512_mul_pd(cj, cj)));
+            }
+            // `u[l] = s1[l] + s2[l].sqrt() * z[l]` after `u = 0`.
+            let mut u = _mm512_add_pd(s1, _mm512_mul_pd(_mm512_sqrt_pd(s2), load(&p.z[q])));
+            if !p.zi.is_empty() {
+                let sd = _mm512_set1_pd(self.input_sd[i]);
+                u = _mm512_mul_pd(u, _mm512_add_pd(one, _mm512_mul_pd(sd, load(&p.zi[q]))));
+            }
+            let xi: [__m512d; NS] = std::array::from_fn(|t| load(&xq[t]));
+            for t in 0..NS {
+                let ev = _mm512_sub_pd(xi[t], c[t]);
+                acc_d = _mm512_add_pd(acc_d, _mm512_mul_pd(ev, ev));
+                acc_q = _mm512_add_pd(acc_q, _mm512_mul_pd(xi[t], xi[t]));
+            }
+            let mut xn = [zero; NS];
+            for r in 0..NS {
+                let mut v = zero;
+                for t in 0..NS {
+                    v = _mm512_add_pd(v, _mm512_mul_pd(a[r][t], xi[t]));
+                }
+                v = _mm512_add_pd(v, _mm512_mul_pd(b[r], u));
+                acc_sums[r] = _mm512_add_pd(acc_sums[r], v);
+                xn[r] = v;
+                store(&mut xq[r], v);
+            }
+            let mut g = zero;
+            for t in 0..NS {
+                g = _mm512_add_pd(g, _mm512_mul_pd(k[t], xn[t]));
+            }
+            store(yq, g);
+        }
+        store(d, acc_d);
+        store(norm2, acc_q);
+        for r in 0..NS {
+            store(&mut sums[r], acc_sums[r]);
+        }
     }
 
     /// One run; adds its relative states into `relative`.
@@ -1030,6 +1123,20 @@ struct LaneScratch {
     xi: Vec<lanes::V>,
     sums: Vec<lanes::V>,
     sums_next: Vec<lanes::V>,
+}
+
+/// One chunk of agents for [`Simulator::gaussian_chunk_avx512`]: their
+/// states (agent `first` on) and next `y`, every agent's `y`, the chunk's
+/// link and input normals (`zi` empty without input noise), the centre.
+#[cfg(target_arch = "x86_64")]
+struct GaussianChunk<'a> {
+    x: &'a mut [lanes::V],
+    y: &'a [lanes::V],
+    y_next: &'a mut [lanes::V],
+    z: &'a [lanes::V],
+    zi: &'a [lanes::V],
+    first: usize,
+    centre: &'a [lanes::V],
 }
 
 struct BlockResult {
