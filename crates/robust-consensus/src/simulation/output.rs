@@ -78,14 +78,36 @@ pub fn write_mean_relative(
     agents: usize,
     n: usize,
 ) -> std::io::Result<()> {
+    use rayon::prelude::*;
     let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(out, "step,agent,component,mean")?;
+    // Formatting the numbers is the cost (half a million rows on the
+    // benchmark ring): blocks of agents are formatted in parallel and
+    // written in order, so the bytes are those of a sequential loop.
+    const BLOCK: usize = 4096;
     for (ri, &k) in r.recorded_steps.iter().enumerate() {
-        for i in 0..agents {
-            for c in 0..n {
-                let v = r.mean_relative[(ri * agents + i) * n + c];
-                writeln!(out, "{k},{},{},{}", i + 1, c + 1, cell(v))?;
-            }
+        let texts: Vec<String> = (0..agents.div_ceil(BLOCK))
+            .into_par_iter()
+            .map(|b| {
+                use std::fmt::Write as _;
+                let mut text = String::with_capacity(BLOCK * n * 48);
+                for i in b * BLOCK..((b + 1) * BLOCK).min(agents) {
+                    for c in 0..n {
+                        let v = r.mean_relative[(ri * agents + i) * n + c];
+                        // Writing into a String cannot fail; the cell is
+                        // empty when not finite, as `cell` does.
+                        let _ = write!(text, "{k},{},{},", i + 1, c + 1);
+                        if v.is_finite() {
+                            let _ = write!(text, "{v}");
+                        }
+                        text.push('\n');
+                    }
+                }
+                text
+            })
+            .collect();
+        for t in texts {
+            out.write_all(t.as_bytes())?;
         }
     }
     out.flush()
