@@ -73,7 +73,9 @@ pub use stats::{RunRecord, SimulationResult, Statistics};
 /// (one lane group of the vectorised kernels).
 pub const RUNS_PER_BLOCK: usize = lanes::LANES;
 
-/// A state whose squared norm exceeds this (norm 1e100) has diverged.
+/// A state whose size `D + N‖c‖²` ([`Simulator::disagreement`]; `‖x‖²`
+/// for the mean centre) exceeds this (norm 1e100), or is not finite, has
+/// diverged.
 pub const DIVERGENCE_NORM2: f64 = 1e200;
 
 /// How Gaussian link noise is drawn.
@@ -647,6 +649,20 @@ impl Simulator {
         }
     }
 
+    /// `N‖c‖²` of every lane, `c` the centre: with `D` it makes the size
+    /// `D + N‖c‖²` tested for divergence ([`Simulator::disagreement`]),
+    /// without a second sum over the agents.
+    #[inline(always)]
+    fn lane_size(&self, c: &[lanes::V]) -> lanes::V {
+        let mut q = [0.0; lanes::LANES];
+        for cs in c {
+            for l in 0..lanes::LANES {
+                q[l] += cs[l] * cs[l];
+            }
+        }
+        q.map(|v| self.agents as f64 * v)
+    }
+
     /// [`Simulator::disagreement`] of every lane, summed agent by agent in
     /// the order of [`Simulator::lane_step`] (the same bits).
     #[inline(always)]
@@ -655,17 +671,16 @@ impl Simulator {
         let mut c = vec![[0.0; LANES]; self.n];
         self.lane_centre(x, sums, &mut c);
         let mut d = [0.0; LANES];
-        let mut norm2 = [0.0; LANES];
         for xi in x.chunks_exact(self.n) {
             for (v, cs) in xi.iter().zip(&c) {
                 for l in 0..LANES {
                     let e = v[l] - cs[l];
                     d[l] += e * e;
-                    norm2[l] += v[l] * v[l];
                 }
             }
         }
-        (d, norm2)
+        let size = self.lane_size(&c);
+        (d, std::array::from_fn(|l| d[l] + size[l]))
     }
 
     /// One step of every lane (single input), in place: returns `D(k)` and
@@ -707,7 +722,7 @@ impl Simulator {
         } = scratch;
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
         let mut d = [0.0; LANES];
-        let mut norm2 = [0.0; LANES];
+        let size = self.lane_size(c);
         let threshold = self.dropout_threshold;
         let chunk = z.len().max(zi.len()).max(1);
         for c0 in (0..na).step_by(chunk) {
@@ -730,7 +745,7 @@ impl Simulator {
                     centre: c,
                 };
                 // SAFETY: `WIDE` is set only by `lane_block_avx512`.
-                unsafe { self.gaussian_chunk_avx512::<NS>(chunk, &mut d, &mut norm2, sums_next) };
+                unsafe { self.gaussian_chunk_avx512::<NS>(chunk, &mut d, sums_next) };
                 continue;
             }
             for i in c0..c1 {
@@ -786,7 +801,6 @@ impl Simulator {
                     for l in 0..LANES {
                         let e = v[l] - cs[l];
                         d[l] += e * e;
-                        norm2[l] += v[l] * v[l];
                     }
                 }
                 for (r, out) in state.iter_mut().enumerate() {
@@ -815,7 +829,7 @@ impl Simulator {
         }
         std::mem::swap(y, y_next);
         std::mem::swap(&mut scratch.sums, &mut scratch.sums_next);
-        (d, norm2)
+        (d, std::array::from_fn(|l| d[l] + size[l]))
     }
 
     /// The agents of one chunk under aggregated Gaussian links, in AVX-512
@@ -831,7 +845,6 @@ impl Simulator {
         &self,
         p: GaussianChunk<'_>,
         d: &mut lanes::V,
-        norm2: &mut lanes::V,
         sums: &mut [lanes::V],
     ) {
         use std::arch::x86_64::*;
@@ -846,7 +859,6 @@ impl Simulator {
         let c: [__m512d; NS] = std::array::from_fn(|t| load(&p.centre[t]));
         let mut acc_sums: [__m512d; NS] = std::array::from_fn(|r| load(&sums[r]));
         let mut acc_d = load(d);
-        let mut acc_q = load(norm2);
         let zero = _mm512_setzero_pd();
         let one = _mm512_set1_pd(1.0);
         for (q, (xq, yq)) in p.x.chunks_exact_mut(NS).zip(p.y_next.iter_mut()).enumerate() {
@@ -870,7 +882,6 @@ impl Simulator {
             for t in 0..NS {
                 let ev = _mm512_sub_pd(xi[t], c[t]);
                 acc_d = _mm512_add_pd(acc_d, _mm512_mul_pd(ev, ev));
-                acc_q = _mm512_add_pd(acc_q, _mm512_mul_pd(xi[t], xi[t]));
             }
             let mut xn = [zero; NS];
             for r in 0..NS {
@@ -890,7 +901,6 @@ impl Simulator {
             store(yq, g);
         }
         store(d, acc_d);
-        store(norm2, acc_q);
         for r in 0..NS {
             store(&mut sums[r], acc_sums[r]);
         }
@@ -957,7 +967,11 @@ impl Simulator {
         }
     }
 
-    /// `D = Σ_i ‖x_i − x̄‖²` (leader-follower: `Σ_{i>1} ‖x_i − x_1‖²`) and `‖x‖²`.
+    /// `D = Σ_i ‖x_i − c‖²` with the centre `c = x̄` (leader-follower:
+    /// `c = x_1`, so `D = Σ_{i>1} ‖x_i − x_1‖²`), and the size `D + N‖c‖²`
+    /// tested for divergence. For the mean centre the size is `‖x‖²`; for
+    /// the leader's it lies between `‖x‖²/2` and `(3N + 2)‖x‖²`. It needs no
+    /// second sum over the agents.
     fn disagreement(&self, x: &[f64]) -> (f64, f64) {
         let (na, n) = (self.agents, self.n);
         let mut centre = [0.0f64; 16];
@@ -979,16 +993,13 @@ impl Simulator {
             c.iter_mut().for_each(|v| *v /= na as f64);
         }
         let mut d = 0.0;
-        let mut norm2 = 0.0;
         for i in 0..na {
             for s in 0..n {
-                let v = x[i * n + s];
-                let e = v - c[s];
+                let e = x[i * n + s] - c[s];
                 d += e * e;
-                norm2 += v * v;
             }
         }
-        (d, norm2)
+        (d, d + na as f64 * c.iter().map(|v| v * v).sum::<f64>())
     }
 
     #[allow(clippy::too_many_arguments)]

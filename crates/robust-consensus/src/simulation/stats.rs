@@ -22,7 +22,10 @@
 //!   over the second half of the steps — comparable with the exact spectral
 //!   radius ρ.
 //! * Divergence: a run whose state is non-finite or exceeds 1e100 in norm
-//!   stops; it counts in the statistics up to the step before.
+//!   (measured as `√(D + N‖c‖²)`, `c` the centre: exactly `‖x‖` for the
+//!   mean, within a factor `√(3N + 2)` for the leader;
+//!   `Simulator::disagreement`) stops; it counts in the statistics up to
+//!   the step before.
 
 use serde::Serialize;
 
