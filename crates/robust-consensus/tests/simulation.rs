@@ -109,20 +109,46 @@ fn outputs_are_bit_identical_for_any_thread_count() {
          family = \"path\"\npinned = [2]\n[channel]\nmodel = \"rice\"\nk_factor = 1.0\nomega = 1.0\ncoupling = \"reciprocal\"\n\
          [protocol]\nalpha = 0.2\ndelta = 0.9\n[simulation]\nruns = 17\nsteps = 40\n",
     );
+    // 300 and 200 agents: the lane blocks split in two parts, and with two
+    // or more threads the second part runs on a helper thread.
+    let big_gaussian = scenario(
+        "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"undirected\"\nagents = 300\n\
+         family = \"ring-lattice\"\nneighbors = 3\n[channel]\nvariance = 0.5\ninput_variance = 0.02\n\
+         [protocol]\nalpha = 0.08\ndelta = 0.9\n[simulation]\nruns = 21\nsteps = 50\nseed = 9\nx0 = \"random\"\n",
+    );
+    let big_dropout = scenario(
+        "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"leader-follower\"\nagents = 200\n\
+         family = \"path\"\npinned = [2]\n[channel]\nmodel = \"dropout\"\ndelivery = 0.8\n\
+         [protocol]\nalpha = 0.2\ndelta = 0.9\n[simulation]\nruns = 12\nsteps = 40\nseed = 5\nx0 = \"random\"\n",
+    );
     for (name, sc) in [
         ("paper", &s),
         ("ring dropout", &ring),
         ("rice leader-follower", &rice),
+        ("ring of 300, gaussian with input noise", &big_gaussian),
+        ("path of 200, dropout leader-follower", &big_dropout),
     ] {
         let one = simulate(sc, 1, NoiseSampling::Aggregated, |o| o.runs = o.runs.min(101));
-        let three = simulate(sc, 3, NoiseSampling::Aggregated, |o| o.runs = o.runs.min(101));
-        assert_eq!(bits(&one.mean_square), bits(&three.mean_square), "{name}");
-        assert_eq!(bits(&one.mean_relative), bits(&three.mean_relative), "{name}");
-        assert_eq!(
-            bits(&one.interval.iter().flatten().copied().collect::<Vec<_>>()),
-            bits(&three.interval.iter().flatten().copied().collect::<Vec<_>>()),
-            "{name}"
-        );
+        for threads in [2, 3] {
+            let many = simulate(sc, threads, NoiseSampling::Aggregated, |o| {
+                o.runs = o.runs.min(101)
+            });
+            assert_eq!(
+                bits(&one.mean_square),
+                bits(&many.mean_square),
+                "{name}, {threads}"
+            );
+            assert_eq!(
+                bits(&one.mean_relative),
+                bits(&many.mean_relative),
+                "{name}, {threads}"
+            );
+            assert_eq!(
+                bits(&one.interval.iter().flatten().copied().collect::<Vec<_>>()),
+                bits(&many.interval.iter().flatten().copied().collect::<Vec<_>>()),
+                "{name}, {threads}"
+            );
+        }
     }
 }
 

@@ -392,7 +392,12 @@ impl Simulator {
         let recorded: Vec<usize> = (0..=opts.steps).step_by(stride).collect();
         let mut stats = Statistics::new(opts.runs, opts.steps, self.agents, self.n, recorded.clone());
         let blocks = opts.runs.div_ceil(RUNS_PER_BLOCK);
-        let wave = (rayon::current_num_threads() * 2).max(1);
+        // A lane block whose agents split in two parts gets a helper thread
+        // for its second part (`lane_block_with`), so ⌊threads/2⌋ blocks
+        // run at a time; otherwise twice as many blocks as threads a wave.
+        let threads = rayon::current_num_threads();
+        let helped = self.vectorised() && self.split() < self.agents && threads >= 2;
+        let wave = if helped { threads / 2 } else { (threads * 2).max(1) };
         let done = std::sync::atomic::AtomicUsize::new(0);
         let mut saved = Vec::new();
         let mut b0 = 0;
@@ -403,7 +408,7 @@ impl Simulator {
                 .map(|b| {
                     let r0 = b * RUNS_PER_BLOCK;
                     let r1 = (r0 + RUNS_PER_BLOCK).min(opts.runs);
-                    let res = self.block(r0..r1, opts, &recorded);
+                    let res = self.block(r0..r1, opts, &recorded, helped);
                     let d = done.fetch_add(r1 - r0, std::sync::atomic::Ordering::Relaxed) + r1 - r0;
                     progress(d);
                     res
@@ -424,11 +429,17 @@ impl Simulator {
         stats.finish(saved, wall, (self.links * opts.runs * opts.steps) as f64)
     }
 
-    fn block(&self, runs: std::ops::Range<usize>, opts: &RunOptions, recorded: &[usize]) -> BlockResult {
+    fn block(
+        &self,
+        runs: std::ops::Range<usize>,
+        opts: &RunOptions,
+        recorded: &[usize],
+        helped: bool,
+    ) -> BlockResult {
         let (na, n) = (self.agents, self.n);
         let mut relative = vec![0.0; recorded.len() * na * n];
         if self.vectorised() {
-            let out = self.lane_block(runs, opts, recorded, &mut relative);
+            let out = self.lane_block(runs, opts, recorded, &mut relative, helped);
             return BlockResult { runs: out, relative };
         }
         let mut out = Vec::with_capacity(runs.len());
@@ -445,61 +456,49 @@ impl Simulator {
     }
 
     /// Up to [`LANES`](lanes::LANES) runs side by side (module docs of
-    /// [`lanes`]), compiled for AVX-512F or AVX2 when the processor has it
-    /// (chosen at run time). Without fused multiply-adds and with the same
-    /// operation order, the AVX-512, the AVX2 and the
-    /// baseline code give the same bits.
+    /// [`lanes`]), with the per-step pass compiled for AVX-512F or AVX2 when
+    /// the processor has it (chosen at run time). Without fused
+    /// multiply-adds and with the same operation order, the AVX-512, the
+    /// AVX2 and the baseline code give the same bits. With `helped`, the
+    /// second part of every pass runs on a helper thread
+    /// ([`Simulator::lane_block_with`]).
     fn lane_block(
         &self,
         runs: std::ops::Range<usize>,
         opts: &RunOptions,
         recorded: &[usize],
         relative: &mut [f64],
+        helped: bool,
     ) -> Vec<RunRecord> {
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the processor supports AVX-512F (checked just above).
-            return unsafe { self.lane_block_avx512(runs, opts, recorded, relative) };
+        let isa = Isa::detect();
+        if helped && self.split() < self.agents {
+            let relay = Relay::default();
+            std::thread::scope(|scope| {
+                scope.spawn(|| relay.serve(|p| self.lane_pass(isa, p)));
+                let _stop = relay.stop_on_drop();
+                self.lane_block_with(isa, runs, opts, recorded, relative, Some(&relay))
+            })
+        } else {
+            self.lane_block_with(isa, runs, opts, recorded, relative, None)
         }
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the processor supports AVX2 (checked just above).
-            return unsafe { self.lane_block_avx2(runs, opts, recorded, relative) };
-        }
-        self.lane_block_impl::<false>(runs, opts, recorded, relative)
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    fn lane_block_avx512(
+    /// The agents of a block are split in two parts at
+    /// [`Simulator::split`], each with its own generators (part 0 seeded
+    /// from `(seed, r)`, part 1 from `run_seed` of that seed and 1); each
+    /// pass sums its part's share of `D(k)` and of the column sums, and the
+    /// parts' shares are added in part order. So a `relay` to a helper
+    /// thread that runs part 1 beside part 0 changes nothing in the bits:
+    /// it only lets two threads share a block, which balances any number of
+    /// blocks (40 runs are 5 blocks of 8).
+    fn lane_block_with(
         &self,
+        isa: Isa,
         runs: std::ops::Range<usize>,
         opts: &RunOptions,
         recorded: &[usize],
         relative: &mut [f64],
-    ) -> Vec<RunRecord> {
-        self.lane_block_impl::<true>(runs, opts, recorded, relative)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn lane_block_avx2(
-        &self,
-        runs: std::ops::Range<usize>,
-        opts: &RunOptions,
-        recorded: &[usize],
-        relative: &mut [f64],
-    ) -> Vec<RunRecord> {
-        self.lane_block_impl::<false>(runs, opts, recorded, relative)
-    }
-
-    #[inline(always)]
-    fn lane_block_impl<const WIDE: bool>(
-        &self,
-        runs: std::ops::Range<usize>,
-        opts: &RunOptions,
-        recorded: &[usize],
-        relative: &mut [f64],
+        relay: Option<&Relay>,
     ) -> Vec<RunRecord> {
         use lanes::{LANES, LaneRng, V};
         let (na, n) = (self.agents, self.n);
@@ -510,6 +509,7 @@ impl Simulator {
             *s = run_seed(opts.seed, (r0 + l.min(active - 1)) as u64);
         }
         let mut rng = LaneRng::new(seeds);
+        let mut rng1 = LaneRng::new(seeds.map(|s| run_seed(s, 1)));
         let mut x: Vec<V> = vec![[0.0; LANES]; na * n];
         match &opts.x0 {
             InitialState::Given(v) => {
@@ -528,28 +528,35 @@ impl Simulator {
                 }
             }
         }
+        let split = self.split();
         let gaussian = self.kernel == Kernel::AggregatedGaussian;
         let chunk = CHUNK.min(na);
-        let mut scratch = LaneScratch {
-            y: vec![[0.0; LANES]; na],
-            y_next: vec![[0.0; LANES]; na],
+        let part = || PartBuf {
             z: vec![[0.0; LANES]; if gaussian { chunk } else { 0 }],
             zi: vec![[0.0; LANES]; if self.input_sd.is_empty() { 0 } else { chunk }],
             xi: vec![[0.0; LANES]; n],
             sums: vec![[0.0; LANES]; n],
-            sums_next: vec![[0.0; LANES]; n],
         };
-        // y = αK x(0) and the column sums of x(0); afterwards `lane_step`
-        // produces both for the state it writes.
-        for i in 0..na {
-            scratch.y[i] = self.lane_gain(&x[i * n..(i + 1) * n]);
-            for (c, sc) in scratch.sums.iter_mut().enumerate() {
-                let v = &x[i * n + c];
-                for l in 0..LANES {
-                    sc[l] += v[l];
+        let mut scratch = LaneScratch {
+            y: vec![[0.0; LANES]; na],
+            y_next: vec![[0.0; LANES]; na],
+            sums: vec![[0.0; LANES]; n],
+            parts: [part(), part()],
+        };
+        // y = αK x(0) and the column sums of x(0), part by part as the
+        // passes produce them for the states they write.
+        for (p, range) in [(0, 0..split), (1, split..na)] {
+            for i in range {
+                scratch.y[i] = self.lane_gain(&x[i * n..(i + 1) * n]);
+                for (c, sc) in scratch.parts[p].sums.iter_mut().enumerate() {
+                    let v = &x[i * n + c];
+                    for l in 0..LANES {
+                        sc[l] += v[l];
+                    }
                 }
             }
         }
+        scratch.combine_sums();
         let mut records: Vec<RunRecord> = (0..active)
             .map(|l| RunRecord {
                 run: r0 + l,
@@ -564,6 +571,7 @@ impl Simulator {
         // x(k) as it was before the step overwrote it, at the steps whose
         // states are recorded or saved.
         let mut before: Vec<V> = Vec::new();
+        let mut centre: Vec<V> = vec![[0.0; LANES]; n];
         let mut next_rec = 0;
         for k in 0..=opts.steps {
             let record_now = next_rec < recorded.len() && recorded[next_rec] == k;
@@ -572,18 +580,44 @@ impl Simulator {
             if keep {
                 before.clone_from(&x);
             }
-            // D(k) and ‖x(k)‖², and x(k + 1) unless this is the last step.
-            let (d, norm2) = if last {
-                self.lane_disagreement(&x, &scratch.sums)
+            self.lane_centre(&x, &scratch.sums, &mut centre);
+            // D(k) and the size of x(k), and x(k + 1) unless this is the
+            // last step.
+            let d = if last {
+                self.lane_disagreement(&x, &centre, split)
             } else {
-                match n {
-                    1 => self.lane_step::<WIDE, 1>(&mut x, &mut scratch, &mut rng),
-                    2 => self.lane_step::<WIDE, 2>(&mut x, &mut scratch, &mut rng),
-                    3 => self.lane_step::<WIDE, 3>(&mut x, &mut scratch, &mut rng),
-                    4 => self.lane_step::<WIDE, 4>(&mut x, &mut scratch, &mut rng),
-                    _ => self.lane_step::<WIDE, 0>(&mut x, &mut scratch, &mut rng),
-                }
+                let LaneScratch { y, y_next, parts, .. } = &mut scratch;
+                let (x0, x1) = x.split_at_mut(split * n);
+                let (yn0, yn1) = y_next.split_at_mut(split);
+                let [b0, b1] = parts;
+                let part0 = Part {
+                    x: x0,
+                    first: 0,
+                    centre: &centre,
+                    y,
+                    y_next: yn0,
+                    buf: b0,
+                    rng: &mut rng,
+                };
+                let part1 = Part {
+                    x: x1,
+                    first: split,
+                    centre: &centre,
+                    y,
+                    y_next: yn1,
+                    buf: b1,
+                    rng: &mut rng1,
+                };
+                let (d0, d1) = match relay {
+                    Some(relay) => relay.run(part0, part1, |p| self.lane_pass(isa, p)),
+                    None => (self.lane_pass(isa, part0), self.lane_pass(isa, part1)),
+                };
+                std::mem::swap(&mut scratch.y, &mut scratch.y_next);
+                scratch.combine_sums();
+                std::array::from_fn(|l| d0[l] + d1[l])
             };
+            let size = self.lane_size(&centre);
+            let norm2: V = std::array::from_fn(|l| d[l] + size[l]);
             let xk = if keep { &before } else { &x };
             for l in 0..active {
                 if !alive[l] {
@@ -623,6 +657,18 @@ impl Simulator {
         records
     }
 
+    /// The first agent of the second part of a lane block: half the agents
+    /// rounded up to a whole [`CHUNK`]; all of them (part 1 empty) below
+    /// two chunks.
+    fn split(&self) -> usize {
+        let na = self.agents;
+        if na < 2 * CHUNK {
+            na
+        } else {
+            ((na / 2).div_ceil(CHUNK) * CHUNK).min(na)
+        }
+    }
+
     /// `y_i = αK x_i` of every lane (single input).
     #[inline(always)]
     fn lane_gain(&self, xi: &[lanes::V]) -> lanes::V {
@@ -637,7 +683,6 @@ impl Simulator {
 
     /// The centre of the disagreement: the mean of the agents' states
     /// (`sums / N`), or the leader's state.
-    #[inline(always)]
     fn lane_centre(&self, x: &[lanes::V], sums: &[lanes::V], c: &mut [lanes::V]) {
         let na = self.agents as f64;
         for (s, cs) in c.iter_mut().enumerate() {
@@ -652,7 +697,6 @@ impl Simulator {
     /// `N‖c‖²` of every lane, `c` the centre: with `D` it makes the size
     /// `D + N‖c‖²` tested for divergence ([`Simulator::disagreement`]),
     /// without a second sum over the agents.
-    #[inline(always)]
     fn lane_size(&self, c: &[lanes::V]) -> lanes::V {
         let mut q = [0.0; lanes::LANES];
         for cs in c {
@@ -663,70 +707,101 @@ impl Simulator {
         q.map(|v| self.agents as f64 * v)
     }
 
-    /// [`Simulator::disagreement`] of every lane, summed agent by agent in
-    /// the order of [`Simulator::lane_step`] (the same bits).
-    #[inline(always)]
-    fn lane_disagreement(&self, x: &[lanes::V], sums: &[lanes::V]) -> (lanes::V, lanes::V) {
+    /// `D` of every lane around the centre `c`, summed agent by agent
+    /// within each part and then part 0 plus part 1, as the passes do (the
+    /// same bits).
+    fn lane_disagreement(&self, x: &[lanes::V], c: &[lanes::V], split: usize) -> lanes::V {
         use lanes::LANES;
-        let mut c = vec![[0.0; LANES]; self.n];
-        self.lane_centre(x, sums, &mut c);
-        let mut d = [0.0; LANES];
-        for xi in x.chunks_exact(self.n) {
-            for (v, cs) in xi.iter().zip(&c) {
-                for l in 0..LANES {
-                    let e = v[l] - cs[l];
-                    d[l] += e * e;
+        let n = self.n;
+        let part = |xs: &[lanes::V]| {
+            let mut d = [0.0; LANES];
+            for xi in xs.chunks_exact(n) {
+                for (v, cs) in xi.iter().zip(c) {
+                    for l in 0..LANES {
+                        let e = v[l] - cs[l];
+                        d[l] += e * e;
+                    }
                 }
             }
-        }
-        let size = self.lane_size(&c);
-        (d, std::array::from_fn(|l| d[l] + size[l]))
+            d
+        };
+        let (x0, x1) = x.split_at(split * n);
+        let (d0, d1) = (part(x0), part(x1));
+        std::array::from_fn(|l| d0[l] + d1[l])
     }
 
-    /// One step of every lane (single input), in place: returns `D(k)` and
-    /// `‖x(k)‖²` of the state it reads, overwrites it with `x(k + 1)`, and
-    /// leaves `y = αK x(k + 1)` and the column sums of `x(k + 1)` in the
-    /// scratch. One pass over the agents, in chunks of [`CHUNK`] whose
-    /// normals are drawn together.
-    ///
-    /// `NS` is the state dimension when it is known at compile time (1 to
-    /// 4, so the small loops over it unroll), or 0.
+    /// One part's pass ([`Simulator::lane_pass_impl`]) compiled for the
+    /// instruction set.
+    fn lane_pass(&self, isa: Isa, p: Part<'_>) -> lanes::V {
+        match isa {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::Avx512` is only detected where the processor has it.
+            Isa::Avx512 => unsafe { self.lane_pass_avx512(p) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::Avx2` is only detected where the processor has it.
+            Isa::Avx2 => unsafe { self.lane_pass_avx2(p) },
+            Isa::Plain => self.lane_pass_dims::<false>(p),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn lane_pass_avx512(&self, p: Part<'_>) -> lanes::V {
+        self.lane_pass_dims::<true>(p)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn lane_pass_avx2(&self, p: Part<'_>) -> lanes::V {
+        self.lane_pass_dims::<false>(p)
+    }
+
+    /// The state dimension fixed at compile time for 1 to 4 (so the small
+    /// loops over it unroll).
     #[inline(always)]
-    fn lane_step<const WIDE: bool, const NS: usize>(
-        &self,
-        x: &mut [lanes::V],
-        scratch: &mut LaneScratch,
-        rng: &mut lanes::LaneRng,
-    ) -> (lanes::V, lanes::V) {
+    fn lane_pass_dims<const WIDE: bool>(&self, p: Part<'_>) -> lanes::V {
+        match self.n {
+            1 => self.lane_pass_impl::<WIDE, 1>(p),
+            2 => self.lane_pass_impl::<WIDE, 2>(p),
+            3 => self.lane_pass_impl::<WIDE, 3>(p),
+            4 => self.lane_pass_impl::<WIDE, 4>(p),
+            _ => self.lane_pass_impl::<WIDE, 0>(p),
+        }
+    }
+
+    /// One step of every lane (single input) for the agents of one part,
+    /// in place: returns the part's share of `D(k)` of the state it reads,
+    /// overwrites it with `x(k + 1)`, writes `y = αK x(k + 1)` and leaves
+    /// the part's column sums of `x(k + 1)` in its buffers. One pass over
+    /// the agents, in chunks of [`CHUNK`] whose normals are drawn together.
+    /// `NS` is the state dimension when known at compile time, or 0.
+    #[inline(always)]
+    fn lane_pass_impl<const WIDE: bool, const NS: usize>(&self, p: Part<'_>) -> lanes::V {
         use lanes::LANES;
-        let na = self.agents;
         let n = if NS > 0 { NS } else { self.n };
         let (a_mat, b_col, ak) = (&self.a[..n * n], &self.b[..n], &self.ak[..n]);
-        let mut c = [[0.0; LANES]; 4];
-        let mut c_long;
-        let c: &mut [lanes::V] = if n <= 4 {
-            &mut c[..n]
-        } else {
-            c_long = vec![[0.0; LANES]; n];
-            &mut c_long
-        };
-        self.lane_centre(x, &scratch.sums, c);
-        let LaneScratch {
+        let Part {
+            x,
+            first,
+            centre: c,
             y,
             y_next,
+            buf,
+            rng,
+        } = p;
+        let PartBuf {
             z,
             zi,
             xi,
-            sums_next,
-            ..
-        } = scratch;
+            sums: sums_next,
+        } = buf;
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
         let mut d = [0.0; LANES];
-        let size = self.lane_size(c);
         let threshold = self.dropout_threshold;
         let chunk = z.len().max(zi.len()).max(1);
-        for c0 in (0..na).step_by(chunk) {
-            let c1 = (c0 + chunk).min(na);
+        let end = first + y_next.len();
+        for c0 in (first..end).step_by(chunk) {
+            let c1 = (c0 + chunk).min(end);
             if self.kernel == Kernel::AggregatedGaussian {
                 rng.fill_normals(&mut z[..c1 - c0]);
             }
@@ -736,19 +811,20 @@ impl Simulator {
             #[cfg(target_arch = "x86_64")]
             if WIDE && NS > 0 && self.kernel == Kernel::AggregatedGaussian {
                 let chunk = GaussianChunk {
-                    x: &mut x[c0 * n..c1 * n],
+                    x: &mut x[(c0 - first) * n..(c1 - first) * n],
                     y,
-                    y_next: &mut y_next[c0..c1],
+                    y_next: &mut y_next[c0 - first..c1 - first],
                     z: &z[..c1 - c0],
                     zi: &zi[..if zi.is_empty() { 0 } else { c1 - c0 }],
                     first: c0,
                     centre: c,
                 };
-                // SAFETY: `WIDE` is set only by `lane_block_avx512`.
+                // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
                 unsafe { self.gaussian_chunk_avx512::<NS>(chunk, &mut d, sums_next) };
                 continue;
             }
             for i in c0..c1 {
+                let q = i - first;
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
                 let yi = y[i];
                 let mut u = [0.0; LANES];
@@ -793,7 +869,7 @@ impl Simulator {
                         u[l] *= 1.0 + sd * zv[l];
                     }
                 }
-                let state = &mut x[i * n..(i + 1) * n];
+                let state = &mut x[q * n..(q + 1) * n];
                 let mut xi_small = [[0.0; LANES]; 4];
                 let xi: &mut [lanes::V] = if n <= 4 { &mut xi_small[..n] } else { &mut xi[..] };
                 xi.copy_from_slice(state);
@@ -824,16 +900,14 @@ impl Simulator {
                         acc[l] += k * xv[l];
                     }
                 }
-                y_next[i] = acc;
+                y_next[q] = acc;
             }
         }
-        std::mem::swap(y, y_next);
-        std::mem::swap(&mut scratch.sums, &mut scratch.sums_next);
-        (d, std::array::from_fn(|l| d[l] + size[l]))
+        d
     }
 
     /// The agents of one chunk under aggregated Gaussian links, in AVX-512
-    /// registers: what the generic loop of [`Simulator::lane_step`] does for
+    /// registers: what the generic loop of [`Simulator::lane_pass_impl`] does for
     /// them, with the same operations in the same order (so the same bits;
     /// the instruction-set test checks it), written out because the
     /// compiler's register allocation of the generic loop proved fragile.
@@ -1119,21 +1193,214 @@ impl Simulator {
     }
 }
 
-/// Agents per chunk of [`Simulator::lane_step`]: their link and input
+/// Agents per chunk of [`Simulator::lane_pass_impl`]: their link and input
 /// normals are drawn together into buffers that stay in the L1 cache.
 const CHUNK: usize = 64;
 
 /// Per-step buffers of a lane block: `y = αKx` of the current and of the
-/// next state, a chunk's link and input normals, one agent's state, and
-/// the column sums of the current and of the next state.
+/// next state, the column sums of the current state, and each part's
+/// buffers.
 struct LaneScratch {
     y: Vec<lanes::V>,
     y_next: Vec<lanes::V>,
+    sums: Vec<lanes::V>,
+    parts: [PartBuf; 2],
+}
+
+impl LaneScratch {
+    /// The column sums of the whole state: part 0's plus part 1's.
+    fn combine_sums(&mut self) {
+        let [a, b] = &self.parts;
+        for (s, (p, q)) in self.sums.iter_mut().zip(a.sums.iter().zip(&b.sums)) {
+            *s = std::array::from_fn(|l| p[l] + q[l]);
+        }
+    }
+}
+
+/// Buffers of one part: a chunk's link and input normals, one agent's
+/// state, and the part's column sums of the state it writes.
+struct PartBuf {
     z: Vec<lanes::V>,
     zi: Vec<lanes::V>,
     xi: Vec<lanes::V>,
     sums: Vec<lanes::V>,
-    sums_next: Vec<lanes::V>,
+}
+
+/// One part of a lane block for one pass: its agents' states (agent
+/// `first` on), the centre, `y` of every agent, its agents' next `y`, its
+/// buffers and its generators.
+struct Part<'a> {
+    x: &'a mut [lanes::V],
+    first: usize,
+    centre: &'a [lanes::V],
+    y: &'a [lanes::V],
+    y_next: &'a mut [lanes::V],
+    buf: &'a mut PartBuf,
+    rng: &'a mut lanes::LaneRng,
+}
+
+/// The instruction set a lane pass is compiled for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Isa {
+    Plain,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    /// The widest the processor has.
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Plain
+    }
+}
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// `Relay::go` value that ends the helper.
+const STOP: usize = usize::MAX;
+/// `Relay::done` value of a helper that panicked.
+const FAILED: usize = usize::MAX - 1;
+
+/// Hands part 1 of every pass of a lane block to a helper thread and waits
+/// for it, by a spin handshake on two counters: a pass takes a fraction of
+/// a millisecond, about what waking a sleeping thread can take on a
+/// virtual machine, so neither side sleeps between passes.
+#[derive(Default)]
+struct Relay {
+    /// Pass number handed over (`STOP`: end).
+    go: AtomicUsize,
+    /// Pass number finished (`FAILED`: the helper panicked).
+    done: AtomicUsize,
+    job: std::cell::UnsafeCell<Option<Job>>,
+    result: std::cell::UnsafeCell<lanes::V>,
+}
+
+/// A [`Part`] as raw parts, to cross to the helper thread.
+struct Job {
+    x: (*mut lanes::V, usize),
+    first: usize,
+    centre: (*const lanes::V, usize),
+    y: (*const lanes::V, usize),
+    y_next: (*mut lanes::V, usize),
+    buf: *mut PartBuf,
+    rng: *mut lanes::LaneRng,
+}
+
+// SAFETY: a `Job` is made from a `Part` whose borrows the handing thread
+// does not use until the helper has reported the pass done
+// (`Relay::run`), so meanwhile the helper has the exclusive use of the
+// mutable parts and shares the rest, which nobody writes.
+unsafe impl Send for Job {}
+// SAFETY: `job` and `result` are written by one side and read by the other
+// only across the Release/Acquire handshake on `go` and `done`.
+unsafe impl Sync for Relay {}
+
+impl Relay {
+    fn wait(counter: &AtomicUsize, until: impl Fn(usize) -> bool) -> usize {
+        let mut spins = 0u32;
+        loop {
+            let v = counter.load(Ordering::Acquire);
+            if until(v) {
+                return v;
+            }
+            spins = spins.wrapping_add(1);
+            if spins.is_multiple_of(1024) {
+                // An oversubscribed machine: let the other side run.
+                std::thread::yield_now();
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+    }
+
+    /// Runs `part0` here and `part1` on the helper; both results.
+    fn run(
+        &self,
+        part0: Part<'_>,
+        part1: Part<'_>,
+        pass: impl Fn(Part<'_>) -> lanes::V,
+    ) -> (lanes::V, lanes::V) {
+        let job = Job {
+            x: (part1.x.as_mut_ptr(), part1.x.len()),
+            first: part1.first,
+            centre: (part1.centre.as_ptr(), part1.centre.len()),
+            y: (part1.y.as_ptr(), part1.y.len()),
+            y_next: (part1.y_next.as_mut_ptr(), part1.y_next.len()),
+            buf: part1.buf,
+            rng: part1.rng,
+        };
+        let k = self.go.load(Ordering::Relaxed) + 1;
+        // SAFETY: the helper reads `job` only after the Release store below,
+        // and has finished with the previous one (`done` said so).
+        unsafe { *self.job.get() = Some(job) };
+        self.go.store(k, Ordering::Release);
+        let r0 = pass(part0);
+        let d = Self::wait(&self.done, |v| v == k || v == FAILED);
+        assert!(d == k, "the simulation's helper thread failed");
+        // SAFETY: the helper wrote `result` before its Release store of `k`.
+        (r0, unsafe { *self.result.get() })
+    }
+
+    /// The helper's loop: runs the parts handed over until `STOP`.
+    fn serve(&self, pass: impl Fn(Part<'_>) -> lanes::V) {
+        struct Fail<'a>(&'a AtomicUsize, bool);
+        impl Drop for Fail<'_> {
+            fn drop(&mut self) {
+                if !self.1 {
+                    self.0.store(FAILED, Ordering::Release);
+                }
+            }
+        }
+        let mut guard = Fail(&self.done, false);
+        let mut seen = 0;
+        loop {
+            seen = Self::wait(&self.go, |v| v != seen);
+            if seen == STOP {
+                guard.1 = true;
+                return;
+            }
+            // SAFETY: `run` wrote the job before its Release store of
+            // `seen`; its pointers stay valid and ours alone until `done`
+            // says `seen` (the `Job` safety note).
+            let r = unsafe {
+                let job = (*self.job.get()).take().expect("a job per pass");
+                pass(Part {
+                    x: std::slice::from_raw_parts_mut(job.x.0, job.x.1),
+                    first: job.first,
+                    centre: std::slice::from_raw_parts(job.centre.0, job.centre.1),
+                    y: std::slice::from_raw_parts(job.y.0, job.y.1),
+                    y_next: std::slice::from_raw_parts_mut(job.y_next.0, job.y_next.1),
+                    buf: &mut *job.buf,
+                    rng: &mut *job.rng,
+                })
+            };
+            // SAFETY: `run` reads `result` only after the Release store below.
+            unsafe { *self.result.get() = r };
+            self.done.store(seen, Ordering::Release);
+        }
+    }
+
+    /// Tells the helper to end when dropped (also when unwinding).
+    fn stop_on_drop(&self) -> impl Drop + '_ {
+        struct Stop<'a>(&'a AtomicUsize);
+        impl Drop for Stop<'_> {
+            fn drop(&mut self) {
+                self.0.store(STOP, Ordering::Release);
+            }
+        }
+        Stop(&self.go)
+    }
 }
 
 /// One chunk of agents for [`Simulator::gaussian_chunk_avx512`]: their
@@ -1178,6 +1445,11 @@ mod tests {
         let scenarios = [
             crate::scenario::PAPER_EXAMPLE.to_string(),
             crate::scenario::PAPER_EXAMPLE.replace("variance = 1.5", "model = \"dropout\"\ndelivery = 0.7"),
+            // Two parts per block, input noise, a state of dimension 3.
+            "[agent]\nA = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.9]]\nB = [[0.0], [0.0], [1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 200\nfamily = \"ring-lattice\"\nneighbors = 2\n\
+             [channel]\nvariance = 0.3\ninput_variance = 0.05\n[protocol]\nalpha = 0.05\ndelta = 0.9\n"
+                .to_string(),
         ];
         for text in &scenarios {
             let s = Scenario::from_toml(text, std::path::Path::new(".")).unwrap();
@@ -1195,7 +1467,7 @@ mod tests {
             let (na, n) = (s.graph.agents(), s.agent.states());
             let runs = 0..lanes::LANES - 1;
             let mut rel_plain = vec![0.0; recorded.len() * na * n];
-            let plain = sim.lane_block_impl::<false>(runs.clone(), &opts, &recorded, &mut rel_plain);
+            let plain = sim.lane_block_with(Isa::Plain, runs.clone(), &opts, &recorded, &mut rel_plain, None);
             let bits = |r: &[RunRecord]| -> Vec<Vec<u64>> {
                 r.iter()
                     .map(|x| x.disagreement.iter().map(|v| v.to_bits()).collect())
@@ -1203,28 +1475,21 @@ mod tests {
             };
             assert!(plain.iter().all(|r| r.disagreement.len() == opts.steps + 1));
             #[cfg(target_arch = "x86_64")]
-            for (name, present) in [
-                ("avx2", std::is_x86_feature_detected!("avx2")),
-                ("avx512f", std::is_x86_feature_detected!("avx512f")),
+            for (isa, present) in [
+                (Isa::Avx2, std::is_x86_feature_detected!("avx2")),
+                (Isa::Avx512, std::is_x86_feature_detected!("avx512f")),
             ] {
                 if !present {
                     continue;
                 }
                 let mut rel = vec![0.0; recorded.len() * na * n];
-                // SAFETY: the processor has the feature (checked above).
-                let out = unsafe {
-                    if name == "avx2" {
-                        sim.lane_block_avx2(runs.clone(), &opts, &recorded, &mut rel)
-                    } else {
-                        sim.lane_block_avx512(runs.clone(), &opts, &recorded, &mut rel)
-                    }
-                };
-                assert_eq!(bits(&out), bits(&plain), "{name}");
+                let out = sim.lane_block_with(isa, runs.clone(), &opts, &recorded, &mut rel, None);
+                assert_eq!(bits(&out), bits(&plain), "{isa:?}");
                 assert!(
                     rel.iter()
                         .zip(&rel_plain)
                         .all(|(a, b)| a.to_bits() == b.to_bits()),
-                    "{name}: relative states"
+                    "{isa:?}: relative states"
                 );
             }
         }
