@@ -939,13 +939,29 @@ impl Simulator {
             let i = p.first + q;
             let (s, e) = (self.in_start[i], self.in_start[i + 1]);
             let yi = load(&p.y[i]);
-            let mut s1 = zero;
-            let mut s2 = zero;
-            for (&j, &v) in self.in_from[s..e].iter().zip(&self.in_var[s..e]) {
-                let cj = _mm512_sub_pd(yi, load(&p.y[j as usize]));
-                s1 = _mm512_add_pd(s1, cj);
-                s2 = _mm512_add_pd(s2, _mm512_mul_pd(_mm512_set1_pd(v), _mm512_mul_pd(cj, cj)));
-            }
+            let (from, var) = (&self.in_from[s..e], &self.in_var[s..e]);
+            // Degrees up to 8 with the links unrolled: the exit of a loop
+            // over them was mispredicted at nearly every agent.
+            let (s1, s2) = match from.len() {
+                1 => links_avx512::<1>(p.y, yi, from, var),
+                2 => links_avx512::<2>(p.y, yi, from, var),
+                3 => links_avx512::<3>(p.y, yi, from, var),
+                4 => links_avx512::<4>(p.y, yi, from, var),
+                5 => links_avx512::<5>(p.y, yi, from, var),
+                6 => links_avx512::<6>(p.y, yi, from, var),
+                7 => links_avx512::<7>(p.y, yi, from, var),
+                8 => links_avx512::<8>(p.y, yi, from, var),
+                _ => {
+                    let mut s1 = zero;
+                    let mut s2 = zero;
+                    for (&j, &v) in from.iter().zip(var) {
+                        let cj = _mm512_sub_pd(yi, load(&p.y[j as usize]));
+                        s1 = _mm512_add_pd(s1, cj);
+                        s2 = _mm512_add_pd(s2, _mm512_mul_pd(_mm512_set1_pd(v), _mm512_mul_pd(cj, cj)));
+                    }
+                    (s1, s2)
+                }
+            };
             // `u[l] = s1[l] + s2[l].sqrt() * z[l]` after `u = 0`.
             let mut u = _mm512_add_pd(s1, _mm512_mul_pd(_mm512_sqrt_pd(s2), load(&p.z[q])));
             if !p.zi.is_empty() {
@@ -1401,6 +1417,33 @@ impl Relay {
         }
         Stop(&self.go)
     }
+}
+
+/// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)`, `cⱼ = yᵢ − yⱼ`, over exactly `D` incoming links
+/// in link order (unrolled; [`Simulator::gaussian_chunk_avx512`]).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn links_avx512<const D: usize>(
+    y: &[lanes::V],
+    yi: std::arch::x86_64::__m512d,
+    from: &[u32],
+    var: &[f64],
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    use std::arch::x86_64::*;
+    let (from, var): (&[u32; D], &[f64; D]) = (
+        from.try_into().expect("D links"),
+        var.try_into().expect("D links"),
+    );
+    let mut s1 = _mm512_setzero_pd();
+    let mut s2 = _mm512_setzero_pd();
+    for t in 0..D {
+        // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
+        let cj = _mm512_sub_pd(yi, unsafe { _mm512_loadu_pd(y[from[t] as usize].as_ptr()) });
+        s1 = _mm512_add_pd(s1, cj);
+        s2 = _mm512_add_pd(s2, _mm512_mul_pd(_mm512_set1_pd(var[t]), _mm512_mul_pd(cj, cj)));
+    }
+    (s1, s2)
 }
 
 /// One chunk of agents for [`Simulator::gaussian_chunk_avx512`]: their
