@@ -19,9 +19,10 @@
 //! any), then per step, in the scalar kernel, the link gains in link order
 //! (or edge order) and per agent the aggregated normal or input gain; in
 //! the lane kernels ([`lanes`]: single input, Gaussian aggregated,
-//! dropout or noise-free links) per chunk of 64 agents the chunk's
-//! aggregated normals, then its input normals, then the dropout draws link
-//! by link. Normals are drawn by the ziggurat method in the lane kernels and
+//! dropout or noise-free links) each of the two parts of the agents (below)
+//! draws from its own generator (part 0 seeded from `(seed, r)`, part 1
+//! from that seed and 1), per chunk of 64 agents the chunk's aggregated
+//! normals, then its input normals, then the dropout draws link by link. Normals are drawn by the ziggurat method in the lane kernels and
 //! by `rand_distr`'s in the scalar one. Runs are grouped in blocks of
 //! [`RUNS_PER_BLOCK`] consecutive runs; blocks run in parallel and their
 //! statistics are merged in block order, so the result is bit-identical for
@@ -36,7 +37,20 @@
 //! second `y` buffer and its share of the column sums of `x(k+1)`. So the
 //! state is read and written once per step, and the two `y` buffers
 //! alternate. Divergence of `x(k)` is known after the pass; the states of
-//! recorded steps are copied before it.
+//! recorded steps are copied before it. The size tested for divergence is
+//! `D + N‖c‖²` (`‖x‖²` for the mean centre), so the pass sums only `D`.
+//!
+//! The agents are split in two parts (at half, rounded to a chunk; one part
+//! below 128 agents), each summing its share of `D` and of the column sums,
+//! added in part order afterwards. With two or more threads the second
+//! part runs on a helper thread beside the first (a spin handshake per
+//! pass) and blocks run ⌊threads/2⌋ at a time: two threads share every
+//! block, so 40 runs (5 blocks of 8) keep both busy to the end. The bits
+//! are the same either way. For the aggregated Gaussian kernel with a
+//! state of dimension 1 to 4 the pass is written with AVX-512 intrinsics
+//! (the same operations in the same order as the generic code; the
+//! instruction-set test compares them) and unrolls the links of agents of
+//! degree up to 8.
 //!
 //! # Aggregated Gaussian noise
 //!
