@@ -120,6 +120,11 @@ pub struct RunOptions {
     pub save_runs: usize,
     /// Record the averaged relative states at every `stride`-th step (≥ 1).
     pub relative_stride: usize,
+    /// Let two threads share each lane block (a helper thread per block,
+    /// module docs) when the pool has two or more. Off where the caller
+    /// already runs simulations in parallel (a sweep's points), so that no
+    /// extra threads compete for the cores. The bits are the same either way.
+    pub helper_threads: bool,
 }
 
 impl RunOptions {
@@ -136,6 +141,7 @@ impl RunOptions {
             sampling: NoiseSampling::default(),
             save_runs: 0,
             relative_stride: output::relative_stride(s.graph.agents(), s.agent.states(), set.steps),
+            helper_threads: true,
         }
     }
 }
@@ -410,7 +416,7 @@ impl Simulator {
         // for its second part (`lane_block_with`), so ⌊threads/2⌋ blocks
         // run at a time; otherwise twice as many blocks as threads a wave.
         let threads = rayon::current_num_threads();
-        let helped = self.vectorised() && self.split() < self.agents && threads >= 2;
+        let helped = opts.helper_threads && self.vectorised() && self.split() < self.agents && threads >= 2;
         let wave = if helped { threads / 2 } else { (threads * 2).max(1) };
         let done = std::sync::atomic::AtomicUsize::new(0);
         let mut saved = Vec::new();

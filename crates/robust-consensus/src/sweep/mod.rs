@@ -395,6 +395,8 @@ impl Sweep {
         if self.monte_carlo {
             let sim = Simulator::new(s, &design, NoiseSampling::Aggregated);
             let mut run = RunOptions::from_scenario(s);
+            // The points already run in parallel.
+            run.helper_threads = false;
             run.seed = point_seed(s.simulation.seed, p as u64);
             let r = sim.run(&run, &|_| {});
             let last = r.steps;
