@@ -853,7 +853,7 @@ impl Simulator {
                         let (from, var) = (&self.in_from[s..e], &self.in_var[s..e]);
                         #[cfg(target_arch = "x86_64")]
                         if WIDE {
-                            // SAFETY: `WIDE` is set only by `lane_block_avx512`.
+                            // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
                             u = unsafe { lanes::aggregated_avx512(y, from, var, &z[i - c0], i) };
                         } else {
                             u = lanes::aggregated(y, from, var, &z[i - c0], i);
