@@ -1381,8 +1381,21 @@ impl Relay {
         // and has finished with the previous one (`done` said so).
         unsafe { *self.job.get() = Some(job) };
         self.go.store(k, Ordering::Release);
+        // Should `pass` panic, wait for the helper's pass before the
+        // unwinding frees what it works on.
+        struct Join<'a>(&'a AtomicUsize, usize, bool);
+        impl Drop for Join<'_> {
+            fn drop(&mut self) {
+                if !self.2 {
+                    let k = self.1;
+                    Relay::wait(self.0, |v| v == k || v == FAILED);
+                }
+            }
+        }
+        let mut join = Join(&self.done, k, false);
         let r0 = pass(part0);
         let d = Self::wait(&self.done, |v| v == k || v == FAILED);
+        join.2 = true;
         assert!(d == k, "the simulation's helper thread failed");
         // SAFETY: the helper wrote `result` before its Release store of `k`.
         (r0, unsafe { *self.result.get() })
