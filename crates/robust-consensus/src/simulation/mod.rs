@@ -40,7 +40,7 @@
 //! recorded steps are copied before it. The size tested for divergence is
 //! `D + N‖c‖²` (`‖x‖²` for the mean centre), so the pass sums only `D`.
 //!
-//! The agents are split in two parts (at half, rounded to a chunk; one part
+//! The agents are split in two parts (at half, rounded down to a chunk; one part
 //! below 128 agents), each summing its share of `D` and of the column sums,
 //! added in part order afterwards. With two or more threads the second
 //! part runs on a helper thread beside the first (a spin handshake per
@@ -678,14 +678,15 @@ impl Simulator {
     }
 
     /// The first agent of the second part of a lane block: half the agents
-    /// rounded up to a whole [`CHUNK`]; all of them (part 1 empty) below
-    /// two chunks.
+    /// rounded down to a whole [`CHUNK`], so that the thread which also
+    /// keeps the books between passes has the smaller part; all of them
+    /// (part 1 empty) below two chunks.
     fn split(&self) -> usize {
         let na = self.agents;
         if na < 2 * CHUNK {
             na
         } else {
-            ((na / 2).div_ceil(CHUNK) * CHUNK).min(na)
+            na / 2 / CHUNK * CHUNK
         }
     }
 
