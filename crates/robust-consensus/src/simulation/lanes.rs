@@ -77,6 +77,21 @@ pub fn xoshiro_state(seed: u64) -> [u64; 4] {
     [next(), next(), next(), next()]
 }
 
+/// One xoshiro256++ step of one generator: its output, and the state
+/// words advanced.
+#[inline(always)]
+fn xoshiro_step(s0: &mut u64, s1: &mut u64, s2: &mut u64, s3: &mut u64) -> u64 {
+    let out = s0.wrapping_add(*s3).rotate_left(23).wrapping_add(*s0);
+    let t = *s1 << 17;
+    *s2 ^= *s0;
+    *s3 ^= *s1;
+    *s1 ^= *s2;
+    *s0 ^= *s3;
+    *s2 ^= t;
+    *s3 = s3.rotate_left(45);
+    out
+}
+
 /// Layers of the ziggurat.
 const LAYERS: usize = 1024;
 /// The layer bits of a draw.
@@ -127,14 +142,7 @@ impl LaneRng {
         let mut out = [0u64; LANES];
         let [s0, s1, s2, s3] = &mut self.s;
         for l in 0..LANES {
-            out[l] = s0[l].wrapping_add(s3[l]).rotate_left(23).wrapping_add(s0[l]);
-            let t = s1[l] << 17;
-            s2[l] ^= s0[l];
-            s3[l] ^= s1[l];
-            s1[l] ^= s2[l];
-            s0[l] ^= s3[l];
-            s2[l] ^= t;
-            s3[l] = s3[l].rotate_left(45);
+            out[l] = xoshiro_step(&mut s0[l], &mut s1[l], &mut s2[l], &mut s3[l]);
         }
         out
     }
@@ -143,15 +151,7 @@ impl LaneRng {
     #[inline]
     fn lane_u64(&mut self, l: usize) -> u64 {
         let [s0, s1, s2, s3] = &mut self.s;
-        let out = s0[l].wrapping_add(s3[l]).rotate_left(23).wrapping_add(s0[l]);
-        let t = s1[l] << 17;
-        s2[l] ^= s0[l];
-        s3[l] ^= s1[l];
-        s1[l] ^= s2[l];
-        s0[l] ^= s3[l];
-        s2[l] ^= t;
-        s3[l] = s3[l].rotate_left(45);
-        out
+        xoshiro_step(&mut s0[l], &mut s1[l], &mut s2[l], &mut s3[l])
     }
 
     /// A uniform in `(0, 1)` of lane `l`: `(2k + 1)·2⁻⁵³`, `k` the top 52 bits.

@@ -693,13 +693,7 @@ impl Simulator {
     /// `y_i = αK x_i` of every lane (single input).
     #[inline(always)]
     fn lane_gain(&self, xi: &[lanes::V]) -> lanes::V {
-        let mut acc = [0.0; lanes::LANES];
-        for (&k, xv) in self.ak.iter().zip(xi) {
-            for l in 0..lanes::LANES {
-                acc[l] += k * xv[l];
-            }
-        }
-        acc
+        gain(&self.ak, xi)
     }
 
     /// The centre of the disagreement: the mean of the agents' states
@@ -915,13 +909,7 @@ impl Simulator {
                     }
                     *out = v;
                 }
-                let mut acc = [0.0; LANES];
-                for (&k, xv) in ak.iter().zip(state.iter()) {
-                    for l in 0..LANES {
-                        acc[l] += k * xv[l];
-                    }
-                }
-                y_next[q] = acc;
+                y_next[q] = gain(ak, state);
             }
         }
         d
@@ -1228,6 +1216,18 @@ impl Simulator {
             }
         }
     }
+}
+
+/// `αK x` of every lane for the row `ak` of `αK` (single input).
+#[inline(always)]
+fn gain(ak: &[f64], x: &[lanes::V]) -> lanes::V {
+    let mut acc = [0.0; lanes::LANES];
+    for (&k, xv) in ak.iter().zip(x) {
+        for l in 0..lanes::LANES {
+            acc[l] += k * xv[l];
+        }
+    }
+    acc
 }
 
 /// Agents per chunk of [`Simulator::lane_pass_impl`]: their link and input
