@@ -39,9 +39,9 @@
 //! the order in which lanes are served differs, and lanes never interact.
 //! The tests compare `ln` and `exp` with the standard library, the tables
 //! with their defining recurrence, and the samples' moments and
-//! distribution function with the normal law. No fused multiply-add is
-//! used, so the output is a pure function of the lane's seed on every
-//! machine and thread count.
+//! distribution function with the normal law. The sampler uses no fused
+//! multiply-add (nor needs one), so its output is a pure function of the
+//! lane's seed on every machine and thread count.
 
 use std::sync::LazyLock;
 
@@ -311,50 +311,43 @@ impl LaneRng {
     }
 }
 
+/// The link variances `σⱼ²` of one receiver's incoming links: one value
+/// for all of them (the usual case, one channel model), or one per link.
+#[derive(Debug, Clone, Copy)]
+pub enum Var<'a> {
+    /// The same `σ²` on every link.
+    Uniform(f64),
+    /// `σⱼ²` link by link.
+    PerLink(&'a [f64]),
+}
+
 /// The input of agent `i` under aggregated Gaussian links (the simulation
 /// module's docs): `u = Σⱼ cⱼ + √(Σⱼ σⱼ² cⱼ²)·z` with `cⱼ = yᵢ − yⱼ` over the
-/// incoming links `from` with variances `var`.
+/// incoming links `from`. The exact operations, which every build repeats
+/// (fused multiply-adds are single roundings, so they give the same bits
+/// everywhere): `s₁ ← s₁ + cⱼ` and `s₂ ← fma(cⱼ, cⱼ, s₂)` (uniform, then
+/// `s₂ ← σ²·s₂`) or `s₂ ← fma(σⱼ²·cⱼ, cⱼ, s₂)` (per link), in link order;
+/// then `u = fma(√s₂, z, s₁)`.
 #[inline(always)]
-pub fn aggregated(y: &[V], from: &[u32], var: &[f64], z: &V, i: usize) -> V {
+pub fn aggregated(y: &[V], from: &[u32], var: Var<'_>, z: &V, i: usize) -> V {
     let yi = y[i];
     let mut s1 = [0.0; LANES];
     let mut s2 = [0.0; LANES];
-    for (&j, &v) in from.iter().zip(var) {
+    for (t, &j) in from.iter().enumerate() {
         let yj = &y[j as usize];
         for l in 0..LANES {
             let c = yi[l] - yj[l];
             s1[l] += c;
-            s2[l] += v * (c * c);
+            s2[l] = match var {
+                Var::Uniform(_) => c.mul_add(c, s2[l]),
+                Var::PerLink(v) => (v[t] * c).mul_add(c, s2[l]),
+            };
         }
     }
-    std::array::from_fn(|l| s1[l] + s2[l].sqrt() * z[l])
-}
-
-/// [`aggregated`] in AVX-512 registers (the same operations in the same
-/// order, so the same bits).
-///
-/// # Safety
-/// The processor must support AVX-512F.
-#[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx512f")]
-pub unsafe fn aggregated_avx512(y: &[V], from: &[u32], var: &[f64], z: &V, i: usize) -> V {
-    use std::arch::x86_64::*;
-    // SAFETY (all loads and stores): a `V` is 8 contiguous f64; unaligned.
-    let yi = unsafe { _mm512_loadu_pd(y[i].as_ptr()) };
-    let mut s1 = _mm512_setzero_pd();
-    let mut s2 = _mm512_setzero_pd();
-    for (&j, &v) in from.iter().zip(var) {
-        let yj = unsafe { _mm512_loadu_pd(y[j as usize].as_ptr()) };
-        let c = _mm512_sub_pd(yi, yj);
-        s1 = _mm512_add_pd(s1, c);
-        s2 = _mm512_add_pd(s2, _mm512_mul_pd(_mm512_set1_pd(v), _mm512_mul_pd(c, c)));
+    if let Var::Uniform(v) = var {
+        s2 = s2.map(|s| v * s);
     }
-    let zv = unsafe { _mm512_loadu_pd(z.as_ptr()) };
-    let u = _mm512_add_pd(s1, _mm512_mul_pd(_mm512_sqrt_pd(s2), zv));
-    let mut out = [0.0; LANES];
-    unsafe { _mm512_storeu_pd(out.as_mut_ptr(), u) };
-    out
+    std::array::from_fn(|l| s2[l].sqrt().mul_add(z[l], s1[l]))
 }
 
 /// `ln 2` split as in fdlibm: a high part with trailing zero bits and the rest.

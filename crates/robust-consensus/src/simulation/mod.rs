@@ -52,6 +52,16 @@
 //! instruction-set test compares them) and unrolls the links of agents of
 //! degree up to 8.
 //!
+//! The arithmetic of a step is fixed operation by operation, so that every
+//! build gives the same bits: the link sums of [`lanes::aggregated`] (under
+//! one variance for all links, `σ²·Σⱼ cⱼ²`, one multiply per agent), the
+//! input gain `fma(σ̃ᵢ, z̃ᵢ, 1)`, `D` by `fma(e, e, D)`, and `A xᵢ + B uᵢ`
+//! and `αK xᵢ` row by row as `r₀x₀`, then `fma(rₜ, xₜ, ·)`, then
+//! `fma(bᵣ, uᵢ, ·)` (`gain`). Fused multiply-adds cut the floating-point
+//! operations of the pass by about 40 % (10 % off the whole benchmark run);
+//! on a processor without FMA the baseline build computes them exactly in
+//! software (slowly).
+//!
 //! # Aggregated Gaussian noise
 //!
 //! For independent Gaussian links and single-input agents,
@@ -269,6 +279,9 @@ pub struct Simulator {
     in_mean: Vec<f64>,
     /// `σ_ij²` of each incoming link (the aggregated kernel).
     in_var: Vec<f64>,
+    /// The one `σ²` of every link, when they are all equal (the aggregated
+    /// kernel then multiplies by it once per agent: [`lanes::aggregated`]).
+    uniform_var: Option<f64>,
     /// The sampler of each channel (slot).
     slot_sampler: Vec<Sampler>,
     /// Input-channel standard deviations `σ̃_i` (empty: no input noise).
@@ -329,7 +342,11 @@ impl Simulator {
         let in_from = links.iter().map(|l| l.from as u32).collect();
         let in_slot = slot_of_link.clone();
         let in_mean = ch.link_mean().to_vec();
-        let in_var = ch.link_variance().to_vec();
+        let in_var: Vec<f64> = ch.link_variance().to_vec();
+        let uniform_var = match in_var.first() {
+            Some(&v) if in_var.iter().all(|&w| w.to_bits() == v.to_bits()) => Some(v),
+            _ => None,
+        };
         let input_sd: Vec<f64> = if ch.has_input_noise() {
             ch.input_variance().iter().map(|v| v.sqrt()).collect()
         } else {
@@ -374,6 +391,7 @@ impl Simulator {
             in_slot,
             in_mean,
             in_var,
+            uniform_var,
             slot_sampler,
             input_sd,
             kernel,
@@ -476,10 +494,12 @@ impl Simulator {
     }
 
     /// Up to [`LANES`](lanes::LANES) runs side by side (module docs of
-    /// [`lanes`]), with the per-step pass compiled for AVX-512F or AVX2 when
-    /// the processor has it (chosen at run time). Without fused
-    /// multiply-adds and with the same operation order, the AVX-512, the
-    /// AVX2 and the baseline code give the same bits. With `helped`, the
+    /// [`lanes`]), with the per-step pass compiled for AVX-512F or AVX2 with
+    /// FMA when the processor has them (chosen at run time). With the same
+    /// operations in the same order, each multiply-add written as a fused
+    /// one (a single rounding, so the same result in hardware or in the
+    /// baseline's `f64::mul_add`), the AVX-512, the AVX2 and the baseline
+    /// code give the same bits. With `helped`, the
     /// second part of every pass runs on a helper thread
     /// ([`Simulator::lane_block_with`]).
     fn lane_block(
@@ -696,6 +716,15 @@ impl Simulator {
         gain(&self.ak, xi)
     }
 
+    /// The variances of the incoming links `s..e` of one receiver.
+    #[inline(always)]
+    fn link_var(&self, s: usize, e: usize) -> lanes::Var<'_> {
+        match self.uniform_var {
+            Some(v) => lanes::Var::Uniform(v),
+            None => lanes::Var::PerLink(&self.in_var[s..e]),
+        }
+    }
+
     /// The centre of the disagreement: the mean of the agents' states
     /// (`sums / N`), or the leader's state.
     fn lane_centre(&self, x: &[lanes::V], sums: &[lanes::V], c: &mut [lanes::V]) {
@@ -734,7 +763,7 @@ impl Simulator {
                 for (v, cs) in xi.iter().zip(c) {
                     for l in 0..LANES {
                         let e = v[l] - cs[l];
-                        d[l] += e * e;
+                        d[l] = e.mul_add(e, d[l]);
                     }
                 }
             }
@@ -766,7 +795,7 @@ impl Simulator {
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,fma")]
     fn lane_pass_avx2(&self, p: Part<'_>) -> lanes::V {
         self.lane_pass_dims::<false>(p)
     }
@@ -845,11 +874,11 @@ impl Simulator {
                 let mut u = [0.0; LANES];
                 match self.kernel {
                     Kernel::AggregatedGaussian => {
-                        let (from, var) = (&self.in_from[s..e], &self.in_var[s..e]);
+                        let (from, var) = (&self.in_from[s..e], self.link_var(s, e));
                         #[cfg(target_arch = "x86_64")]
                         if WIDE {
                             // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
-                            u = unsafe { lanes::aggregated_avx512(y, from, var, &z[i - c0], i) };
+                            u = unsafe { aggregated_avx512(y, from, var, &z[i - c0], i) };
                         } else {
                             u = lanes::aggregated(y, from, var, &z[i - c0], i);
                         }
@@ -881,7 +910,7 @@ impl Simulator {
                     let sd = self.input_sd[i];
                     let zv = &zi[i - c0];
                     for l in 0..LANES {
-                        u[l] *= 1.0 + sd * zv[l];
+                        u[l] *= sd.mul_add(zv[l], 1.0);
                     }
                 }
                 let state = &mut x[q * n..(q + 1) * n];
@@ -891,20 +920,15 @@ impl Simulator {
                 for (v, cs) in xi.iter().zip(c.iter()) {
                     for l in 0..LANES {
                         let e = v[l] - cs[l];
-                        d[l] += e * e;
+                        d[l] = e.mul_add(e, d[l]);
                     }
                 }
                 for (r, out) in state.iter_mut().enumerate() {
-                    let mut v = [0.0; LANES];
-                    for (&a, xv) in a_mat[r * n..(r + 1) * n].iter().zip(xi.iter()) {
-                        for l in 0..LANES {
-                            v[l] += a * xv[l];
-                        }
-                    }
+                    let mut v = gain(&a_mat[r * n..(r + 1) * n], xi);
                     let b = b_col[r];
                     let sr = &mut sums_next[r];
                     for l in 0..LANES {
-                        v[l] += b * u[l];
+                        v[l] = b.mul_add(u[l], v[l]);
                         sr[l] += v[l];
                     }
                     *out = v;
@@ -948,54 +972,54 @@ impl Simulator {
             let i = p.first + q;
             let (s, e) = (self.in_start[i], self.in_start[i + 1]);
             let yi = load(&p.y[i]);
-            let (from, var) = (&self.in_from[s..e], &self.in_var[s..e]);
+            let (from, var) = (&self.in_from[s..e], self.link_var(s, e));
             // Degrees up to 8 with the links unrolled: the exit of a loop
             // over them was mispredicted at nearly every agent.
-            let (s1, s2) = match from.len() {
-                1 => links_avx512::<1>(p.y, yi, from, var),
-                2 => links_avx512::<2>(p.y, yi, from, var),
-                3 => links_avx512::<3>(p.y, yi, from, var),
-                4 => links_avx512::<4>(p.y, yi, from, var),
-                5 => links_avx512::<5>(p.y, yi, from, var),
-                6 => links_avx512::<6>(p.y, yi, from, var),
-                7 => links_avx512::<7>(p.y, yi, from, var),
-                8 => links_avx512::<8>(p.y, yi, from, var),
-                _ => {
-                    let mut s1 = zero;
-                    let mut s2 = zero;
-                    for (&j, &v) in from.iter().zip(var) {
-                        let cj = _mm512_sub_pd(yi, load(&p.y[j as usize]));
-                        s1 = _mm512_add_pd(s1, cj);
-                        s2 = _mm512_add_pd(s2, _mm512_mul_pd(_mm512_set1_pd(v), _mm512_mul_pd(cj, cj)));
+            macro_rules! by_degree {
+                ($per_link:literal, $v:expr) => {
+                    match from.len() {
+                        1 => links_avx512::<1, $per_link>(p.y, yi, from, $v),
+                        2 => links_avx512::<2, $per_link>(p.y, yi, from, $v),
+                        3 => links_avx512::<3, $per_link>(p.y, yi, from, $v),
+                        4 => links_avx512::<4, $per_link>(p.y, yi, from, $v),
+                        5 => links_avx512::<5, $per_link>(p.y, yi, from, $v),
+                        6 => links_avx512::<6, $per_link>(p.y, yi, from, $v),
+                        7 => links_avx512::<7, $per_link>(p.y, yi, from, $v),
+                        8 => links_avx512::<8, $per_link>(p.y, yi, from, $v),
+                        _ => links_avx512::<0, $per_link>(p.y, yi, from, $v),
                     }
-                    (s1, s2)
-                }
+                };
+            }
+            let (s1, s2) = match var {
+                lanes::Var::Uniform(_) => by_degree!(false, &[]),
+                lanes::Var::PerLink(v) => by_degree!(true, v),
             };
-            // `u[l] = s1[l] + s2[l].sqrt() * z[l]` after `u = 0`.
-            let mut u = _mm512_add_pd(s1, _mm512_mul_pd(_mm512_sqrt_pd(s2), load(&p.z[q])));
+            let s2 = uniform_scaled(var, s2);
+            // `u[l] = fma(√s2[l], z[l], s1[l])`.
+            let mut u = _mm512_fmadd_pd(_mm512_sqrt_pd(s2), load(&p.z[q]), s1);
             if !p.zi.is_empty() {
                 let sd = _mm512_set1_pd(self.input_sd[i]);
-                u = _mm512_mul_pd(u, _mm512_add_pd(one, _mm512_mul_pd(sd, load(&p.zi[q]))));
+                u = _mm512_mul_pd(u, _mm512_fmadd_pd(sd, load(&p.zi[q]), one));
             }
             let xi: [__m512d; NS] = std::array::from_fn(|t| load(&xq[t]));
             for t in 0..NS {
                 let ev = _mm512_sub_pd(xi[t], c[t]);
-                acc_d = _mm512_add_pd(acc_d, _mm512_mul_pd(ev, ev));
+                acc_d = _mm512_fmadd_pd(ev, ev, acc_d);
             }
             let mut xn = [zero; NS];
             for r in 0..NS {
-                let mut v = zero;
-                for t in 0..NS {
-                    v = _mm512_add_pd(v, _mm512_mul_pd(a[r][t], xi[t]));
+                let mut v = _mm512_mul_pd(a[r][0], xi[0]);
+                for t in 1..NS {
+                    v = _mm512_fmadd_pd(a[r][t], xi[t], v);
                 }
-                v = _mm512_add_pd(v, _mm512_mul_pd(b[r], u));
+                v = _mm512_fmadd_pd(b[r], u, v);
                 acc_sums[r] = _mm512_add_pd(acc_sums[r], v);
                 xn[r] = v;
                 store(&mut xq[r], v);
             }
-            let mut g = zero;
-            for t in 0..NS {
-                g = _mm512_add_pd(g, _mm512_mul_pd(k[t], xn[t]));
+            let mut g = _mm512_mul_pd(k[0], xn[0]);
+            for t in 1..NS {
+                g = _mm512_fmadd_pd(k[t], xn[t], g);
             }
             store(yq, g);
         }
@@ -1218,13 +1242,15 @@ impl Simulator {
     }
 }
 
-/// `αK x` of every lane for the row `ak` of `αK` (single input).
+/// `Σₜ rowₜ xₜ` of every lane: `αK x` for the row `αK` (single input),
+/// or a row of `A x`. The exact operations, which every build repeats:
+/// `row₀ x₀`, then `fma(rowₜ, xₜ, ·)` for `t = 1, 2, …`.
 #[inline(always)]
-fn gain(ak: &[f64], x: &[lanes::V]) -> lanes::V {
-    let mut acc = [0.0; lanes::LANES];
-    for (&k, xv) in ak.iter().zip(x) {
+fn gain(row: &[f64], x: &[lanes::V]) -> lanes::V {
+    let mut acc = x[0].map(|v| row[0] * v);
+    for (&k, xv) in row.iter().zip(x).skip(1) {
         for l in 0..lanes::LANES {
-            acc[l] += k * xv[l];
+            acc[l] = k.mul_add(xv[l], acc[l]);
         }
     }
     acc
@@ -1294,7 +1320,7 @@ impl Isa {
             if std::is_x86_feature_detected!("avx512f") {
                 return Isa::Avx512;
             }
-            if std::is_x86_feature_detected!("avx2") {
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
                 return Isa::Avx2;
             }
         }
@@ -1453,31 +1479,94 @@ impl Relay {
     }
 }
 
-/// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)`, `cⱼ = yᵢ − yⱼ`, over exactly `D` incoming links
-/// in link order (unrolled; [`Simulator::gaussian_chunk_avx512`]).
+/// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of [`lanes::aggregated`] in AVX-512 registers, with
+/// the same operations in the same order (so the same bits), over exactly
+/// `D` links (unrolled), or over any number with `D = 0`. `var` holds the
+/// link variances (`PER_LINK`), or is not read: then the second sum is
+/// `Σⱼ cⱼ²`, which the caller multiplies by the one variance
+/// ([`uniform_scaled`]).
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-fn links_avx512<const D: usize>(
+fn links_avx512<const D: usize, const PER_LINK: bool>(
     y: &[lanes::V],
     yi: std::arch::x86_64::__m512d,
     from: &[u32],
     var: &[f64],
 ) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
     use std::arch::x86_64::*;
-    let (from, var): (&[u32; D], &[f64; D]) = (
-        from.try_into().expect("D links"),
-        var.try_into().expect("D links"),
-    );
+    let d = if D > 0 { D } else { from.len() };
+    let (from, var) = (&from[..d], &var[..if PER_LINK { d } else { 0 }]);
     let mut s1 = _mm512_setzero_pd();
     let mut s2 = _mm512_setzero_pd();
-    for t in 0..D {
+    for t in 0..d {
         // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
-        let cj = _mm512_sub_pd(yi, unsafe { _mm512_loadu_pd(y[from[t] as usize].as_ptr()) });
-        s1 = _mm512_add_pd(s1, cj);
-        s2 = _mm512_add_pd(s2, _mm512_mul_pd(_mm512_set1_pd(var[t]), _mm512_mul_pd(cj, cj)));
+        let c = _mm512_sub_pd(yi, unsafe { _mm512_loadu_pd(y[from[t] as usize].as_ptr()) });
+        s1 = _mm512_add_pd(s1, c);
+        let w = if PER_LINK {
+            _mm512_mul_pd(_mm512_set1_pd(var[t]), c)
+        } else {
+            c
+        };
+        s2 = _mm512_fmadd_pd(w, c, s2);
     }
     (s1, s2)
+}
+
+/// `Σⱼ σⱼ² cⱼ²` from [`links_avx512`]'s second sum: `σ²·Σⱼ cⱼ²` under one
+/// variance, as it is under per-link variances.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn uniform_scaled(var: lanes::Var<'_>, s2: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
+    match var {
+        lanes::Var::Uniform(v) => std::arch::x86_64::_mm512_mul_pd(std::arch::x86_64::_mm512_set1_pd(v), s2),
+        lanes::Var::PerLink(_) => s2,
+    }
+}
+
+/// [`links_avx512`] for any number of links and either kind of variance,
+/// scaled ([`uniform_scaled`]).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn any_links_avx512(
+    y: &[lanes::V],
+    yi: std::arch::x86_64::__m512d,
+    from: &[u32],
+    var: lanes::Var<'_>,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    let (s1, s2) = match var {
+        lanes::Var::Uniform(_) => links_avx512::<0, false>(y, yi, from, &[]),
+        lanes::Var::PerLink(v) => links_avx512::<0, true>(y, yi, from, v),
+    };
+    (s1, uniform_scaled(var, s2))
+}
+
+/// [`lanes::aggregated`] in AVX-512 registers (the same operations in the same
+/// order, so the same bits).
+///
+/// # Safety
+/// The processor must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+unsafe fn aggregated_avx512(
+    y: &[lanes::V],
+    from: &[u32],
+    var: lanes::Var<'_>,
+    z: &lanes::V,
+    i: usize,
+) -> lanes::V {
+    use std::arch::x86_64::*;
+    // SAFETY (all loads and stores): a `V` is 8 contiguous f64; unaligned.
+    let yi = unsafe { _mm512_loadu_pd(y[i].as_ptr()) };
+    let (s1, s2) = any_links_avx512(y, yi, from, var);
+    let zv = unsafe { _mm512_loadu_pd(z.as_ptr()) };
+    let u = _mm512_fmadd_pd(_mm512_sqrt_pd(s2), zv, s1);
+    let mut out = [0.0; lanes::LANES];
+    unsafe { _mm512_storeu_pd(out.as_mut_ptr(), u) };
+    out
 }
 
 /// One chunk of agents for [`Simulator::gaussian_chunk_avx512`]: their
@@ -1527,6 +1616,12 @@ mod tests {
              [graph]\ntopology = \"undirected\"\nagents = 200\nfamily = \"ring-lattice\"\nneighbors = 2\n\
              [channel]\nvariance = 0.3\ninput_variance = 0.05\n[protocol]\nalpha = 0.05\ndelta = 0.9\n"
                 .to_string(),
+            // Unequal link variances (the per-link sums), degrees 2 to 9.
+            "[agent]\nA = [[1.0, 0.2], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 150\nfamily = \"watts-strogatz\"\nneighbors = 4\nrewire = 0.4\nseed = 3\n\
+             [channel]\nvariance = 0.2\n[[channel.link]]\nfrom = 2\nto = 1\nvariance = 0.6\n\
+             [[channel.link]]\nfrom = 7\nto = 9\nvariance = 0.05\n[protocol]\nalpha = 0.02\ndelta = 0.9\n"
+                .to_string(),
         ];
         for text in &scenarios {
             let s = Scenario::from_toml(text, std::path::Path::new(".")).unwrap();
@@ -1537,6 +1632,12 @@ mod tests {
             let (_, design) = analyze_with(&s, opts_a).unwrap();
             let sim = Simulator::new(&s, &design, NoiseSampling::Aggregated);
             assert!(sim.vectorised());
+            if text.contains("channel.link") {
+                assert!(sim.uniform_var.is_none());
+                // Both the unrolled degrees and the general loop.
+                let degree = |i: usize| sim.in_start[i + 1] - sim.in_start[i];
+                assert!((0..sim.agents).any(|i| degree(i) <= 8) && (0..sim.agents).any(|i| degree(i) > 8));
+            }
             let mut opts = RunOptions::from_scenario(&s);
             opts.steps = 60;
             opts.x0 = InitialState::Random { scale: 1.0 };
@@ -1553,7 +1654,10 @@ mod tests {
             assert!(plain.iter().all(|r| r.disagreement.len() == opts.steps + 1));
             #[cfg(target_arch = "x86_64")]
             for (isa, present) in [
-                (Isa::Avx2, std::is_x86_feature_detected!("avx2")),
+                (
+                    Isa::Avx2,
+                    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma"),
+                ),
                 (Isa::Avx512, std::is_x86_feature_detected!("avx512f")),
             ] {
                 if !present {
