@@ -109,15 +109,16 @@ fn outputs_are_bit_identical_for_any_thread_count() {
          family = \"path\"\npinned = [2]\n[channel]\nmodel = \"rice\"\nk_factor = 1.0\nomega = 1.0\ncoupling = \"reciprocal\"\n\
          [protocol]\nalpha = 0.2\ndelta = 0.9\n[simulation]\nruns = 17\nsteps = 40\n",
     );
-    // 300 and 200 agents: the lane blocks split in two parts, and with two
-    // or more threads the second part runs on a helper thread.
+    // 1100 and 600 agents: the lane blocks have 5 and 3 tiles of 256, and
+    // with two or more threads a helper thread takes tiles beside the
+    // block's own, in an order that varies from pass to pass.
     let big_gaussian = scenario(
-        "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"undirected\"\nagents = 300\n\
+        "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"undirected\"\nagents = 1100\n\
          family = \"ring-lattice\"\nneighbors = 3\n[channel]\nvariance = 0.5\ninput_variance = 0.02\n\
          [protocol]\nalpha = 0.08\ndelta = 0.9\n[simulation]\nruns = 21\nsteps = 50\nseed = 9\nx0 = \"random\"\n",
     );
     let big_dropout = scenario(
-        "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"leader-follower\"\nagents = 200\n\
+        "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"leader-follower\"\nagents = 600\n\
          family = \"path\"\npinned = [2]\n[channel]\nmodel = \"dropout\"\ndelivery = 0.8\n\
          [protocol]\nalpha = 0.2\ndelta = 0.9\n[simulation]\nruns = 12\nsteps = 40\nseed = 5\nx0 = \"random\"\n",
     );
@@ -125,8 +126,8 @@ fn outputs_are_bit_identical_for_any_thread_count() {
         ("paper", &s),
         ("ring dropout", &ring),
         ("rice leader-follower", &rice),
-        ("ring of 300, gaussian with input noise", &big_gaussian),
-        ("path of 200, dropout leader-follower", &big_dropout),
+        ("ring of 1100, gaussian with input noise", &big_gaussian),
+        ("path of 600, dropout leader-follower", &big_dropout),
     ] {
         let one = simulate(sc, 1, NoiseSampling::Aggregated, |o| o.runs = o.runs.min(101));
         for threads in [2, 3] {

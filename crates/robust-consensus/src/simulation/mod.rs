@@ -19,10 +19,12 @@
 //! any), then per step, in the scalar kernel, the link gains in link order
 //! (or edge order) and per agent the aggregated normal or input gain; in
 //! the lane kernels ([`lanes`]: single input, Gaussian aggregated,
-//! dropout or noise-free links) each of the two parts of the agents (below)
-//! draws from its own generator (part 0 seeded from `(seed, r)`, part 1
-//! from that seed and 1), per chunk of 64 agents the chunk's aggregated
-//! normals, then its input normals, then the dropout draws link by link. Normals are drawn by the ziggurat method in the lane kernels and
+//! dropout or noise-free links) each tile of 256 agents (below) draws from
+//! its own generator (tile 0 seeded from `(seed, r)`, tile `t ≥ 1` from
+//! that seed and `t`, the random initial state from tile 0's), per chunk
+//! of 64 agents the chunk's aggregated normals, then its input normals,
+//! then the dropout draws link by link. Normals are drawn by the ziggurat
+//! method in the lane kernels and
 //! by `rand_distr`'s in the scalar one. Runs are grouped in blocks of
 //! [`RUNS_PER_BLOCK`] consecutive runs; blocks run in parallel and their
 //! statistics are merged in block order, so the result is bit-identical for
@@ -40,12 +42,13 @@
 //! recorded steps are copied before it. The size tested for divergence is
 //! `D + N‖c‖²` (`‖x‖²` for the mean centre), so the pass sums only `D`.
 //!
-//! The agents are split in two parts (at half, rounded down to a chunk; one part
-//! below 128 agents), each summing its share of `D` and of the column sums,
-//! added in part order afterwards. With two or more threads the second
-//! part runs on a helper thread beside the first (a spin handshake per
-//! pass) and blocks run ⌊threads/2⌋ at a time: two threads share every
-//! block, so 40 runs (5 blocks of 8) keep both busy to the end. The bits
+//! The agents are cut in tiles of 256 (`TILE`), each summing its share
+//! of `D` and of the column sums, added in tile order afterwards. With two
+//! or more threads and two or more tiles, a helper thread shares the
+//! passes of a block: both threads take its tiles one at a time from a
+//! shared counter (a spin handshake per pass), and blocks run ⌊threads/2⌋
+//! at a time: two threads share every block to the end of every pass
+//! whatever their speeds, so 40 runs (5 blocks of 8) keep both busy. The bits
 //! are the same either way. For the aggregated Gaussian kernel with a
 //! state of dimension 1 to 4 the pass is written with AVX-512 intrinsics
 //! (the same operations in the same order as the generic code; the
@@ -430,11 +433,11 @@ impl Simulator {
         let recorded: Vec<usize> = (0..=opts.steps).step_by(stride).collect();
         let mut stats = Statistics::new(opts.runs, opts.steps, self.agents, self.n, recorded.clone());
         let blocks = opts.runs.div_ceil(RUNS_PER_BLOCK);
-        // A lane block whose agents split in two parts gets a helper thread
-        // for its second part (`lane_block_with`), so ⌊threads/2⌋ blocks
-        // run at a time; otherwise twice as many blocks as threads a wave.
+        // A lane block of two or more tiles gets a helper thread that
+        // shares its passes (`lane_block_with`), so ⌊threads/2⌋ blocks run
+        // at a time; otherwise twice as many blocks as threads a wave.
         let threads = rayon::current_num_threads();
-        let helped = opts.helper_threads && self.vectorised() && self.split() < self.agents && threads >= 2;
+        let helped = opts.helper_threads && self.vectorised() && self.tiles() >= 2 && threads >= 2;
         let wave = if helped { threads / 2 } else { (threads * 2).max(1) };
         let done = std::sync::atomic::AtomicUsize::new(0);
         let mut saved = Vec::new();
@@ -511,10 +514,13 @@ impl Simulator {
         helped: bool,
     ) -> Vec<RunRecord> {
         let isa = Isa::detect();
-        if helped && self.split() < self.agents {
+        if helped && self.tiles() >= 2 {
             let relay = Relay::default();
             std::thread::scope(|scope| {
-                scope.spawn(|| relay.serve(|p| self.lane_pass(isa, p)));
+                scope.spawn(|| {
+                    let mut scratch = self.scratch();
+                    relay.serve(|pass| self.work_tiles(isa, pass, &mut scratch))
+                });
                 let _stop = relay.stop_on_drop();
                 self.lane_block_with(isa, runs, opts, recorded, relative, Some(&relay))
             })
@@ -523,14 +529,16 @@ impl Simulator {
         }
     }
 
-    /// The agents of a block are split in two parts at
-    /// [`Simulator::split`], each with its own generators (part 0 seeded
-    /// from `(seed, r)`, part 1 from `run_seed` of that seed and 1); each
-    /// pass sums its part's share of `D(k)` and of the column sums, and the
-    /// parts' shares are added in part order. So a `relay` to a helper
-    /// thread that runs part 1 beside part 0 changes nothing in the bits:
-    /// it only lets two threads share a block, which balances any number of
-    /// blocks (40 runs are 5 blocks of 8).
+    /// The agents of a block are cut in tiles of [`TILE`] agents, each
+    /// with its own generators (tile 0 seeded from `(seed, r)`, tile
+    /// `t ≥ 1` from `run_seed` of that seed and `t`); each pass sums, tile
+    /// by tile, the tile's share of `D(k)` and of the column sums, and the
+    /// shares are added in tile order. So which thread runs which tile
+    /// changes nothing in the bits: with a `relay` to a helper thread, both
+    /// threads take the tiles of every pass one at a time from a shared
+    /// counter ([`TilePass`]), which keeps both busy to the end of each
+    /// pass whatever their speeds, and any number of blocks balances (40
+    /// runs are 5 blocks of 8).
     fn lane_block_with(
         &self,
         isa: Isa,
@@ -548,8 +556,16 @@ impl Simulator {
         for (l, s) in seeds.iter_mut().enumerate() {
             *s = run_seed(opts.seed, (r0 + l.min(active - 1)) as u64);
         }
-        let mut rng = LaneRng::new(seeds);
-        let mut rng1 = LaneRng::new(seeds.map(|s| run_seed(s, 1)));
+        let tiles = self.tiles();
+        let mut rngs: Vec<LaneRng> = (0..tiles)
+            .map(|t| {
+                LaneRng::new(if t == 0 {
+                    seeds
+                } else {
+                    seeds.map(|s| run_seed(s, t as u64))
+                })
+            })
+            .collect();
         let mut x: Vec<V> = vec![[0.0; LANES]; na * n];
         match &opts.x0 {
             InitialState::Given(v) => {
@@ -560,7 +576,7 @@ impl Simulator {
                 }
             }
             InitialState::Random { scale } => {
-                rng.fill_normals(&mut x);
+                rngs[0].fill_normals(&mut x);
                 for xi in x.iter_mut() {
                     for v in xi.iter_mut() {
                         *v *= scale;
@@ -568,27 +584,18 @@ impl Simulator {
                 }
             }
         }
-        let split = self.split();
-        let gaussian = self.kernel == Kernel::AggregatedGaussian;
-        let chunk = CHUNK.min(na);
-        let part = || PartBuf {
-            z: vec![[0.0; LANES]; if gaussian { chunk } else { 0 }],
-            zi: vec![[0.0; LANES]; if self.input_sd.is_empty() { 0 } else { chunk }],
-            xi: vec![[0.0; LANES]; n],
-            sums: vec![[0.0; LANES]; n],
-        };
-        let mut scratch = LaneScratch {
-            y: vec![[0.0; LANES]; na],
-            y_next: vec![[0.0; LANES]; na],
-            sums: vec![[0.0; LANES]; n],
-            parts: [part(), part()],
-        };
-        // y = αK x(0) and the column sums of x(0), part by part as the
+        let mut y: Vec<V> = vec![[0.0; LANES]; na];
+        let mut y_next: Vec<V> = vec![[0.0; LANES]; na];
+        let mut tile_sums: Vec<V> = vec![[0.0; LANES]; tiles * n];
+        let mut tile_d: Vec<V> = vec![[0.0; LANES]; tiles];
+        let mut sums: Vec<V> = vec![[0.0; LANES]; n];
+        let mut scratch = self.scratch();
+        // y = αK x(0) and the column sums of x(0), tile by tile as the
         // passes produce them for the states they write.
-        for (p, range) in [(0, 0..split), (1, split..na)] {
-            for i in range {
-                scratch.y[i] = self.lane_gain(&x[i * n..(i + 1) * n]);
-                for (c, sc) in scratch.parts[p].sums.iter_mut().enumerate() {
+        for (t, ts) in tile_sums.chunks_exact_mut(n).enumerate() {
+            for i in t * TILE..((t + 1) * TILE).min(na) {
+                y[i] = self.lane_gain(&x[i * n..(i + 1) * n]);
+                for (c, sc) in ts.iter_mut().enumerate() {
                     let v = &x[i * n + c];
                     for l in 0..LANES {
                         sc[l] += v[l];
@@ -596,7 +603,8 @@ impl Simulator {
                 }
             }
         }
-        scratch.combine_sums();
+        in_tile_order(&tile_sums, &mut sums);
+        let next_tile = AtomicUsize::new(0);
         let mut records: Vec<RunRecord> = (0..active)
             .map(|l| RunRecord {
                 run: r0 + l,
@@ -620,41 +628,32 @@ impl Simulator {
             if keep {
                 before.clone_from(&x);
             }
-            self.lane_centre(&x, &scratch.sums, &mut centre);
+            self.lane_centre(&x, &sums, &mut centre);
             // D(k) and the size of x(k), and x(k + 1) unless this is the
             // last step.
             let d = if last {
-                self.lane_disagreement(&x, &centre, split)
+                self.lane_disagreement(&x, &centre)
             } else {
-                let LaneScratch { y, y_next, parts, .. } = &mut scratch;
-                let (x0, x1) = x.split_at_mut(split * n);
-                let (yn0, yn1) = y_next.split_at_mut(split);
-                let [b0, b1] = parts;
-                let part0 = Part {
-                    x: x0,
-                    first: 0,
-                    centre: &centre,
-                    y,
-                    y_next: yn0,
-                    buf: b0,
-                    rng: &mut rng,
+                next_tile.store(0, Ordering::Relaxed);
+                let pass = TilePass {
+                    x: x.as_mut_ptr(),
+                    y: y.as_ptr(),
+                    y_next: y_next.as_mut_ptr(),
+                    centre: centre.as_ptr(),
+                    rngs: rngs.as_mut_ptr(),
+                    sums: tile_sums.as_mut_ptr(),
+                    d: tile_d.as_mut_ptr(),
+                    next: &next_tile,
                 };
-                let part1 = Part {
-                    x: x1,
-                    first: split,
-                    centre: &centre,
-                    y,
-                    y_next: yn1,
-                    buf: b1,
-                    rng: &mut rng1,
-                };
-                let (d0, d1) = match relay {
-                    Some(relay) => relay.run(part0, part1, |p| self.lane_pass(isa, p)),
-                    None => (self.lane_pass(isa, part0), self.lane_pass(isa, part1)),
-                };
-                std::mem::swap(&mut scratch.y, &mut scratch.y_next);
-                scratch.combine_sums();
-                std::array::from_fn(|l| d0[l] + d1[l])
+                match relay {
+                    Some(relay) => relay.run(pass, |pass| self.work_tiles(isa, pass, &mut scratch)),
+                    None => self.work_tiles(isa, pass, &mut scratch),
+                }
+                std::mem::swap(&mut y, &mut y_next);
+                in_tile_order(&tile_sums, &mut sums);
+                let mut d = [[0.0; LANES]];
+                in_tile_order(&tile_d, &mut d);
+                d[0]
             };
             let size = self.lane_size(&centre);
             let norm2: V = std::array::from_fn(|l| d[l] + size[l]);
@@ -697,16 +696,50 @@ impl Simulator {
         records
     }
 
-    /// The first agent of the second part of a lane block: half the agents
-    /// rounded down to a whole [`CHUNK`], so that the thread which also
-    /// keeps the books between passes has the smaller part; all of them
-    /// (part 1 empty) below two chunks.
-    fn split(&self) -> usize {
-        let na = self.agents;
-        if na < 2 * CHUNK {
-            na
-        } else {
-            na / 2 / CHUNK * CHUNK
+    /// The number of tiles of [`TILE`] agents.
+    fn tiles(&self) -> usize {
+        self.agents.div_ceil(TILE)
+    }
+
+    /// One thread's buffers for its passes.
+    fn scratch(&self) -> Scratch {
+        let chunk = CHUNK.min(self.agents);
+        let gaussian = self.kernel == Kernel::AggregatedGaussian;
+        Scratch {
+            z: vec![[0.0; lanes::LANES]; if gaussian { chunk } else { 0 }],
+            zi: vec![[0.0; lanes::LANES]; if self.input_sd.is_empty() { 0 } else { chunk }],
+            xi: vec![[0.0; lanes::LANES]; self.n],
+        }
+    }
+
+    /// Runs tiles of one pass, taken one at a time from its counter until
+    /// none is left, and writes each one's share of `D(k)`.
+    fn work_tiles(&self, isa: Isa, p: TilePass, scratch: &mut Scratch) {
+        let (na, n, tiles) = (self.agents, self.n, self.tiles());
+        loop {
+            // SAFETY: the counter outlives the pass ([`TilePass`]).
+            let t = unsafe { &*p.next }.fetch_add(1, Ordering::Relaxed);
+            if t >= tiles {
+                return;
+            }
+            let (a, b) = (t * TILE, ((t + 1) * TILE).min(na));
+            // SAFETY: tile `t` went to this thread alone (the counter), so
+            // its ranges of `x`, `y_next`, the sums and `d` and its
+            // generator are this thread's until the pass ends; nobody
+            // writes `y` or the centre during the pass ([`TilePass`]).
+            unsafe {
+                let part = Part {
+                    x: std::slice::from_raw_parts_mut(p.x.add(a * n), (b - a) * n),
+                    first: a,
+                    centre: std::slice::from_raw_parts(p.centre, n),
+                    y: std::slice::from_raw_parts(p.y, na),
+                    y_next: std::slice::from_raw_parts_mut(p.y_next.add(a), b - a),
+                    scratch,
+                    sums: std::slice::from_raw_parts_mut(p.sums.add(t * n), n),
+                    rng: &mut *p.rngs.add(t),
+                };
+                *p.d.add(t) = self.lane_pass(isa, part);
+            }
         }
     }
 
@@ -752,29 +785,32 @@ impl Simulator {
     }
 
     /// `D` of every lane around the centre `c`, summed agent by agent
-    /// within each part and then part 0 plus part 1, as the passes do (the
-    /// same bits).
-    fn lane_disagreement(&self, x: &[lanes::V], c: &[lanes::V], split: usize) -> lanes::V {
+    /// within each tile and then in tile order, as the passes do (the same
+    /// bits).
+    fn lane_disagreement(&self, x: &[lanes::V], c: &[lanes::V]) -> lanes::V {
         use lanes::LANES;
         let n = self.n;
-        let part = |xs: &[lanes::V]| {
-            let mut d = [0.0; LANES];
-            for xi in xs.chunks_exact(n) {
-                for (v, cs) in xi.iter().zip(c) {
-                    for l in 0..LANES {
-                        let e = v[l] - cs[l];
-                        d[l] = e.mul_add(e, d[l]);
+        let shares: Vec<lanes::V> = x
+            .chunks(TILE * n)
+            .map(|xs| {
+                let mut d = [0.0; LANES];
+                for xi in xs.chunks_exact(n) {
+                    for (v, cs) in xi.iter().zip(c) {
+                        for l in 0..LANES {
+                            let e = v[l] - cs[l];
+                            d[l] = e.mul_add(e, d[l]);
+                        }
                     }
                 }
-            }
-            d
-        };
-        let (x0, x1) = x.split_at(split * n);
-        let (d0, d1) = (part(x0), part(x1));
-        std::array::from_fn(|l| d0[l] + d1[l])
+                d
+            })
+            .collect();
+        let mut d = [[0.0; LANES]];
+        in_tile_order(&shares, &mut d);
+        d[0]
     }
 
-    /// One part's pass ([`Simulator::lane_pass_impl`]) compiled for the
+    /// One tile's pass ([`Simulator::lane_pass_impl`]) compiled for the
     /// instruction set.
     fn lane_pass(&self, isa: Isa, p: Part<'_>) -> lanes::V {
         match isa {
@@ -830,15 +866,11 @@ impl Simulator {
             centre: c,
             y,
             y_next,
-            buf,
+            scratch,
+            sums: sums_next,
             rng,
         } = p;
-        let PartBuf {
-            z,
-            zi,
-            xi,
-            sums: sums_next,
-        } = buf;
+        let Scratch { z, zi, xi } = scratch;
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
         let mut d = [0.0; LANES];
         let threshold = self.dropout_threshold;
@@ -1260,46 +1292,63 @@ fn gain(row: &[f64], x: &[lanes::V]) -> lanes::V {
 /// normals are drawn together into buffers that stay in the L1 cache.
 const CHUNK: usize = 64;
 
-/// Per-step buffers of a lane block: `y = αKx` of the current and of the
-/// next state, the column sums of the current state, and each part's
-/// buffers.
-struct LaneScratch {
-    y: Vec<lanes::V>,
-    y_next: Vec<lanes::V>,
-    sums: Vec<lanes::V>,
-    parts: [PartBuf; 2],
-}
+/// Agents per tile: the unit of work that the threads sharing a lane
+/// block take in turn, with its own generators and its own shares of the
+/// sums ([`Simulator::lane_block_with`]).
+const TILE: usize = 4 * CHUNK;
 
-impl LaneScratch {
-    /// The column sums of the whole state: part 0's plus part 1's.
-    fn combine_sums(&mut self) {
-        let [a, b] = &self.parts;
-        for (s, (p, q)) in self.sums.iter_mut().zip(a.sums.iter().zip(&b.sums)) {
-            *s = std::array::from_fn(|l| p[l] + q[l]);
+/// `out[c] = Σₜ shares[t·len + c]` (`len = out.len()`), added in tile
+/// order: `shares[c] + shares[len + c] + …` from the left.
+fn in_tile_order(shares: &[lanes::V], out: &mut [lanes::V]) {
+    let len = out.len();
+    out.copy_from_slice(&shares[..len]);
+    for tile in shares.chunks_exact(len).skip(1) {
+        for (o, v) in out.iter_mut().zip(tile) {
+            *o = std::array::from_fn(|l| o[l] + v[l]);
         }
     }
 }
 
-/// Buffers of one part: a chunk's link and input normals, one agent's
-/// state, and the part's column sums of the state it writes.
-struct PartBuf {
+/// One thread's buffers for a pass: a chunk's link and input normals, and
+/// one agent's state.
+struct Scratch {
     z: Vec<lanes::V>,
     zi: Vec<lanes::V>,
     xi: Vec<lanes::V>,
-    sums: Vec<lanes::V>,
 }
 
-/// One part of a lane block for one pass: its agents' states (agent
-/// `first` on), the centre, `y` of every agent, its agents' next `y`, its
-/// buffers and its generators.
+/// One tile of a lane block for one pass: its agents' states (agent
+/// `first` on), the centre, `y` of every agent, its agents' next `y`, the
+/// thread's buffers, the tile's column sums and its generators.
 struct Part<'a> {
     x: &'a mut [lanes::V],
     first: usize,
     centre: &'a [lanes::V],
     y: &'a [lanes::V],
     y_next: &'a mut [lanes::V],
-    buf: &'a mut PartBuf,
+    scratch: &'a mut Scratch,
+    sums: &'a mut [lanes::V],
     rng: &'a mut lanes::LaneRng,
+}
+
+/// One pass of a lane block as raw parts, shared by the threads that work
+/// on it ([`Simulator::work_tiles`]): the states, `y` and the next `y` of
+/// all agents, the centre, the tiles' generators, column sums and shares
+/// of `D`, and the counter from which the threads take tiles. The block
+/// that makes it owns all of them and touches none until every thread has
+/// finished the pass ([`Relay::run`]); meanwhile nobody writes `y` or the
+/// centre, and each tile's parts of the rest belong to the one thread that
+/// took the tile.
+#[derive(Clone, Copy)]
+struct TilePass {
+    x: *mut lanes::V,
+    y: *const lanes::V,
+    y_next: *mut lanes::V,
+    centre: *const lanes::V,
+    rngs: *mut lanes::LaneRng,
+    sums: *mut lanes::V,
+    d: *mut lanes::V,
+    next: *const AtomicUsize,
 }
 
 /// The instruction set a lane pass is compiled for.
@@ -1335,38 +1384,22 @@ const STOP: usize = usize::MAX;
 /// `Relay::done` value of a helper that panicked.
 const FAILED: usize = usize::MAX - 1;
 
-/// Hands part 1 of every pass of a lane block to a helper thread and waits
-/// for it, by a spin handshake on two counters: a pass takes a fraction of
-/// a millisecond, about what waking a sleeping thread can take on a
-/// virtual machine, so neither side sleeps between passes.
+/// Shares every pass of a lane block with a helper thread and waits for
+/// it, by a spin handshake on two counters: a pass takes a fraction of a
+/// millisecond, about what waking a sleeping thread can take on a virtual
+/// machine, so neither side sleeps between passes.
 #[derive(Default)]
 struct Relay {
     /// Pass number handed over (`STOP`: end).
     go: AtomicUsize,
     /// Pass number finished (`FAILED`: the helper panicked).
     done: AtomicUsize,
-    job: std::cell::UnsafeCell<Option<Job>>,
-    result: std::cell::UnsafeCell<lanes::V>,
+    job: std::cell::UnsafeCell<Option<TilePass>>,
 }
 
-/// A [`Part`] as raw parts, to cross to the helper thread.
-struct Job {
-    x: (*mut lanes::V, usize),
-    first: usize,
-    centre: (*const lanes::V, usize),
-    y: (*const lanes::V, usize),
-    y_next: (*mut lanes::V, usize),
-    buf: *mut PartBuf,
-    rng: *mut lanes::LaneRng,
-}
-
-// SAFETY: a `Job` is made from a `Part` whose borrows the handing thread
-// does not use until the helper has reported the pass done
-// (`Relay::run`), so meanwhile the helper has the exclusive use of the
-// mutable parts and shares the rest, which nobody writes.
-unsafe impl Send for Job {}
-// SAFETY: `job` and `result` are written by one side and read by the other
-// only across the Release/Acquire handshake on `go` and `done`.
+// SAFETY: `job` is written by one side and read by the other only across
+// the Release/Acquire handshake on `go`, and the pass it points to is
+// shared as [`TilePass`] says.
 unsafe impl Sync for Relay {}
 
 impl Relay {
@@ -1387,29 +1420,16 @@ impl Relay {
         }
     }
 
-    /// Runs `part0` here and `part1` on the helper; both results.
-    fn run(
-        &self,
-        part0: Part<'_>,
-        part1: Part<'_>,
-        pass: impl Fn(Part<'_>) -> lanes::V,
-    ) -> (lanes::V, lanes::V) {
-        let job = Job {
-            x: (part1.x.as_mut_ptr(), part1.x.len()),
-            first: part1.first,
-            centre: (part1.centre.as_ptr(), part1.centre.len()),
-            y: (part1.y.as_ptr(), part1.y.len()),
-            y_next: (part1.y_next.as_mut_ptr(), part1.y_next.len()),
-            buf: part1.buf,
-            rng: part1.rng,
-        };
+    /// Hands `pass` to the helper, works on it here too, and returns when
+    /// both sides have finished it.
+    fn run(&self, pass: TilePass, work: impl FnOnce(TilePass)) {
         let k = self.go.load(Ordering::Relaxed) + 1;
         // SAFETY: the helper reads `job` only after the Release store below,
         // and has finished with the previous one (`done` said so).
-        unsafe { *self.job.get() = Some(job) };
+        unsafe { *self.job.get() = Some(pass) };
         self.go.store(k, Ordering::Release);
-        // Should `pass` panic, wait for the helper's pass before the
-        // unwinding frees what it works on.
+        // Should `work` panic, wait for the helper's share of the pass
+        // before the unwinding frees what it works on.
         struct Join<'a>(&'a AtomicUsize, usize, bool);
         impl Drop for Join<'_> {
             fn drop(&mut self) {
@@ -1420,16 +1440,14 @@ impl Relay {
             }
         }
         let mut join = Join(&self.done, k, false);
-        let r0 = pass(part0);
+        work(pass);
         let d = Self::wait(&self.done, |v| v == k || v == FAILED);
         join.2 = true;
         assert!(d == k, "the simulation's helper thread failed");
-        // SAFETY: the helper wrote `result` before its Release store of `k`.
-        (r0, unsafe { *self.result.get() })
     }
 
-    /// The helper's loop: runs the parts handed over until `STOP`.
-    fn serve(&self, pass: impl Fn(Part<'_>) -> lanes::V) {
+    /// The helper's loop: works on the passes handed over until `STOP`.
+    fn serve(&self, mut work: impl FnMut(TilePass)) {
         struct Fail<'a>(&'a AtomicUsize, bool);
         impl Drop for Fail<'_> {
             fn drop(&mut self) {
@@ -1447,22 +1465,9 @@ impl Relay {
                 return;
             }
             // SAFETY: `run` wrote the job before its Release store of
-            // `seen`; its pointers stay valid and ours alone until `done`
-            // says `seen` (the `Job` safety note).
-            let r = unsafe {
-                let job = (*self.job.get()).take().expect("a job per pass");
-                pass(Part {
-                    x: std::slice::from_raw_parts_mut(job.x.0, job.x.1),
-                    first: job.first,
-                    centre: std::slice::from_raw_parts(job.centre.0, job.centre.1),
-                    y: std::slice::from_raw_parts(job.y.0, job.y.1),
-                    y_next: std::slice::from_raw_parts_mut(job.y_next.0, job.y_next.1),
-                    buf: &mut *job.buf,
-                    rng: &mut *job.rng,
-                })
-            };
-            // SAFETY: `run` reads `result` only after the Release store below.
-            unsafe { *self.result.get() = r };
+            // `seen`, and does not touch it again before `done` says `seen`.
+            let pass = unsafe { (*self.job.get()).take() }.expect("a job per pass");
+            work(pass);
             self.done.store(seen, Ordering::Release);
         }
     }
