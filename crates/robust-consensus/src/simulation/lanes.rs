@@ -4,28 +4,31 @@
 //! Each lane is one run with its own xoshiro256++ generator (the state
 //! words of all lanes side by side, so one update advances every lane), and
 //! its own stream of standard normals by the ziggurat method (Marsaglia &
-//! Tsang, 2000) with 1024 layers (so that only about 0.3 % of draws need the
-//! slow path: with 8 lanes, 256 layers sent 9 % of the vectors there). No
+//! Tsang, 2000) with 2048 layers (so that only 0.23 % of draws, 1.8 % of the
+//! 8-lane vectors, need the slow path; 1024 layers sent 3.4 % of the vectors
+//! there, 256 layers 11 %; the tables take 32 KiB). No
 //! crate offers a lane-parallel, bit-deterministic normal sampler
 //! (`rand_distr`'s ziggurat draws one value at a time and its tables are
 //! private), so it is written here:
 //!
-//! * A draw is one 64-bit word `b` of the lane: layer `i = b mod 1024`,
+//! * A draw is one 64-bit word `b` of the lane: layer `i = b mod 2048`,
 //!   `u = 2 + ⌊b/2¹²⌋·2⁻⁵² − 3 ∈ [−1, 1)` and `x = u·X[i]`. If
-//!   `|x| < X[i+1]` (about 99.7 % of draws) `x` is the normal.
+//!   `|x| < X[i+1]` (99.77 % of draws) `x` is the normal.
 //! * Otherwise, in layer 0 the value lies in the tail beyond `R = X[1]`:
 //!   `a = −ln(U₁)/R`, `c = −ln(U₂)` until `2c > a²`, giving `±(R + a)`; in a
 //!   layer `i ≥ 1` the wedge test accepts `x` when
 //!   `f(X[i]) + (f(X[i+1]) − f(X[i]))·U < f(x)`, `f(x) = e^{−x²/2}`, with one
 //!   more word `U`; a rejected draw starts again with a new word.
-//! * `X[1] = R = 4.038849846109504`, every layer has area
-//!   `V = R f(R) + √(π/2) erfc(R/√2) = 0.0012263246463530893`:
+//! * `X[1] = R = 4.216370409511897`, every layer has area
+//!   `V = R f(R) + √(π/2) erfc(R/√2) = 0.0006126065176240464`:
 //!   `X[0] = V/f(R)` (the base strip with the tail), `f(X[i+1]) = f(X[i]) +
-//!   V/X[i]`, `X[1024] = 0`. `R` is the root, found by bisection (as
+//!   V/X[i]`, `X[2048] = 0`. `R` is the root, found by bisection (as
 //!   Marsaglia & Tsang found theirs for 128 and 256 layers; the same search
 //!   reproduces their R = 3.654152885361009 for 256), for which the top layer
-//!   closes with area `V` (to 1.4e-11 relative). The tables are computed at first use with this
-//!   module's own `ln` and `exp`, so they are the same bits on every machine.
+//!   closes with area `V` (to 1.5e-11 relative; the same search gives
+//!   R = 4.038849846109504 for 1024 layers). The tables are computed at first
+//!   use with this module's own `ln` and `exp`, so they are the same bits on
+//!   every machine.
 //! * `ln u = e·ln 2 + ln m` with `u = 2ᵉm`, `m ∈ [√½, √2)`, and
 //!   `ln m = 2 atanh s = 2(s + s³/3 + … + s²³/23)`, `s = (m − 1)/(m + 1)`,
 //!   `|s| ≤ 0.172` (error below 1e-17 relative); `eᵗ = 2ᵏ eʳ`,
@@ -93,13 +96,13 @@ fn xoshiro_step(s0: &mut u64, s1: &mut u64, s2: &mut u64, s3: &mut u64) -> u64 {
 }
 
 /// Layers of the ziggurat.
-const LAYERS: usize = 1024;
+const LAYERS: usize = 2048;
 /// The layer bits of a draw.
 const LAYER_MASK: u64 = LAYERS as u64 - 1;
 /// `X[1]`, where the tail begins.
-const ZIG_R: f64 = 4.038_849_846_109_504;
+const ZIG_R: f64 = 4.216_370_409_511_897;
 /// The area of every layer.
-const ZIG_AREA: f64 = 0.001_226_324_646_353_089_3;
+const ZIG_AREA: f64 = 0.000_612_606_517_624_046_4;
 
 /// Layer edges `X[i]` and `f(X[i])` (module docs).
 struct Ziggurat {
@@ -448,7 +451,7 @@ mod tests {
 
     /// The AVX-512 fill and the lane-by-lane fill give the same bits,
     /// including the rare wedge and tail draws (3.2 million normals reach
-    /// the tail beyond R about 170 times).
+    /// the tail beyond R about 80 times).
     #[test]
     fn every_fill_gives_the_same_bits() {
         let seeds = std::array::from_fn(|l| 11 + 3 * l as u64);
