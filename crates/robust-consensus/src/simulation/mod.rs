@@ -557,13 +557,13 @@ impl Simulator {
             *s = run_seed(opts.seed, (r0 + l.min(active - 1)) as u64);
         }
         let tiles = self.tiles();
-        let mut rngs: Vec<LaneRng> = (0..tiles)
+        let mut rngs: Vec<Padded<LaneRng>> = (0..tiles)
             .map(|t| {
-                LaneRng::new(if t == 0 {
+                Padded(LaneRng::new(if t == 0 {
                     seeds
                 } else {
                     seeds.map(|s| run_seed(s, t as u64))
-                })
+                }))
             })
             .collect();
         let mut x: Vec<V> = vec![[0.0; LANES]; na * n];
@@ -576,7 +576,7 @@ impl Simulator {
                 }
             }
             InitialState::Random { scale } => {
-                rngs[0].fill_normals(&mut x);
+                rngs[0].0.fill_normals(&mut x);
                 for xi in x.iter_mut() {
                     for v in xi.iter_mut() {
                         *v *= scale;
@@ -604,7 +604,7 @@ impl Simulator {
             }
         }
         in_tile_order(&tile_sums, &mut sums);
-        let next_tile = AtomicUsize::new(0);
+        let next_tile = Padded(AtomicUsize::new(0));
         let mut records: Vec<RunRecord> = (0..active)
             .map(|l| RunRecord {
                 run: r0 + l,
@@ -634,7 +634,7 @@ impl Simulator {
             let d = if last {
                 self.lane_disagreement(&x, &centre)
             } else {
-                next_tile.store(0, Ordering::Relaxed);
+                next_tile.0.store(0, Ordering::Relaxed);
                 let pass = TilePass {
                     x: x.as_mut_ptr(),
                     y: y.as_ptr(),
@@ -643,7 +643,7 @@ impl Simulator {
                     rngs: rngs.as_mut_ptr(),
                     sums: tile_sums.as_mut_ptr(),
                     d: tile_d.as_mut_ptr(),
-                    next: &next_tile,
+                    next: &next_tile.0,
                 };
                 match relay {
                     Some(relay) => relay.run(pass, |pass| self.work_tiles(isa, pass, &mut scratch)),
@@ -736,7 +736,7 @@ impl Simulator {
                     y_next: std::slice::from_raw_parts_mut(p.y_next.add(a), b - a),
                     scratch,
                     sums: std::slice::from_raw_parts_mut(p.sums.add(t * n), n),
-                    rng: &mut *p.rngs.add(t),
+                    rng: &mut (*p.rngs.add(t)).0,
                 };
                 *p.d.add(t) = self.lane_pass(isa, part);
             }
@@ -1309,6 +1309,14 @@ fn in_tile_order(shares: &[lanes::V], out: &mut [lanes::V]) {
     }
 }
 
+/// A value on cache lines of its own (the line and its neighbour, which
+/// Intel processors fetch in pairs): for the tiles' generators, which the
+/// dropout kernel updates at every link (two threads updating generators
+/// that share a line pass it back and forth: five times slower, measured),
+/// and for the counter from which the threads take tiles.
+#[repr(align(128))]
+struct Padded<T>(T);
+
 /// One thread's buffers for a pass: a chunk's link and input normals, and
 /// one agent's state.
 struct Scratch {
@@ -1345,7 +1353,7 @@ struct TilePass {
     y: *const lanes::V,
     y_next: *mut lanes::V,
     centre: *const lanes::V,
-    rngs: *mut lanes::LaneRng,
+    rngs: *mut Padded<lanes::LaneRng>,
     sums: *mut lanes::V,
     d: *mut lanes::V,
     next: *const AtomicUsize,
