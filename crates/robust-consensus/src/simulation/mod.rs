@@ -45,10 +45,12 @@
 //! The agents are cut in tiles of 256 (`TILE`), each summing its share
 //! of `D` and of the column sums, added in tile order afterwards. With two
 //! or more threads and two or more tiles, a helper thread shares the
-//! passes of a block: both threads take its tiles one at a time from a
-//! shared counter (a spin handshake per pass), and blocks run ⌊threads/2⌋
-//! at a time: two threads share every block to the end of every pass
-//! whatever their speeds, so 40 runs (5 blocks of 8) keep both busy. The bits
+//! passes of a block: the block's thread takes its tiles one at a time
+//! from the front and the helper from the back, from one shared counter
+//! (a spin handshake per pass), and blocks run ⌊threads/2⌋ at a time: two
+//! threads share every block to the end of every pass whatever their
+//! speeds, so 40 runs (5 blocks of 8) keep both busy, and each thread
+//! keeps nearly the same half of the state in its core's cache. The bits
 //! are the same either way. For the aggregated Gaussian kernel with a
 //! state of dimension 1 to 4 the pass is written with AVX-512 intrinsics
 //! (the same operations in the same order as the generic code; the
@@ -519,7 +521,7 @@ impl Simulator {
             std::thread::scope(|scope| {
                 scope.spawn(|| {
                     let mut scratch = self.scratch();
-                    relay.serve(|pass| self.work_tiles(isa, pass, &mut scratch))
+                    relay.serve(|pass| self.work_tiles(isa, pass, &mut scratch, true))
                 });
                 let _stop = relay.stop_on_drop();
                 self.lane_block_with(isa, runs, opts, recorded, relative, Some(&relay))
@@ -536,9 +538,9 @@ impl Simulator {
     /// shares are added in tile order. So which thread runs which tile
     /// changes nothing in the bits: with a `relay` to a helper thread, both
     /// threads take the tiles of every pass one at a time from a shared
-    /// counter ([`TilePass`]), which keeps both busy to the end of each
-    /// pass whatever their speeds, and any number of blocks balances (40
-    /// runs are 5 blocks of 8).
+    /// counter, from either end ([`Simulator::work_tiles`]), which keeps
+    /// both busy to the end of each pass whatever their speeds, and any
+    /// number of blocks balances (40 runs are 5 blocks of 8).
     fn lane_block_with(
         &self,
         isa: Isa,
@@ -604,7 +606,7 @@ impl Simulator {
             }
         }
         in_tile_order(&tile_sums, &mut sums);
-        let next_tile = Padded(AtomicUsize::new(0));
+        let next_tile = Padded(AtomicU64::new(0));
         let mut records: Vec<RunRecord> = (0..active)
             .map(|l| RunRecord {
                 run: r0 + l,
@@ -646,8 +648,8 @@ impl Simulator {
                     next: &next_tile.0,
                 };
                 match relay {
-                    Some(relay) => relay.run(pass, |pass| self.work_tiles(isa, pass, &mut scratch)),
-                    None => self.work_tiles(isa, pass, &mut scratch),
+                    Some(relay) => relay.run(pass, |pass| self.work_tiles(isa, pass, &mut scratch, false)),
+                    None => self.work_tiles(isa, pass, &mut scratch, false),
                 }
                 std::mem::swap(&mut y, &mut y_next);
                 in_tile_order(&tile_sums, &mut sums);
@@ -713,15 +715,27 @@ impl Simulator {
     }
 
     /// Runs tiles of one pass, taken one at a time from its counter until
-    /// none is left, and writes each one's share of `D(k)`.
-    fn work_tiles(&self, isa: Isa, p: TilePass, scratch: &mut Scratch) {
-        let (na, n, tiles) = (self.agents, self.n, self.tiles());
+    /// none is left, and writes each one's share of `D(k)`: from the first
+    /// tile on, or with `from_back` (the helper) from the last one down.
+    /// The counter holds the number taken from the front in its low and
+    /// from the back in its high 32 bits; a take is valid while the two
+    /// add up to fewer than the tiles, so the `k`-th take from the front
+    /// is tile `k` and the `k`-th from the back tile `tiles − 1 − k`, and
+    /// no tile is taken twice. Each thread thus runs nearly the same tiles
+    /// at every pass, and its half of the block's state stays in its own
+    /// core's cache (the whole block, 2.5 MB on the bench, does not fit in
+    /// one core's 2 MB L2).
+    fn work_tiles(&self, isa: Isa, p: TilePass, scratch: &mut Scratch, from_back: bool) {
+        let (na, n, tiles) = (self.agents, self.n, self.tiles() as u64);
+        let step = if from_back { 1u64 << 32 } else { 1 };
         loop {
             // SAFETY: the counter outlives the pass ([`TilePass`]).
-            let t = unsafe { &*p.next }.fetch_add(1, Ordering::Relaxed);
-            if t >= tiles {
+            let taken = unsafe { &*p.next }.fetch_add(step, Ordering::Relaxed);
+            let (front, back) = (taken & 0xffff_ffff, taken >> 32);
+            if front + back >= tiles {
                 return;
             }
+            let t = (if from_back { tiles - 1 - back } else { front }) as usize;
             let (a, b) = (t * TILE, ((t + 1) * TILE).min(na));
             // SAFETY: tile `t` went to this thread alone (the counter), so
             // its ranges of `x`, `y_next`, the sums and `d` and its
@@ -1356,7 +1370,7 @@ struct TilePass {
     rngs: *mut Padded<lanes::LaneRng>,
     sums: *mut lanes::V,
     d: *mut lanes::V,
-    next: *const AtomicUsize,
+    next: *const AtomicU64,
 }
 
 /// The instruction set a lane pass is compiled for.
@@ -1385,7 +1399,7 @@ impl Isa {
     }
 }
 
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
 /// `Relay::go` value that ends the helper.
 const STOP: usize = usize::MAX;
