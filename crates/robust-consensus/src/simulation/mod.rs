@@ -504,9 +504,8 @@ impl Simulator {
     /// operations in the same order, each multiply-add written as a fused
     /// one (a single rounding, so the same result in hardware or in the
     /// baseline's `f64::mul_add`), the AVX-512, the AVX2 and the baseline
-    /// code give the same bits. With `helped`, the
-    /// second part of every pass runs on a helper thread
-    /// ([`Simulator::lane_block_with`]).
+    /// code give the same bits. With `helped` (and two or more tiles), a
+    /// helper thread shares every pass ([`Simulator::lane_block_with`]).
     fn lane_block(
         &self,
         runs: std::ops::Range<usize>,
