@@ -618,21 +618,31 @@ impl Simulator {
         alive[..active].iter_mut().for_each(|a| *a = true);
         let saving = r0 < opts.save_runs;
         // x(k) as it was before the step overwrote it, at the steps whose
-        // states are recorded or saved.
-        let mut before: Vec<V> = Vec::new();
+        // states are recorded or saved: each tile copies its agents' states
+        // in the pass that overwrites them.
+        let keeps = !recorded.is_empty() || saving;
+        let mut before: Vec<V> = vec![[0.0; LANES]; if keeps { na * n } else { 0 }];
+        // The relative states of a recorded step are added in by the tiles
+        // of the next pass (from `before`, for the runs still alive after
+        // the step's divergence test, relative to agent 1's state kept in
+        // `first`), or here after the last pass.
+        let mut first: Vec<V> = vec![[0.0; LANES]; n];
+        let mut pending: Option<PendingRecord> = None;
+        let rel_base = relative.as_mut_ptr();
         let mut centre: Vec<V> = vec![[0.0; LANES]; n];
         let mut next_rec = 0;
         for k in 0..=opts.steps {
             let record_now = next_rec < recorded.len() && recorded[next_rec] == k;
             let last = k == opts.steps;
             let keep = (record_now || saving) && !last;
-            if keep {
-                before.clone_from(&x);
-            }
             self.lane_centre(&x, &sums, &mut centre);
             // D(k) and the size of x(k), and x(k + 1) unless this is the
             // last step.
             let d = if last {
+                if let Some(rec) = pending.take() {
+                    // SAFETY: no pass runs; `rel` is the record's part of `relative`.
+                    unsafe { rec.add(std::slice::from_raw_parts_mut(rec.rel, na * n), &before) };
+                }
                 self.lane_disagreement(&x, &centre)
             } else {
                 next_tile.0.store(0, Ordering::Relaxed);
@@ -645,6 +655,9 @@ impl Simulator {
                     sums: tile_sums.as_mut_ptr(),
                     d: tile_d.as_mut_ptr(),
                     next: &next_tile.0,
+                    before: before.as_mut_ptr(),
+                    copy: keep,
+                    pending: pending.take(),
                 };
                 match relay {
                     Some(relay) => relay.run(pass, |pass| self.work_tiles(isa, pass, &mut scratch, false)),
@@ -675,24 +688,36 @@ impl Simulator {
                 }
             }
             if record_now {
-                // Run by run in lane order into each entry (the order of
-                // the scalar kernel and of any other block size).
-                let lanes: Vec<usize> = (0..active).filter(|&l| alive[l]).collect();
-                let rel = &mut relative[next_rec * na * n..(next_rec + 1) * na * n];
-                for (ri, xi) in rel.chunks_exact_mut(n).zip(xk.chunks_exact(n)) {
-                    for ((r, v), v1) in ri.iter_mut().zip(xi).zip(&xk[..n]) {
-                        let mut acc = *r;
-                        for &l in &lanes {
-                            acc += v[l] - v1[l];
-                        }
-                        *r = acc;
-                    }
+                let mut lanes = [0; LANES];
+                let mut count = 0;
+                for l in (0..active).filter(|&l| alive[l]) {
+                    lanes[count] = l;
+                    count += 1;
+                }
+                first.copy_from_slice(&xk[..n]);
+                let rec = PendingRecord {
+                    // SAFETY: record `next_rec` is within `relative`.
+                    rel: unsafe { rel_base.add(next_rec * na * n) },
+                    first: first.as_ptr(),
+                    n,
+                    lanes,
+                    count,
+                };
+                if last {
+                    // SAFETY: no pass runs; `rel` is the record's part of `relative`.
+                    unsafe { rec.add(std::slice::from_raw_parts_mut(rec.rel, na * n), &x) };
+                } else {
+                    pending = Some(rec);
                 }
                 next_rec += 1;
             }
             if last || !alive.iter().any(|&a| a) {
                 break;
             }
+        }
+        if let Some(rec) = pending.take() {
+            // SAFETY: no pass runs any more; `rel` is the record's part of `relative`.
+            unsafe { rec.add(std::slice::from_raw_parts_mut(rec.rel, na * n), &before) };
         }
         records
     }
@@ -737,10 +762,18 @@ impl Simulator {
             let t = (if from_back { tiles - 1 - back } else { front }) as usize;
             let (a, b) = (t * TILE, ((t + 1) * TILE).min(na));
             // SAFETY: tile `t` went to this thread alone (the counter), so
-            // its ranges of `x`, `y_next`, the sums and `d` and its
-            // generator are this thread's until the pass ends; nobody
-            // writes `y` or the centre during the pass ([`TilePass`]).
+            // its ranges of `x`, `before`, `y_next`, the relative states,
+            // the sums and `d` and its generator are this thread's until the
+            // pass ends; nobody writes `y`, the centre or agent 1's recorded
+            // state during the pass ([`TilePass`]).
             unsafe {
+                if let Some(rec) = p.pending {
+                    let rel = std::slice::from_raw_parts_mut(rec.rel.add(a * n), (b - a) * n);
+                    rec.add(rel, std::slice::from_raw_parts(p.before.add(a * n), (b - a) * n));
+                }
+                if p.copy {
+                    std::ptr::copy_nonoverlapping(p.x.add(a * n), p.before.add(a * n), (b - a) * n);
+                }
                 let part = Part {
                     x: std::slice::from_raw_parts_mut(p.x.add(a * n), (b - a) * n),
                     first: a,
@@ -1370,6 +1403,47 @@ struct TilePass {
     sums: *mut lanes::V,
     d: *mut lanes::V,
     next: *const AtomicU64,
+    /// `x(k)` as it was before the pass: where the tiles copy it (`copy`),
+    /// and where a `pending` record reads the previous recorded step.
+    before: *mut lanes::V,
+    copy: bool,
+    pending: Option<PendingRecord>,
+}
+
+/// The relative states of a recorded step, still to be added in: where
+/// (`rel`, the step's `N × n` entries of the block's sums), agent 1's
+/// state at that step (`first`, `n` values), and the runs alive after its
+/// divergence test (`lanes[..count]`).
+#[derive(Clone, Copy)]
+struct PendingRecord {
+    rel: *mut f64,
+    first: *const lanes::V,
+    n: usize,
+    lanes: [usize; lanes::LANES],
+    count: usize,
+}
+
+impl PendingRecord {
+    /// Adds `Σₗ (xᵢ[l] − x₁[l])` over the record's runs `l`, in lane order
+    /// (the order of the scalar kernel and of any other block size), into
+    /// `rel` for the agents whose states `xs` holds (the same agents).
+    ///
+    /// # Safety
+    /// `first` must point to `n` values that nobody writes meanwhile.
+    unsafe fn add(&self, rel: &mut [f64], xs: &[lanes::V]) {
+        // SAFETY: the contract.
+        let first = unsafe { std::slice::from_raw_parts(self.first, self.n) };
+        let lanes = &self.lanes[..self.count];
+        for (ri, xi) in rel.chunks_exact_mut(self.n).zip(xs.chunks_exact(self.n)) {
+            for ((r, v), v1) in ri.iter_mut().zip(xi).zip(first) {
+                let mut acc = *r;
+                for &l in lanes {
+                    acc += v[l] - v1[l];
+                }
+                *r = acc;
+            }
+        }
+    }
 }
 
 /// The instruction set a lane pass is compiled for.
