@@ -39,7 +39,9 @@
 //! second `y` buffer and its share of the column sums of `x(k+1)`. So the
 //! state is read and written once per step, and the two `y` buffers
 //! alternate. Divergence of `x(k)` is known after the pass; the states of
-//! recorded steps are copied before it. The size tested for divergence is
+//! recorded steps are copied tile by tile as the pass overwrites them, and
+//! the tiles of the next pass add their relative states in for the runs
+//! still alive. The size tested for divergence is
 //! `D + N‖c‖²` (`‖x‖²` for the mean centre), so the pass sums only `D`.
 //!
 //! The agents are cut in tiles of 256 (`TILE`), each summing its share
