@@ -193,12 +193,6 @@ impl Exact {
         // g(θ) = ln ρ(M(θ)) with its bracket; None: θ not above ρ(T₀).
         let mut eval = |theta: f64, warm: &mut Option<Vec<f64>>| -> Option<(f64, f64, f64)> {
             let (red, p) = self.phi(theta, warm.as_deref())?;
-            if std::env::var_os("RCONS_DEBUG").is_some() {
-                eprintln!(
-                    "θ = {theta:.15} ρ(M) ∈ [{:.15}, {:.15}] ({} iterations)",
-                    p.lower, p.upper, p.iterations
-                );
-            }
             *warm = Some(p.vector.clone());
             let out = (p.value().ln(), p.lower, p.upper);
             if theta == 1.0 {
