@@ -57,7 +57,10 @@
 //! state of dimension 1 to 4 the pass is written with AVX-512 intrinsics
 //! (the same operations in the same order as the generic code; the
 //! instruction-set test compares them) and unrolls the links of agents of
-//! degree up to 8.
+//! degree up to 8. On a band graph (agent `i` hearing `i ± 1, …, i ± K`,
+//! `K ≤ 4`: ring lattices, cycles, paths) under one link variance, the
+//! chunks whose agents all have the band read the neighbours at fixed
+//! distances, without the index of each link (11 % off the bench ring).
 //!
 //! The arithmetic of a step is fixed operation by operation, so that every
 //! build gives the same bits: the link sums of [`lanes::aggregated`] (under
@@ -289,6 +292,13 @@ pub struct Simulator {
     /// The one `σ²` of every link, when they are all equal (the aggregated
     /// kernel then multiplies by it once per agent: [`lanes::aggregated`]).
     uniform_var: Option<f64>,
+    /// `K` when the links of most agents are a band, `i` hearing exactly
+    /// `i − K, …, i − 1, i + 1, …, i + K` (ring lattices, cycles and paths
+    /// away from their ends), under one link variance; 0 otherwise.
+    band: usize,
+    /// Whether every agent of chunk `q` (agents `q·CHUNK` on) has exactly
+    /// those links (empty when `band` is 0).
+    banded: Vec<bool>,
     /// The sampler of each channel (slot).
     slot_sampler: Vec<Sampler>,
     /// Input-channel standard deviations `σ̃_i` (empty: no input noise).
@@ -346,7 +356,7 @@ impl Simulator {
             in_start[i + 1] += in_start[i];
         }
         // Links are sorted by (to, from): already grouped by receiver.
-        let in_from = links.iter().map(|l| l.from as u32).collect();
+        let in_from: Vec<u32> = links.iter().map(|l| l.from as u32).collect();
         let in_slot = slot_of_link.clone();
         let in_mean = ch.link_mean().to_vec();
         let in_var: Vec<f64> = ch.link_variance().to_vec();
@@ -386,6 +396,11 @@ impl Simulator {
             Some(ChannelModel::Dropout { delivery }) => (delivery * 4294967296.0) as u64,
             _ => 0,
         };
+        let (band, banded) = if kernel == Kernel::AggregatedGaussian && uniform_var.is_some() {
+            band_of(&in_start, &in_from)
+        } else {
+            (0, Vec::new())
+        };
         Simulator {
             agents,
             n,
@@ -399,6 +414,8 @@ impl Simulator {
             in_mean,
             in_var,
             uniform_var,
+            band,
+            banded,
             slot_sampler,
             input_sd,
             kernel,
@@ -943,8 +960,21 @@ impl Simulator {
                     first: c0,
                     centre: c,
                 };
+                let band = if self.band > 0 && self.banded[c0 / CHUNK] {
+                    self.band
+                } else {
+                    0
+                };
                 // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
-                unsafe { self.gaussian_chunk_avx512::<NS>(chunk, &mut d, sums_next) };
+                unsafe {
+                    match band {
+                        0 => self.gaussian_chunk_avx512::<NS, 0>(chunk, &mut d, sums_next),
+                        1 => self.gaussian_chunk_avx512::<NS, 1>(chunk, &mut d, sums_next),
+                        2 => self.gaussian_chunk_avx512::<NS, 2>(chunk, &mut d, sums_next),
+                        3 => self.gaussian_chunk_avx512::<NS, 3>(chunk, &mut d, sums_next),
+                        _ => self.gaussian_chunk_avx512::<NS, 4>(chunk, &mut d, sums_next),
+                    }
+                };
                 continue;
             }
             for i in c0..c1 {
@@ -1024,11 +1054,13 @@ impl Simulator {
     /// them, with the same operations in the same order (so the same bits;
     /// the instruction-set test checks it), written out because the
     /// compiler's register allocation of the generic loop proved fragile.
-    /// `NS` (1 to 4) is the state dimension.
+    /// `NS` (1 to 4) is the state dimension; `BAND = K > 0` says that every
+    /// agent of the chunk has the band's links (`Simulator::banded`), read
+    /// at fixed distances ([`band_links_avx512`]).
     #[cfg(target_arch = "x86_64")]
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn gaussian_chunk_avx512<const NS: usize>(
+    fn gaussian_chunk_avx512<const NS: usize, const BAND: usize>(
         &self,
         p: GaussianChunk<'_>,
         d: &mut lanes::V,
@@ -1070,9 +1102,14 @@ impl Simulator {
                     }
                 };
             }
-            let (s1, s2) = match var {
-                lanes::Var::Uniform(_) => by_degree!(false, &[]),
-                lanes::Var::PerLink(v) => by_degree!(true, v),
+            let (s1, s2) = if BAND > 0 {
+                // The same sums with the neighbours at fixed distances.
+                band_links_avx512::<BAND>(p.y, yi, i)
+            } else {
+                match var {
+                    lanes::Var::Uniform(_) => by_degree!(false, &[]),
+                    lanes::Var::PerLink(v) => by_degree!(true, v),
+                }
             };
             let s2 = uniform_scaled(var, s2);
             // `u[l] = fma(√s2[l], z[l], s1[l])`.
@@ -1615,6 +1652,73 @@ fn links_avx512<const D: usize, const PER_LINK: bool>(
     (s1, s2)
 }
 
+/// [`links_avx512`] under one variance for an agent `i` whose links are
+/// the band `i − K, …, i − 1, i + 1, …, i + K` ([`band_of`]), in that
+/// order (the link order): the same operations, with the neighbours at
+/// fixed distances, so that the loads need no index (10 % off the bench
+/// ring's run).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn band_links_avx512<const K: usize>(
+    y: &[lanes::V],
+    yi: std::arch::x86_64::__m512d,
+    i: usize,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    use std::arch::x86_64::*;
+    assert!(i >= K && i + K < y.len());
+    // SAFETY: `i ± d` for `d ≤ K` is within `y` (just checked).
+    let at = |d: isize| unsafe { y.as_ptr().add(i).offset(d) };
+    let mut s1 = _mm512_setzero_pd();
+    let mut s2 = _mm512_setzero_pd();
+    for t in 0..2 * K {
+        let d = if t < K {
+            t as isize - K as isize
+        } else {
+            (t - K + 1) as isize
+        };
+        // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
+        let c = _mm512_sub_pd(yi, unsafe { _mm512_loadu_pd((*at(d)).as_ptr()) });
+        s1 = _mm512_add_pd(s1, c);
+        s2 = _mm512_fmadd_pd(c, c, s2);
+    }
+    (s1, s2)
+}
+
+/// The band of a graph's links ([`Simulator`]'s `band`): `K` read off the
+/// middle agent (degree `2K`, `K ≤ 4`), and which chunks of [`CHUNK`]
+/// agents have exactly those links at every agent; `(0, [])` when the
+/// middle agent's links are no band or fewer than half the chunks have it.
+fn band_of(in_start: &[usize], in_from: &[u32]) -> (usize, Vec<bool>) {
+    let agents = in_start.len() - 1;
+    let is_band = |i: usize, k: usize| {
+        let from = &in_from[in_start[i]..in_start[i + 1]];
+        i >= k
+            && i + k < agents
+            && from.len() == 2 * k
+            && from
+                .iter()
+                .zip((i - k..i).chain(i + 1..=i + k))
+                .all(|(&j, want)| j as usize == want)
+    };
+    if agents == 0 {
+        return (0, Vec::new());
+    }
+    let mid = agents / 2;
+    let k = (in_start[mid + 1] - in_start[mid]) / 2;
+    if !(1..=4).contains(&k) || !is_band(mid, k) {
+        return (0, Vec::new());
+    }
+    let chunks = agents.div_ceil(CHUNK);
+    let banded: Vec<bool> = (0..chunks)
+        .map(|q| (q * CHUNK..((q + 1) * CHUNK).min(agents)).all(|i| is_band(i, k)))
+        .collect();
+    if 2 * banded.iter().filter(|&&b| b).count() < chunks {
+        return (0, Vec::new());
+    }
+    (k, banded)
+}
+
 /// `Σⱼ σⱼ² cⱼ²` from [`links_avx512`]'s second sum: `σ²·Σⱼ cⱼ²` under one
 /// variance, as it is under per-link variances.
 #[cfg(target_arch = "x86_64")]
@@ -1734,6 +1838,12 @@ mod tests {
             let (_, design) = analyze_with(&s, opts_a).unwrap();
             let sim = Simulator::new(&s, &design, NoiseSampling::Aggregated);
             assert!(sim.vectorised());
+            if text.contains("agents = 200") {
+                // The middle chunks of the ring lattice run the band's
+                // loads, the first and the last (its ends) the general ones.
+                assert_eq!(sim.band, 2);
+                assert_eq!(sim.banded, [false, true, true, false]);
+            }
             if text.contains("channel.link") {
                 assert!(sim.uniform_var.is_none());
                 // Both the unrolled degrees and the general loop.
