@@ -1080,38 +1080,42 @@ impl Simulator {
         let mut acc_d = load(d);
         let zero = _mm512_setzero_pd();
         let one = _mm512_set1_pd(1.0);
+        // The band's one variance (`Simulator::band` requires one).
+        let band_var = _mm512_set1_pd(self.uniform_var.unwrap_or(0.0));
         for (q, (xq, yq)) in p.x.chunks_exact_mut(NS).zip(p.y_next.iter_mut()).enumerate() {
             let i = p.first + q;
-            let (s, e) = (self.in_start[i], self.in_start[i + 1]);
             let yi = load(&p.y[i]);
-            let (from, var) = (&self.in_from[s..e], self.link_var(s, e));
-            // Degrees up to 8 with the links unrolled: the exit of a loop
-            // over them was mispredicted at nearly every agent.
-            macro_rules! by_degree {
-                ($per_link:literal, $v:expr) => {
-                    match from.len() {
-                        1 => links_avx512::<1, $per_link>(p.y, yi, from, $v),
-                        2 => links_avx512::<2, $per_link>(p.y, yi, from, $v),
-                        3 => links_avx512::<3, $per_link>(p.y, yi, from, $v),
-                        4 => links_avx512::<4, $per_link>(p.y, yi, from, $v),
-                        5 => links_avx512::<5, $per_link>(p.y, yi, from, $v),
-                        6 => links_avx512::<6, $per_link>(p.y, yi, from, $v),
-                        7 => links_avx512::<7, $per_link>(p.y, yi, from, $v),
-                        8 => links_avx512::<8, $per_link>(p.y, yi, from, $v),
-                        _ => links_avx512::<0, $per_link>(p.y, yi, from, $v),
-                    }
-                };
-            }
             let (s1, s2) = if BAND > 0 {
-                // The same sums with the neighbours at fixed distances.
-                band_links_avx512::<BAND>(p.y, yi, i)
+                // The same sums with the neighbours at fixed distances,
+                // and the same product by the one variance.
+                let (s1, s2) = band_links_avx512::<BAND>(p.y, yi, i);
+                (s1, _mm512_mul_pd(band_var, s2))
             } else {
-                match var {
+                let (s, e) = (self.in_start[i], self.in_start[i + 1]);
+                let (from, var) = (&self.in_from[s..e], self.link_var(s, e));
+                // Degrees up to 8 with the links unrolled: the exit of a
+                // loop over them was mispredicted at nearly every agent.
+                macro_rules! by_degree {
+                    ($per_link:literal, $v:expr) => {
+                        match from.len() {
+                            1 => links_avx512::<1, $per_link>(p.y, yi, from, $v),
+                            2 => links_avx512::<2, $per_link>(p.y, yi, from, $v),
+                            3 => links_avx512::<3, $per_link>(p.y, yi, from, $v),
+                            4 => links_avx512::<4, $per_link>(p.y, yi, from, $v),
+                            5 => links_avx512::<5, $per_link>(p.y, yi, from, $v),
+                            6 => links_avx512::<6, $per_link>(p.y, yi, from, $v),
+                            7 => links_avx512::<7, $per_link>(p.y, yi, from, $v),
+                            8 => links_avx512::<8, $per_link>(p.y, yi, from, $v),
+                            _ => links_avx512::<0, $per_link>(p.y, yi, from, $v),
+                        }
+                    };
+                }
+                let (s1, s2) = match var {
                     lanes::Var::Uniform(_) => by_degree!(false, &[]),
                     lanes::Var::PerLink(v) => by_degree!(true, v),
-                }
+                };
+                (s1, uniform_scaled(var, s2))
             };
-            let s2 = uniform_scaled(var, s2);
             // `u[l] = fma(√s2[l], z[l], s1[l])`.
             let mut u = _mm512_fmadd_pd(_mm512_sqrt_pd(s2), load(&p.z[q]), s1);
             if !p.zi.is_empty() {
