@@ -37,11 +37,16 @@ pub fn relative_stride(agents: usize, n: usize, steps: usize) -> usize {
     ((steps + 1) * agents * n).div_ceil(RELATIVE_VALUES_LIMIT).max(1)
 }
 
-fn cell(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x}")
-    } else {
-        String::new()
+/// A CSV cell: the value, or nothing when it is not finite.
+struct Cell(f64);
+
+impl std::fmt::Display for Cell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_finite() {
+            write!(f, "{}", self.0)
+        } else {
+            Ok(())
+        }
     }
 }
 
@@ -57,14 +62,15 @@ pub fn write_mean_square(path: &Path, r: &SimulationResult, exact: Option<&[f64]
         write!(
             out,
             "{k},{},{},{},{},{}",
-            cell(r.mean_square[k]),
-            cell(r.std_error[k]),
-            cell(r.interval[k][0]),
-            cell(r.interval[k][1]),
+            Cell(r.mean_square[k]),
+            Cell(r.std_error[k]),
+            Cell(r.interval[k][0]),
+            Cell(r.interval[k][1]),
             r.alive[k]
         )?;
         if let Some(e) = exact {
-            write!(out, ",{}", e.get(k).map_or(String::new(), |&v| cell(v)))?;
+            // No exact value past its end: an empty cell.
+            write!(out, ",{}", Cell(e.get(k).copied().unwrap_or(f64::NAN)))?;
         }
         writeln!(out)?;
     }
@@ -94,13 +100,8 @@ pub fn write_mean_relative(
                 for i in b * BLOCK..((b + 1) * BLOCK).min(agents) {
                     for c in 0..n {
                         let v = r.mean_relative[(ri * agents + i) * n + c];
-                        // Writing into a String cannot fail; the cell is
-                        // empty when not finite, as `cell` does.
-                        let _ = write!(text, "{k},{},{},", i + 1, c + 1);
-                        if v.is_finite() {
-                            let _ = write!(text, "{v}");
-                        }
-                        text.push('\n');
+                        // Writing into a String cannot fail.
+                        let _ = writeln!(text, "{k},{},{},{}", i + 1, c + 1, Cell(v));
                     }
                 }
                 text
