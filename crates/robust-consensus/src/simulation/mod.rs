@@ -916,11 +916,11 @@ impl Simulator {
         }
     }
 
-    /// One step of every lane (single input) for the agents of one part,
-    /// in place: returns the part's share of `D(k)` of the state it reads,
+    /// One step of every lane (single input) for the agents of one tile,
+    /// in place: returns the tile's share of `D(k)` of the state it reads,
     /// overwrites it with `x(k + 1)`, writes `y = αK x(k + 1)` and leaves
-    /// the part's column sums of `x(k + 1)` in its buffers. One pass over
-    /// the agents, in chunks of [`CHUNK`] whose normals are drawn together.
+    /// the tile's column sums of `x(k + 1)` in `sums`. One pass over the
+    /// agents, in chunks of [`CHUNK`] whose normals are drawn together.
     /// `NS` is the state dimension when known at compile time, or 0.
     #[inline(always)]
     fn lane_pass_impl<const WIDE: bool, const NS: usize>(&self, p: Part<'_>) -> lanes::V {
@@ -1094,29 +1094,7 @@ impl Simulator {
                 (s1, _mm512_mul_pd(band_var, s2))
             } else {
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
-                let (from, var) = (&self.in_from[s..e], self.link_var(s, e));
-                // Degrees up to 8 with the links unrolled: the exit of a
-                // loop over them was mispredicted at nearly every agent.
-                macro_rules! by_degree {
-                    ($per_link:literal, $v:expr) => {
-                        match from.len() {
-                            1 => links_avx512::<1, $per_link>(p.y, yi, from, $v),
-                            2 => links_avx512::<2, $per_link>(p.y, yi, from, $v),
-                            3 => links_avx512::<3, $per_link>(p.y, yi, from, $v),
-                            4 => links_avx512::<4, $per_link>(p.y, yi, from, $v),
-                            5 => links_avx512::<5, $per_link>(p.y, yi, from, $v),
-                            6 => links_avx512::<6, $per_link>(p.y, yi, from, $v),
-                            7 => links_avx512::<7, $per_link>(p.y, yi, from, $v),
-                            8 => links_avx512::<8, $per_link>(p.y, yi, from, $v),
-                            _ => links_avx512::<0, $per_link>(p.y, yi, from, $v),
-                        }
-                    };
-                }
-                let (s1, s2) = match var {
-                    lanes::Var::Uniform(_) => by_degree!(false, &[]),
-                    lanes::Var::PerLink(v) => by_degree!(true, v),
-                };
-                (s1, uniform_scaled(var, s2))
+                scaled_links_avx512(p.y, yi, &self.in_from[s..e], self.link_var(s, e))
             };
             // `u[l] = fma(√s2[l], z[l], s1[l])`.
             let mut u = _mm512_fmadd_pd(_mm512_sqrt_pd(s2), load(&p.z[q]), s1);
@@ -1524,7 +1502,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// `D` links (unrolled), or over any number with `D = 0`. `var` holds the
 /// link variances (`PER_LINK`), or is not read: then the second sum is
 /// `Σⱼ cⱼ²`, which the caller multiplies by the one variance
-/// ([`uniform_scaled`]).
+/// ([`scaled_links_avx512`]).
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
@@ -1620,34 +1598,42 @@ fn band_of(in_start: &[usize], in_from: &[u32]) -> (usize, Vec<bool>) {
     (k, banded)
 }
 
-/// `Σⱼ σⱼ² cⱼ²` from [`links_avx512`]'s second sum: `σ²·Σⱼ cⱼ²` under one
-/// variance, as it is under per-link variances.
+/// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of [`links_avx512`] for any number of links and
+/// either kind of variance: degrees up to 8 with the links unrolled (the
+/// exit of a loop over them was mispredicted at nearly every agent), and
+/// under one variance `σ²·Σⱼ cⱼ²`, as under per-link variances.
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-fn uniform_scaled(var: lanes::Var<'_>, s2: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
-    match var {
-        lanes::Var::Uniform(v) => std::arch::x86_64::_mm512_mul_pd(std::arch::x86_64::_mm512_set1_pd(v), s2),
-        lanes::Var::PerLink(_) => s2,
-    }
-}
-
-/// [`links_avx512`] for any number of links and either kind of variance,
-/// scaled ([`uniform_scaled`]).
-#[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx512f")]
-fn any_links_avx512(
+fn scaled_links_avx512(
     y: &[lanes::V],
     yi: std::arch::x86_64::__m512d,
     from: &[u32],
     var: lanes::Var<'_>,
 ) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
-    let (s1, s2) = match var {
-        lanes::Var::Uniform(_) => links_avx512::<0, false>(y, yi, from, &[]),
-        lanes::Var::PerLink(v) => links_avx512::<0, true>(y, yi, from, v),
-    };
-    (s1, uniform_scaled(var, s2))
+    use std::arch::x86_64::*;
+    macro_rules! by_degree {
+        ($per_link:literal, $v:expr) => {
+            match from.len() {
+                1 => links_avx512::<1, $per_link>(y, yi, from, $v),
+                2 => links_avx512::<2, $per_link>(y, yi, from, $v),
+                3 => links_avx512::<3, $per_link>(y, yi, from, $v),
+                4 => links_avx512::<4, $per_link>(y, yi, from, $v),
+                5 => links_avx512::<5, $per_link>(y, yi, from, $v),
+                6 => links_avx512::<6, $per_link>(y, yi, from, $v),
+                7 => links_avx512::<7, $per_link>(y, yi, from, $v),
+                8 => links_avx512::<8, $per_link>(y, yi, from, $v),
+                _ => links_avx512::<0, $per_link>(y, yi, from, $v),
+            }
+        };
+    }
+    match var {
+        lanes::Var::Uniform(v) => {
+            let (s1, s2) = by_degree!(false, &[]);
+            (s1, _mm512_mul_pd(_mm512_set1_pd(v), s2))
+        }
+        lanes::Var::PerLink(v) => by_degree!(true, v),
+    }
 }
 
 /// [`lanes::aggregated`] in AVX-512 registers (the same operations in the same
@@ -1668,7 +1654,7 @@ unsafe fn aggregated_avx512(
     use std::arch::x86_64::*;
     // SAFETY (all loads and stores): a `V` is 8 contiguous f64; unaligned.
     let yi = unsafe { _mm512_loadu_pd(y[i].as_ptr()) };
-    let (s1, s2) = any_links_avx512(y, yi, from, var);
+    let (s1, s2) = scaled_links_avx512(y, yi, from, var);
     let zv = unsafe { _mm512_loadu_pd(z.as_ptr()) };
     let u = _mm512_fmadd_pd(_mm512_sqrt_pd(s2), zv, s1);
     let mut out = [0.0; lanes::LANES];
@@ -1718,7 +1704,8 @@ mod tests {
         let scenarios = [
             crate::scenario::PAPER_EXAMPLE.to_string(),
             crate::scenario::PAPER_EXAMPLE.replace("variance = 1.5", "model = \"dropout\"\ndelivery = 0.7"),
-            // Two parts per block, input noise, a state of dimension 3.
+            // Band links in the middle chunks, input noise, a state of
+            // dimension 3.
             "[agent]\nA = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.9]]\nB = [[0.0], [0.0], [1.0]]\n\
              [graph]\ntopology = \"undirected\"\nagents = 200\nfamily = \"ring-lattice\"\nneighbors = 2\n\
              [channel]\nvariance = 0.3\ninput_variance = 0.05\n[protocol]\nalpha = 0.05\ndelta = 0.9\n"
