@@ -46,9 +46,25 @@ enum Command {
         #[arg(long)]
         no_exact: bool,
         /// Compute best_alpha even for large networks (by default only up
-        /// to 50 agents).
+        /// to 12 agents).
         #[arg(long)]
         best_alpha: bool,
+        /// Write the certificate of the exact verdict (X, or the Perron
+        /// weights, with the operator's parameters) as JSON to FILE, for
+        /// `rcons verify`; forms it at any size (it costs O(((N−1)n)³)).
+        #[arg(long, value_name = "FILE")]
+        certificate: Option<PathBuf>,
+    },
+    /// Check a certificate written by `rcons analyze --certificate`:
+    /// evaluates T on X (or M(1) on w) from the operator's parameters in the
+    /// file, with the rounding error bounded, independently of how it was
+    /// found. Exit 0 when it holds, 1 when it does not, 2 on a malformed file.
+    Verify {
+        /// Certificate file (JSON).
+        file: PathBuf,
+        /// Print the result as one JSON object.
+        #[arg(long)]
+        json: bool,
     },
     /// Solve one modified algebraic Riccati equation
     /// P = AᵀPA + Q − γ·AᵀPB(BᵀPB + R)⁻¹BᵀPA from a TOML file with keys A, B,
@@ -168,6 +184,29 @@ fn main() -> ExitCode {
     }
 }
 
+/// Refuses an output file that cannot be written (a directory, a missing
+/// folder), before any work.
+fn check_writable(path: &Path) -> Result<(), Failure> {
+    if path.is_dir() {
+        return Err(bad_input(format!(
+            "{} is a directory, not a file",
+            path.display()
+        )));
+    }
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        return Err(bad_input(format!(
+            "{}: the folder {} does not exist",
+            path.display(),
+            parent.display()
+        )));
+    }
+    Ok(())
+}
+
 fn read_text(path: &Path) -> Result<String, Failure> {
     let bytes = std::fs::read(path).map_err(|e| bad_input(format!("cannot read {}: {e}", path.display())))?;
     String::from_utf8(bytes).map_err(|e| {
@@ -200,8 +239,17 @@ fn run(cli: Cli) -> Result<(), Failure> {
             json,
             no_exact,
             best_alpha,
+            certificate,
         } => {
             let (scenario, source) = load(file.as_deref())?;
+            if certificate.is_some() && no_exact {
+                return Err(bad_input(
+                    "--certificate needs the exact analysis (drop --no-exact)",
+                ));
+            }
+            if let Some(path) = &certificate {
+                check_writable(path)?;
+            }
             let opts = AnalyzeOptions {
                 exact: !no_exact,
                 exact_options: ExactOptions {
@@ -210,10 +258,34 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     } else {
                         BestAlphaPolicy::Auto
                     },
+                    certificate: certificate.is_some(),
                     ..ExactOptions::default()
                 },
             };
             let analysis = analyze_with(&scenario, opts).map_err(bad_input)?.0;
+            if let Some(path) = &certificate {
+                let exact = analysis.exact.as_ref();
+                let Some(file) = exact.and_then(|e| e.certificate_file.as_ref()) else {
+                    let why = match exact {
+                        Some(e) if e.skipped => e.reason.clone().unwrap_or_default(),
+                        Some(e) => e
+                            .certificate
+                            .as_ref()
+                            .map_or("no verdict".to_string(), |c| c.statement.clone()),
+                        None => "no exact analysis".into(),
+                    };
+                    return Err(Failure {
+                        status: 1,
+                        message: format!("no certificate to write to {}: {why}", path.display()),
+                    });
+                };
+                let text = serde_json::to_string(file).map_err(|e| Failure {
+                    status: 1,
+                    message: e.to_string(),
+                })?;
+                std::fs::write(path, text)
+                    .map_err(|e| bad_input(format!("cannot write {}: {e}", path.display())))?;
+            }
             if json {
                 let text = serde_json::to_string_pretty(&analysis).map_err(|e| Failure {
                     status: 1,
@@ -285,6 +357,30 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     per_link_noise,
                 },
             )?;
+        }
+        Command::Verify { file, json } => {
+            let text = read_text(&file)?;
+            let cert: robust_consensus::exact::certificate::CertificateFile =
+                serde_json::from_str(&text).map_err(|e| bad_input(format!("{}: {e}", file.display())))?;
+            let v = robust_consensus::exact::certificate::verify(&cert)
+                .map_err(|e| bad_input(format!("{}: {e}", file.display())))?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+            } else {
+                println!(
+                    "{}: {} certificate {}",
+                    file.display(),
+                    v.kind,
+                    if v.holds { "holds" } else { "does NOT hold" }
+                );
+                println!("  {}", v.statement);
+            }
+            if !v.holds {
+                return Err(Failure {
+                    status: 1,
+                    message: String::new(),
+                });
+            }
         }
         Command::Example { name } => {
             debug_assert_eq!(name, "paper");

@@ -16,6 +16,22 @@ fn num(x: f64) -> String {
     }
 }
 
+/// `x` to 10 significant digits, rounded down (`up = false`) or up.
+fn outward(x: f64, up: bool) -> String {
+    if !x.is_finite() || x == 0.0 {
+        return num(x);
+    }
+    let e = x.abs().log10().floor() as i32;
+    let q = 10f64.powi(9 - e);
+    let r = if up { (x * q).ceil() } else { (x * q).floor() } / q;
+    let digits = (9 - e).max(0) as usize;
+    if (-4..5).contains(&e) {
+        format!("{r:.digits$}")
+    } else {
+        format!("{r:.9e}")
+    }
+}
+
 fn opt(x: Option<f64>, none: &str) -> String {
     x.map_or_else(|| none.to_string(), num)
 }
@@ -267,6 +283,7 @@ fn exact_section(t: &mut Table, a: &Analysis) {
         match (e.mean_square_stable, e.spectral_radius) {
             (Some(true), Some(r)) => format!("yes (ρ = {})", num(r)),
             (Some(false), Some(r)) => format!("no (ρ = {})", num(r)),
+            (None, Some(_)) => "undecided (ρ ≈ 1)".into(),
             _ => "-".into(),
         },
         match s.theorem {
@@ -276,7 +293,12 @@ fn exact_section(t: &mut Table, a: &Analysis) {
         },
     );
     if let Some([lo, hi]) = e.spectral_radius_bracket {
-        t.row("ρ bracket", format!("[{}, {}]", num(lo), num(hi)));
+        // Outward rounding to 10 significant digits: the printed bracket
+        // still contains the verified one.
+        t.row(
+            "ρ bracket (verified)",
+            format!("[{}, {}]", outward(lo, false), outward(hi, true)),
+        );
     }
     t.row("ρ(T₀) of the mean dynamics", opt(e.mean_radius, "-"));
     pair(

@@ -406,6 +406,12 @@ fn verdict(s: &SufficientReport, delta: f64, exact: Option<&ExactReport>) -> Str
         Some(e) if !e.skipped => match (e.mean_square_stable, e.spectral_radius) {
             (Some(true), Some(r)) => format!("exact: mean-square consensus (ρ = {r:.6} < 1). {theorem}"),
             (Some(false), Some(r)) => format!("exact: NO mean-square consensus (ρ = {r:.6} ≥ 1). {theorem}"),
+            (None, Some(_)) => {
+                let [lo, hi] = e.spectral_radius_bracket.unwrap_or([f64::NAN; 2]);
+                format!(
+                    "exact: undecided (ρ ∈ [{lo:.9}, {hi:.9}], too close to 1 to verify either way). {theorem}"
+                )
+            }
             _ => theorem,
         },
         _ => theorem,

@@ -510,3 +510,264 @@ fn critical_delivery_is_the_stability_boundary() {
     };
     assert!(stable_at(q + 1e-6) && !stable_at(q - 1e-6), "q* = {q}");
 }
+
+/// Directed out-trees (every agent but the root hears its parent; a path
+/// is the tree whose parent is the previous agent) with independent links.
+/// In `e_i = x_i − x_root` the error dynamics are block triangular along
+/// the tree, `e_i(k+1) = (A + α(1+Δ_i) b kᵀ) e_i − α(1+Δ_i) b kᵀ e_parent`,
+/// so the second-moment operator is block triangular on the pairs `(i, j)`
+/// with diagonal blocks `X ↦ F X Fᵀ + α²σ_i² (kᵀXk) bbᵀ` for `i = j`
+/// (`F = A + α b kᵀ`) and `X ↦ F X Fᵀ` for `i ≠ j` (independent noises).
+/// Hence, for any tree shape and N ≥ 2,
+///
+/// * `ρ(T₀) = ρ(F)²`, `ρ(T) = ρ(F ⊗ F + α²σ²_max (b ⊗ b)(k ⊗ k)ᵀ)`;
+/// * `s* = 1/(α²σ²_max kᵀZk)`, `Z = Σ_t Fᵗ bbᵀ Fᵗᵀ` (the reduced operator's
+///   diagonal entry; `Z − FZFᵀ = bbᵀ`);
+/// * single integrators (`K = −1`): `ρ = (1 − α)² + α²σ²`,
+///   `s* = (1 − (1 − α)²)/(α²σ²)`; with dropout of delivery `q_i` on the
+///   link into `i`, `ρ = max_i (1 − αq_i)² + α²q_i(1 − q_i)`.
+///
+/// The mean dynamics have one Jordan block of size up to N − 1, the reduced
+/// operator a defective Perron root: the cases a diagonalising method gets
+/// wrong.
+fn tree_closed_form(a: &Matrix, b: &Matrix, k: &Matrix, alpha: f64, sigma2: f64) -> (f64, f64, f64) {
+    let n = a.nrows();
+    let f = Matrix::from_fn(n, n, |r, c| a[(r, c)] + alpha * b[(r, 0)] * k[(0, c)]);
+    let ff = kron(&f, &f);
+    let bb = kron(b, b);
+    let kk = kron(&k.transpose().to_owned(), &k.transpose().to_owned());
+    let op = &ff + &crate_scale(&(&bb * kk.transpose()), alpha * alpha * sigma2);
+    let rho = spectral_radius(op.as_ref());
+    let r0 = spectral_radius(f.as_ref()).powi(2);
+    // vec Z = (I − F ⊗ F)⁻¹ vec(bbᵀ).
+    let lhs = &Matrix::identity(n * n, n * n) - &ff;
+    let z = robust_consensus::linalg::solve(lhs.as_ref(), bb.as_ref()).unwrap();
+    let kzk: f64 = (0..n * n).map(|i| kk[(i, 0)] * z[(i, 0)]).sum();
+    (rho, r0, 1.0 / (alpha * alpha * sigma2 * kzk))
+}
+
+fn tree_edges(parents: &[usize]) -> String {
+    let e: Vec<String> = parents
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| format!("[{}, {}]", p + 1, i + 2))
+        .collect();
+    format!("[{}]", e.join(", "))
+}
+
+fn check_tree(name: &str, s: &Scenario, want_rho: f64, want_r0: f64, want_s: f64) {
+    let d = design(s);
+    let ex = Exact::new(model_of(s, &s.channels, &d).unwrap());
+    assert!(
+        (ex.mean_radius - want_r0).abs() <= 1e-12 * want_r0.max(1e-300),
+        "{name}: ρ(T₀) = {} vs {want_r0}",
+        ex.mean_radius
+    );
+    let rho = ex.spectral_radius();
+    assert!(
+        (rho.value - want_rho).abs() <= 1e-9 * want_rho,
+        "{name}: ρ = {} vs {want_rho}",
+        rho.value
+    );
+    assert!(
+        rho.bracket[0] <= want_rho * (1.0 + 1e-12) && want_rho <= rho.bracket[1] * (1.0 + 1e-12),
+        "{name}: bracket {:?} misses {want_rho}",
+        rho.bracket
+    );
+    // The verdict: right, or honestly undecided within 1e-11 of 1.
+    match ex.decide() {
+        Some(stable) => assert_eq!(stable, want_rho < 1.0, "{name}: verdict at ρ = {want_rho}"),
+        None => assert!(
+            (want_rho - 1.0).abs() < 1e-10,
+            "{name}: undecided at ρ = {want_rho}"
+        ),
+    }
+    if want_r0 < 1.0 {
+        let (red, _) = ex.phi(1.0, None).unwrap();
+        let (sstar, [lo, hi]) = ex.critical_scale_bracket(&red).unwrap();
+        assert!(
+            (sstar - want_s).abs() <= 1e-8 * want_s,
+            "{name}: s* = {sstar} vs {want_s}"
+        );
+        assert!(
+            lo <= want_s * (1.0 + 1e-12) && want_s <= hi * (1.0 + 1e-12),
+            "{name}: s* bracket"
+        );
+    }
+}
+
+#[test]
+fn directed_paths_and_trees_of_single_integrators_match_the_closed_forms() {
+    // Random out-trees: parent of agent i + 2 among the agents before it.
+    let mut state = 7u64;
+    let mut next = |m: usize| {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 33) as usize) % m
+    };
+    let mut shapes: Vec<(String, Vec<usize>)> = Vec::new();
+    for n in [2usize, 3, 6, 8, 20, 50] {
+        shapes.push((format!("path N = {n}"), (0..n - 1).collect()));
+    }
+    for n in [12usize, 30, 50] {
+        let parents: Vec<usize> = (0..n - 1).map(|i| next(i + 1)).collect();
+        shapes.push((format!("tree N = {n}"), parents));
+    }
+    for (name, parents) in &shapes {
+        let n = parents.len() + 1;
+        for alpha in [0.3, 0.5, 0.8] {
+            // Targets: well inside, and 1e-4 and 1e-7 on either side of 1.
+            for target in [0.6, 1.0 - 1e-4, 1.0 + 1e-4, 1.0 - 1e-7, 1.0 + 1e-7] {
+                let r0: f64 = (1.0f64 - alpha).powi(2);
+                let sigma2 = (target - r0) / (alpha * alpha);
+                let s = scenario(&format!(
+                    "[agent]\nA = [[1.0]]\nB = [[1.0]]\n[graph]\ntopology = \"directed\"\nagents = {n}\nedges = {}\n\
+                     [channel]\nvariance = {sigma2:e}\n[protocol]\nalpha = {alpha}\ndelta = 0.5\nQ = 1.0\n",
+                    tree_edges(parents)
+                ));
+                let want = r0 + alpha * alpha * sigma2;
+                let want_s = (1.0 - r0) / (alpha * alpha * sigma2);
+                check_tree(
+                    &format!("{name}, α = {alpha}, ρ = {target}"),
+                    &s,
+                    want,
+                    r0,
+                    want_s,
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn directed_paths_and_trees_of_double_integrators_match_the_closed_forms() {
+    let a = robust_consensus::linalg::from_rows(&[vec![1.0, 1.0], vec![0.0, 1.0]]);
+    let b = robust_consensus::linalg::from_rows(&[vec![0.0], vec![1.0]]);
+    let parents_tree = [0usize, 0, 1, 1, 2, 4, 4, 6, 0, 9, 3];
+    for (name, parents) in [
+        ("path N = 10", (0..9).collect::<Vec<usize>>()),
+        ("path N = 50", (0..49).collect()),
+        ("tree N = 12", parents_tree.to_vec()),
+    ] {
+        let n = parents.len() + 1;
+        for (alpha, sigma2) in [(0.25, 0.5), (0.4, 1.5), (0.3, 4.0)] {
+            let s = scenario(&format!(
+                "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"directed\"\nagents = {n}\nedges = {}\n\
+                 [channel]\nvariance = {sigma2}\n[protocol]\nalpha = {alpha}\ndelta = 0.9\nQ = 3.0\n",
+                tree_edges(&parents)
+            ));
+            let d = design(&s);
+            let (rho, r0, sstar) = tree_closed_form(&a, &b, &d.k, alpha, sigma2);
+            check_tree(
+                &format!("double integrators, {name}, α = {alpha}, σ² = {sigma2}"),
+                &s,
+                rho,
+                r0,
+                sstar,
+            );
+        }
+    }
+}
+
+#[test]
+fn a_directed_path_with_dropout_matches_the_closed_form() {
+    // Uniform delivery 0.7, and the link into agent 4 at 0.4 (the worst).
+    let alpha: f64 = 0.6;
+    let per = |q: f64| (1.0 - alpha * q).powi(2) + alpha * alpha * q * (1.0 - q);
+    let s = scenario(&format!(
+        "[agent]\nA = [[1.0]]\nB = [[1.0]]\n[graph]\ntopology = \"directed\"\nagents = 8\nedges = {}\n\
+         [channel]\nmodel = \"dropout\"\ndelivery = 0.7\n[[channel.link]]\nfrom = 3\nto = 4\nmodel = \"dropout\"\ndelivery = 0.4\n\
+         [protocol]\nalpha = {alpha}\ndelta = 0.5\nQ = 1.0\n",
+        tree_edges(&(0..7).collect::<Vec<_>>())
+    ));
+    let d = design(&s);
+    let ex = Exact::new(model_of(&s, &s.channels, &d).unwrap());
+    let want = per(0.7).max(per(0.4));
+    let r0 = (1.0 - alpha * 0.7).powi(2).max((1.0 - alpha * 0.4).powi(2));
+    assert!(
+        (ex.mean_radius - r0).abs() <= 1e-12 * r0,
+        "ρ(T₀) = {} vs {r0}",
+        ex.mean_radius
+    );
+    let rho = ex.spectral_radius();
+    assert!(
+        (rho.value - want).abs() <= 1e-9 * want,
+        "ρ = {} vs {want}",
+        rho.value
+    );
+    assert!(rho.bracket[0] <= want * (1.0 + 1e-12) && want <= rho.bracket[1] * (1.0 + 1e-12));
+}
+
+#[test]
+fn best_alpha_on_a_directed_path_matches_the_closed_form() {
+    // ρ(α) = (1 − α)² + α²σ² is least at α = 1/(1 + σ²), where it is
+    // σ²/(1 + σ²); s*(α) = (2/α − 1)/σ² grows without bound as α → 0, so
+    // its maximum over the scanned range is at the range's lower end.
+    let sigma2 = 2.9996;
+    let s = scenario(&format!(
+        "[agent]\nA = [[1.0]]\nB = [[1.0]]\n[graph]\ntopology = \"directed\"\nagents = 8\nedges = {}\n\
+         [channel]\nvariance = {sigma2}\n[protocol]\nalpha = 0.5\ndelta = 0.5\nQ = 1.0\n",
+        tree_edges(&(0..7).collect::<Vec<_>>())
+    ));
+    let opts = AnalyzeOptions {
+        exact_options: robust_consensus::exact::ExactOptions {
+            best_alpha: robust_consensus::exact::BestAlphaPolicy::Always,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let (an, _) = analyze_with(&s, opts).unwrap();
+    let e = an.exact.expect("exact");
+    assert_eq!(e.mean_square_stable, Some(true), "ρ = 0.9999 at α = 0.5");
+    let b = e.best_alpha.expect("best α");
+    let want_alpha = 1.0 / (1.0 + sigma2);
+    let want_rho = sigma2 / (1.0 + sigma2);
+    assert!(
+        (b.alpha_min_radius - want_alpha).abs() < 1e-5,
+        "α = {}",
+        b.alpha_min_radius
+    );
+    assert!(
+        b.min_radius >= want_rho * (1.0 - 1e-9),
+        "min ρ {} below the true minimum {want_rho}",
+        b.min_radius
+    );
+    assert!(
+        b.min_radius - want_rho <= 1e-9,
+        "min ρ {} vs {want_rho}",
+        b.min_radius
+    );
+    assert!(b.max_scale_at_edge, "s* grows toward α → 0");
+    let want_s = (2.0 / b.alpha_max_scale - 1.0) / sigma2;
+    assert!(
+        (b.max_scale - want_s).abs() <= 1e-8 * want_s,
+        "s* = {} vs {want_s}",
+        b.max_scale
+    );
+    // A brute-force scan finds nothing better inside the range.
+    for i in 0..=400 {
+        let a = 0.5 / 30.0 * 900f64.powf(i as f64 / 400.0);
+        let r = (1.0 - a).powi(2) + a * a * sigma2;
+        assert!(
+            r >= b.min_radius * (1.0 - 1e-9),
+            "α = {a}: ρ = {r} < {}",
+            b.min_radius
+        );
+    }
+}
+
+#[test]
+fn leader_follower_chains_match_the_dense_reference() {
+    for (pinned, channel) in [
+        ("[2]", "variance = 0.3"),
+        ("[2, 6]", "variance = 0.2\ncoupling = \"reciprocal\""),
+        ("[4]", "model = \"dropout\"\ndelivery = 0.8"),
+    ] {
+        let s = case(
+            &format!("topology = \"leader-follower\"\nagents = 8\nfamily = \"path\"\npinned = {pinned}"),
+            channel,
+        );
+        check_against_dense(&format!("leader-follower path, pinned {pinned}, {channel}"), &s);
+    }
+}

@@ -92,6 +92,8 @@
 //! Remark 4's thresholds (1, 1.5, 16/7) match neither coupling at N = 4
 //! (NOTES.md erratum 4).
 
+pub mod certificate;
+pub mod frobenius;
 pub mod model;
 pub mod operator;
 pub mod perron;
@@ -108,6 +110,25 @@ use perron::{Perron, perron};
 
 /// Relative width of Perron brackets.
 const PERRON_TOL: f64 = 1e-14;
+/// The relative accuracy assumed of the computed entries of `M(θ)`: the
+/// Perron root of a nonnegative matrix moves by at most this factor when
+/// every entry does, so a verified bracket of the computed `M(θ)` widened by
+/// it brackets the true one.
+pub const MODEL_ACCURACY: f64 = 1e-12;
+/// Relative width to which ρ(T) is bracketed (verified at both ends).
+const RADIUS_TOL: f64 = 1e-11;
+
+/// Whether `ρ(M(θ)) ≥ 1` (Some(true): ρ(T) ≥ θ), `< 1` (Some(false):
+/// ρ(T) < θ), or undecided within [`MODEL_ACCURACY`].
+pub fn classify(p: &Perron) -> Option<bool> {
+    if p.lower * (1.0 - MODEL_ACCURACY) >= 1.0 {
+        Some(true)
+    } else if p.upper * (1.0 + MODEL_ACCURACY) < 1.0 {
+        Some(false)
+    } else {
+        None
+    }
+}
 /// Iteration cap of the Perron power iteration.
 const PERRON_ITER: usize = 5_000;
 
@@ -190,16 +211,25 @@ impl Exact {
         }
         let mut warm: Option<Vec<f64>> = None;
         let mut unit = None;
+        // Verified ends: ρ(T) ≥ ρ(T₀) always; a θ classified Above raises
+        // the lower end, one classified Below lowers the upper end.
+        let mut ver = [r0, f64::INFINITY];
         // g(θ) = ln ρ(M(θ)) with its bracket; None: θ not above ρ(T₀).
-        let mut eval = |theta: f64, warm: &mut Option<Vec<f64>>| -> Option<(f64, f64, f64)> {
-            let (red, p) = self.phi(theta, warm.as_deref())?;
-            *warm = Some(p.vector.clone());
-            let out = (p.value().ln(), p.lower, p.upper);
-            if theta == 1.0 {
-                unit = Some((red, p));
-            }
-            Some(out)
-        };
+        let mut eval =
+            |theta: f64, warm: &mut Option<Vec<f64>>, ver: &mut [f64; 2]| -> Option<(f64, f64, f64)> {
+                let (red, p) = self.phi(theta, warm.as_deref())?;
+                *warm = Some(p.vector.clone());
+                match classify(&p) {
+                    Some(true) => ver[0] = ver[0].max(theta),
+                    Some(false) => ver[1] = ver[1].min(theta),
+                    None => {}
+                }
+                let out = (p.value().ln(), p.lower, p.upper);
+                if theta == 1.0 {
+                    unit = Some((red, p));
+                }
+                Some(out)
+            };
         let x_of = |theta: f64| (theta - r0).ln();
         let x_min = (1e-12 * r0.max(1e-300)).ln();
         // Known points: lo (ρ(M) > 1, g > 0) and hi (g < 0), in x = ln(θ − r0).
@@ -209,20 +239,16 @@ impl Exact {
         let mut step = 0.0f64;
         let mut seen: Vec<(f64, f64)> = Vec::new();
         let mut theta = if r0 < 1.0 { 1.0 } else { 1.5 * r0 + 1e-300 };
+        // The steering estimate handed to the verification below.
+        let mut estimate = None;
         for _ in 0..300 {
             let x = x_of(theta);
-            match eval(theta, &mut warm) {
+            match eval(theta, &mut warm, &mut ver) {
                 Some((g, l, u)) => {
                     seen.push((x, g));
                     if (l <= 1.0 && 1.0 <= u) || g.abs() <= 1e-14 {
-                        let w = (u - l).max(1e-14);
-                        return (
-                            Radius {
-                                value: theta,
-                                bracket: [theta * (1.0 - w), theta * (1.0 + w)],
-                            },
-                            unit,
-                        );
+                        estimate = Some(theta);
+                        break;
                     }
                     if g > 0.0 {
                         if side == 1
@@ -246,6 +272,9 @@ impl Exact {
                     lo = Some((x, 50.0));
                     side = 1;
                 }
+            }
+            if ver[1] - ver[0] <= RADIUS_TOL * ver[1] && ver[1].is_finite() {
+                break;
             }
             // Before a bracket: the pole model ρ(M) ∝ 1/(θ − ρ(T₀)) (slope −1
             // in x), at most 8 e-folds a step. Then Illinois regula falsi.
@@ -287,25 +316,14 @@ impl Exact {
             };
             if next < x_min {
                 // The noise does not raise ρ above ρ(T₀) measurably.
-                let top = hi.map_or(theta, |(xh, _)| r0 + xh.exp());
-                return (
-                    Radius {
-                        value: r0,
-                        bracket: [r0, top],
-                    },
-                    unit,
-                );
+                estimate = Some(r0);
+                break;
             }
             if let (Some((xl, _)), Some((xh, _))) = (lo, hi) {
                 let (a, b) = (r0 + xl.min(xh).exp(), r0 + xl.max(xh).exp());
                 if b - a <= 1e-14 * b {
-                    return (
-                        Radius {
-                            value: 0.5 * (a + b),
-                            bracket: [a, b],
-                        },
-                        unit,
-                    );
+                    estimate = Some(0.5 * (a + b));
+                    break;
                 }
             }
             let new_theta = r0 + next.exp();
@@ -317,24 +335,37 @@ impl Exact {
             {
                 // The step is below the accuracy asked for.
                 let (a, b) = (r0 + xl.min(xh).exp(), r0 + xl.max(xh).exp());
-                return (
-                    Radius {
-                        value: new_theta.clamp(a, b),
-                        bracket: [a, b],
-                    },
-                    unit,
-                );
+                estimate = Some(new_theta.clamp(a, b));
+                break;
             }
             theta = new_theta;
         }
-        let (a, b) = match (lo, hi) {
-            (Some((xl, _)), Some((xh, _))) => (r0 + xl.exp().min(xh.exp()), r0 + xl.exp().max(xh.exp())),
-            _ => (theta, f64::INFINITY),
-        };
+        let estimate = estimate.unwrap_or(match (lo, hi) {
+            (Some((xl, _)), Some((xh, _))) => r0 + 0.5 * (xl.exp() + xh.exp()),
+            _ => theta,
+        });
+        // Verify both ends around the estimate: probes at est·(1 ± η),
+        // η growing while they come back undecided (M(θ) near 1 within its
+        // accuracy) or on the wrong side (the estimate was off).
+        let mut eta = 4.0 * MODEL_ACCURACY;
+        for _ in 0..14 {
+            if ver[1] - ver[0] <= RADIUS_TOL * ver[1] && ver[1].is_finite() {
+                break;
+            }
+            let below = estimate * (1.0 - eta);
+            if below > ver[0] && below > r0 {
+                eval(below, &mut warm, &mut ver);
+            }
+            let above = (estimate * (1.0 + eta)).max(r0 * (1.0 + eta));
+            if above < ver[1] {
+                eval(above, &mut warm, &mut ver);
+            }
+            eta *= 8.0;
+        }
         (
             Radius {
-                value: 0.5 * (a + b),
-                bracket: [a, b],
+                value: estimate.clamp(ver[0], ver[1]),
+                bracket: ver,
             },
             unit,
         )
@@ -346,18 +377,48 @@ impl Exact {
     }
 
     /// The critical scale `s*` (None: unbounded), from `M(1)`; requires
-    /// `ρ(T₀) < 1`.
+    /// `ρ(T₀) < 1` ([`Exact::critical_scale_bracket`]).
     pub fn critical_scale(&self, red: &Reduced) -> Option<f64> {
+        self.critical_scale_bracket(red).map(|(v, _)| v)
+    }
+
+    /// `s*` with a verified bracket `[s₋, s₊]`: mean-square stable with
+    /// every variance times `s₋`, not with `s₊` (None: unbounded).
+    /// Without input × link terms `s* = 1/ρ(M₁)`, bracketed by the Perron
+    /// bracket of `M₁` widened by [`MODEL_ACCURACY`]; with them, bisection
+    /// on `ρ(s M₁ + s² M₂) = 1`.
+    pub fn critical_scale_bracket(&self, red: &Reduced) -> Option<(f64, [f64; 2])> {
         let p1 = perron(&red.m1, None, PERRON_TOL, PERRON_ITER);
         if !red.has_m2 {
-            return (p1.value() > 0.0).then(|| 1.0 / p1.value());
+            if p1.upper <= 0.0 {
+                return None;
+            }
+            let lo = 1.0 / (p1.upper * (1.0 + MODEL_ACCURACY));
+            let hi = if p1.lower > 0.0 {
+                1.0 / (p1.lower * (1.0 - MODEL_ACCURACY))
+            } else {
+                f64::INFINITY
+            };
+            return Some(((1.0 / p1.value()).clamp(lo, hi), [lo, hi]));
         }
-        let rho_at = |s: f64| perron(&red.combined(s), None, PERRON_TOL, PERRON_ITER).value();
-        if rho_at(1.0) == 0.0 {
+        let at = |s: f64| perron(&red.combined(s), None, PERRON_TOL, PERRON_ITER);
+        if at(1.0).upper == 0.0 {
             return None;
         }
+        // Verified ends (stable at ver[0], not at ver[1]).
+        let mut ver = [0.0f64, f64::INFINITY];
+        let record = |s: f64, p: &Perron, ver: &mut [f64; 2]| match classify(p) {
+            Some(false) => ver[0] = ver[0].max(s),
+            Some(true) => ver[1] = ver[1].min(s),
+            None => {}
+        };
         let (mut lo, mut hi) = (0.0f64, 1.0f64);
-        while rho_at(hi) < 1.0 {
+        loop {
+            let p = at(hi);
+            record(hi, &p, &mut ver);
+            if p.value() >= 1.0 {
+                break;
+            }
             lo = hi;
             hi *= 2.0;
             if hi > 1e300 {
@@ -366,7 +427,9 @@ impl Exact {
         }
         for _ in 0..200 {
             let mid = if lo == 0.0 { 0.5 * hi } else { (lo * hi).sqrt() };
-            if rho_at(mid) < 1.0 {
+            let p = at(mid);
+            record(mid, &p, &mut ver);
+            if p.value() < 1.0 {
                 lo = mid;
             } else {
                 hi = mid;
@@ -375,20 +438,41 @@ impl Exact {
                 break;
             }
         }
-        Some(0.5 * (lo + hi))
+        let est = 0.5 * (lo + hi);
+        let mut eta = 4.0 * MODEL_ACCURACY;
+        for _ in 0..14 {
+            if ver[1] - ver[0] <= RADIUS_TOL * ver[1] && ver[1].is_finite() {
+                break;
+            }
+            for s in [est * (1.0 - eta), est * (1.0 + eta)] {
+                if s > ver[0] && s < ver[1] {
+                    let p = at(s);
+                    record(s, &p, &mut ver);
+                }
+            }
+            eta *= 8.0;
+        }
+        Some((est.clamp(ver[0], ver[1]), ver))
     }
 
-    /// Whether mean-square stable, from `ρ(T₀)` and `M(1)`.
+    /// Whether mean-square stable, verified (false also when undecided:
+    /// [`Exact::decide`]).
     pub fn stable(&self) -> bool {
+        self.decide() == Some(true)
+    }
+
+    /// Mean-square stability from `ρ(T₀)` and the Perron bracket of `M(1)`:
+    /// None when the bracket contains 1 within [`MODEL_ACCURACY`].
+    pub fn decide(&self) -> Option<bool> {
         if self.mean_radius >= 1.0 {
-            return false;
+            return Some(false);
         }
         if !self.model.has_noise() {
-            return true;
+            return Some(true);
         }
         match self.phi(1.0, None) {
-            Some((_, p)) => p.value() < 1.0,
-            None => false,
+            Some((_, p)) => classify(&p).map(|above| !above),
+            None => None,
         }
     }
 
@@ -399,7 +483,23 @@ impl Exact {
         let (na, n) = (m.agents, m.n);
         let dim = na * n;
         let mut x = x0cov.clone();
-        let trace = |x: &Matrix| (0..dim).map(|i| x[(i, i)]).sum::<f64>();
+        // D = E‖Πx‖²: tr X, or from e = x − 1 ⊗ x_r (directed graphs)
+        // Σ‖e_i‖² − ‖Σ_i e_i‖²/N.
+        let full = (na + 1) as f64;
+        let centred = matches!(m.coordinates, model::Coordinates::Reference(_));
+        let trace = |x: &Matrix| {
+            let t = (0..dim).map(|i| x[(i, i)]).sum::<f64>();
+            if !centred {
+                return t;
+            }
+            let mut s = 0.0;
+            for i in 0..dim {
+                for j in (i % n..dim).step_by(n) {
+                    s += x[(i, j)];
+                }
+            }
+            t - s / full
+        };
         let mut out = Vec::with_capacity(steps + 1);
         out.push(trace(&x));
         for _ in 0..steps {
@@ -462,13 +562,17 @@ impl Exact {
 pub fn initial_covariance(s: &Scenario, model: &MomentModel) -> Matrix {
     let (na, n) = (model.agents, model.n);
     let dim = na * n;
-    let lf = !model.projected;
+    let reference = model.reference();
+    let lf = reference.is_some();
     match &s.simulation.x0 {
         InitialState::Given(v) => {
             let mut xi = vec![0.0; dim];
             for i in 0..na {
                 for c in 0..n {
-                    xi[i * n + c] = if lf { v[i + 1][c] - v[0][c] } else { v[i][c] };
+                    xi[i * n + c] = match reference {
+                        Some(r) => v[model.agent_of(i)][c] - v[r][c],
+                        None => v[i][c],
+                    };
                 }
             }
             if !lf {
@@ -508,6 +612,9 @@ pub struct ExactOptions {
     /// Compute `critical_delivery` for dropout channels (a bisection of
     /// about 30 stability tests).
     pub critical_delivery: bool,
+    /// Form and check the full certificate ([`certificate`]) at any size;
+    /// by default only up to `(N − 1)·n ≤` [`certificate::FULL_CHECK_DIMENSION`].
+    pub certificate: bool,
 }
 
 impl Default for ExactOptions {
@@ -515,6 +622,7 @@ impl Default for ExactOptions {
         ExactOptions {
             best_alpha: BestAlphaPolicy::Auto,
             critical_delivery: true,
+            certificate: false,
         }
     }
 }
@@ -539,12 +647,17 @@ pub const MEMORY_LIMIT: f64 = 2.0 * 1024.0 * 1024.0 * 1024.0;
 /// The certificate of the verdict.
 #[derive(Debug, Clone, Serialize)]
 pub struct Certificate {
-    /// `"lyapunov"` (stable), `"mean-unstable"` or `"perron"` (unstable).
+    /// `"lyapunov"` (stable), `"mean-unstable"` or `"perron"` (unstable),
+    /// `"undecided"`.
     pub kind: &'static str,
     /// What was checked.
     pub statement: String,
     /// Stable: `1 − max_i (M(1)w)_i/w_i`; unstable (perron): `min_i (M(1)w)_i/w_i − 1`.
     pub margin: Option<f64>,
+    /// The check of the full certificate in the state space (null: not
+    /// formed, above [`certificate::FULL_CHECK_DIMENSION`] without
+    /// `--certificate`).
+    pub full_check: Option<certificate::Verification>,
 }
 
 /// `best_alpha`: the α minimising ρ and the α maximising `s*`, K fixed.
@@ -558,6 +671,12 @@ pub struct BestAlpha {
     pub alpha_max_scale: f64,
     /// That `s*`.
     pub max_scale: f64,
+    /// Whether `alpha_min_radius` is at an end of the scanned range
+    /// `[α/30, 30α]` (ρ may fall further outside it).
+    pub min_radius_at_edge: bool,
+    /// Whether `alpha_max_scale` is at an end of the scanned range (for
+    /// `M(A) = 1` on directed trees, `s*` grows without bound as α → 0).
+    pub max_scale_at_edge: bool,
     /// Remark 2's α (as applied, i.e. divided by μ), when a theorem gives one.
     pub remark2_alpha: Option<f64>,
     /// ρ at Remark 2's α.
@@ -587,7 +706,8 @@ pub struct ExactReport {
     pub spectral_radius: Option<f64>,
     /// Bracket of ρ(T).
     pub spectral_radius_bracket: Option<[f64; 2]>,
-    /// ρ < 1.
+    /// ρ < 1, verified by a certificate; null: undecided (the bracket
+    /// contains 1 within the accuracy of the computation).
     pub mean_square_stable: Option<bool>,
     /// ρ(T₀) of the mean dynamics.
     pub mean_radius: Option<f64>,
@@ -595,6 +715,8 @@ pub struct ExactReport {
     pub certificate: Option<Certificate>,
     /// `s*` (null: unbounded or not computed; see `critical_scale_note`).
     pub critical_scale: Option<f64>,
+    /// Verified bracket of `s*`: stable at the lower end, not at the upper.
+    pub critical_scale_bracket: Option<[f64; 2]>,
     /// Why `s*` is what it is.
     pub critical_scale_note: Option<String>,
     /// `s*·σ²_max`.
@@ -610,6 +732,10 @@ pub struct ExactReport {
     pub best_alpha_note: Option<String>,
     /// Wall time, seconds.
     pub seconds: Option<f64>,
+    /// The full certificate file (`rcons analyze --certificate FILE`), when
+    /// formed and checked.
+    #[serde(skip)]
+    pub certificate_file: Option<certificate::CertificateFile>,
 }
 
 /// What the analysis of a scenario passes in.
@@ -683,9 +809,8 @@ pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions)
     let (radius, unit) = ex.spectral_radius_and_unit();
     rep.spectral_radius = Some(radius.value);
     rep.spectral_radius_bracket = Some(radius.bracket);
-    let stable = radius.value < 1.0 && ex.mean_radius < 1.0;
-    rep.mean_square_stable = Some(stable);
     if ex.mean_radius >= 1.0 {
+        rep.mean_square_stable = Some(false);
         let (re, im) = ex.slowest_mode;
         rep.certificate = Some(Certificate {
             kind: "mean-unstable",
@@ -699,11 +824,35 @@ pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions)
                 }
             ),
             margin: None,
+            full_check: None,
         });
+        if opts.certificate || ex.model.agents * ex.model.n <= certificate::FULL_CHECK_DIMENSION {
+            let kmat = Matrix::from_fn(1, ex.model.n, |_, c| ex.model.k[c]);
+            let mut file = certificate::CertificateFile {
+                format: certificate::FORMAT.into(),
+                kind: "mean-unstable".into(),
+                statement: "the mean dynamics have an eigenvalue of modulus ≥ 1: ρ(T) ≥ ρ(T₀) ≥ 1".into(),
+                operator: certificate::operator_of(s, &ex.model, ex.model.alpha, &kmat),
+                x: None,
+                weights: None,
+                margin: ex.mean_radius - 1.0,
+            };
+            if let Ok(v) = certificate::verify(&file) {
+                file.margin = v.margin.unwrap_or(file.margin);
+                if let Some(c) = rep.certificate.as_mut() {
+                    c.full_check = Some(v.clone());
+                }
+                if v.holds {
+                    rep.certificate_file = Some(file);
+                }
+            }
+        }
         rep.critical_scale = Some(0.0);
+        rep.critical_scale_bracket = Some([0.0, 0.0]);
         rep.critical_scale_note = Some("the mean dynamics are already unstable (ρ(T₀) ≥ 1)".into());
         rep.critical_sigma2_max = Some(0.0);
     } else if !ex.model.has_noise() {
+        rep.mean_square_stable = Some(true);
         rep.certificate = Some(Certificate {
             kind: "lyapunov",
             statement: format!(
@@ -711,39 +860,84 @@ pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions)
                 ex.mean_radius
             ),
             margin: Some(1.0 - ex.mean_radius),
+            full_check: None,
         });
         rep.critical_scale_note = Some("no channel has a variance to scale".into());
     } else if let Some((red, p)) = unit.or_else(|| ex.phi(1.0, None)) {
-        rep.certificate = Some(if p.upper < 1.0 {
-            Certificate {
+        let support = p.lower_vector.iter().filter(|&&v| v > 0.0).count();
+        let decided = classify(&p);
+        rep.mean_square_stable = decided.map(|above| !above);
+        rep.certificate = Some(match decided {
+            Some(false) => Certificate {
                 kind: "lyapunov",
                 statement: format!(
-                    "ρ(T₀) = {:.6} < 1 and a positive w on the {} noise coordinates with M(1)w ≤ {:.6}·w, so X = (I − T₀)⁻¹(Y(w) + εI) ≻ 0 has T(X) ≺ X",
+                    "ρ(T₀) = {:.6} < 1 and a positive w on the {} noise coordinates with M(1)w ≤ {:.9}·w (Collatz–Wielandt, rounding bounded), so X = (I − T₀)⁻¹(Y(w) + εI) ≻ 0 has T(X) ≺ X",
                     ex.mean_radius,
                     p.vector.len(),
                     p.upper
                 ),
                 margin: Some(1.0 - p.upper),
-            }
-        } else {
-            Certificate {
+                full_check: None,
+            },
+            Some(true) => Certificate {
                 kind: "perron",
                 statement: format!(
-                    "a nonnegative w with M(1)w ≥ {:.6}·w ≥ w: ρ(M(1)) ≥ 1, so no PD X with T(X) ≺ X exists",
+                    "a nonnegative w ≠ 0 (on {support} of the {} noise coordinates) with M(1)w ≥ {:.9}·w ≥ w (Collatz–Wielandt, rounding bounded): ρ(M(1)) ≥ 1, so no PD X with T(X) ≺ X exists",
+                    p.lower_vector.len(),
                     p.lower
                 ),
                 margin: Some(p.lower - 1.0),
-            }
+                full_check: None,
+            },
+            None => Certificate {
+                kind: "undecided",
+                statement: format!(
+                    "ρ(M(1)) ∈ [{:.12}, {:.12}]: within the accuracy {MODEL_ACCURACY:e} of M(1) of 1, neither a Lyapunov nor a Perron certificate verifies",
+                    p.lower, p.upper
+                ),
+                margin: None,
+                full_check: None,
+            },
         });
-        let sstar = ex.critical_scale(&red);
-        rep.critical_scale = sstar;
+        let dim = ex.model.agents * ex.model.n;
+        if let Some(stable) = rep.mean_square_stable
+            && (opts.certificate || dim <= certificate::FULL_CHECK_DIMENSION)
+        {
+            let lower = (!stable).then_some(p.lower_vector.as_slice());
+            let checked = certificate::full_certificate(s, &ex.model, &red, stable, lower);
+            let cert = rep.certificate.as_mut().expect("set above");
+            match checked {
+                Some((file, v)) if v.holds => {
+                    cert.full_check = Some(v);
+                    rep.certificate_file = Some(file);
+                }
+                other => {
+                    // Not formed in double precision (near-marginal
+                    // defective chains make X − T(X) = I ill-conditioned
+                    // beyond 1e16): the verdict rests on the reduced
+                    // certificate; say so.
+                    cert.statement = format!(
+                        "{}; the full certificate in the state space {}",
+                        cert.statement,
+                        match &other {
+                            Some((_, v)) => format!("was not confirmed in double precision: {}", v.statement),
+                            None => "could not be formed".into(),
+                        }
+                    );
+                    cert.full_check = other.map(|(_, v)| v);
+                }
+            }
+        }
+        let sstar = ex.critical_scale_bracket(&red);
+        rep.critical_scale = sstar.map(|(v, _)| v);
+        rep.critical_scale_bracket = sstar.map(|(_, b)| b);
         rep.critical_scale_note = Some(match sstar {
             Some(_) => {
                 "every link and input variance multiplied by s stays mean-square stable for s < s*".into()
             }
             None => "unbounded: no noise term reaches the disagreement".into(),
         });
-        rep.critical_sigma2_max = sstar.map(|v| v * ctx.sigma2_max);
+        rep.critical_sigma2_max = sstar.map(|(v, _)| v * ctx.sigma2_max);
     }
     rep.conservatism = match (rep.critical_sigma2_max, ctx.certified_sigma2_max) {
         (Some(c), Some(cert)) if cert > 0.0 => Some(c / cert),
@@ -831,7 +1025,7 @@ pub fn best_alpha(ex: &Exact, ctx: Context) -> BestAlpha {
     let grid: Vec<f64> = (0..=40)
         .map(|i| a0 / 30.0 * 900f64.powf(i as f64 / 40.0))
         .collect();
-    let refine = |f: &dyn Fn(f64) -> f64, sign: f64| -> (f64, f64) {
+    let refine = |f: &dyn Fn(f64) -> f64, sign: f64| -> (f64, f64, bool) {
         let vals: Vec<f64> = grid.iter().map(|&a| sign * f(a)).collect();
         let (bi, _) = vals.iter().enumerate().fold(
             (0, f64::INFINITY),
@@ -863,14 +1057,16 @@ pub fn best_alpha(ex: &Exact, ctx: Context) -> BestAlpha {
             }
         }
         let (a, v) = if fc < fd { (c.exp(), fc) } else { (dd.exp(), fd) };
-        if vals[bi] < v {
+        let (a, v) = if vals[bi] < v {
             (grid[bi], sign * vals[bi])
         } else {
             (a, sign * v)
-        }
+        };
+        let edge = a <= grid[0] * (1.0 + 1e-6) || a >= grid[grid.len() - 1] * (1.0 - 1e-6);
+        (a, v, edge)
     };
-    let (alpha_min_radius, min_radius) = refine(&radius, 1.0);
-    let (alpha_max_scale, max_scale) = refine(&scale, -1.0);
+    let (alpha_min_radius, min_radius, min_radius_at_edge) = refine(&radius, 1.0);
+    let (alpha_max_scale, max_scale, max_scale_at_edge) = refine(&scale, -1.0);
     let r2 = ctx.remark2_alpha.map(|a| a / ctx.mean);
     let remark2_radius = r2.map(radius);
     let remark2_scale = r2.map(scale);
@@ -879,6 +1075,8 @@ pub fn best_alpha(ex: &Exact, ctx: Context) -> BestAlpha {
         min_radius,
         alpha_max_scale,
         max_scale,
+        min_radius_at_edge,
+        max_scale_at_edge,
         remark2_alpha: r2,
         remark2_radius,
         remark2_scale,

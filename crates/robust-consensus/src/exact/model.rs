@@ -1,7 +1,7 @@
 //! The closed loop as a linear system with multiplicative white noise, in
 //! disagreement coordinates (see the module docs of [`super`]).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 use crate::channel::{Channels, Coupling};
 use crate::graph::{Graph, Topology};
@@ -41,14 +41,50 @@ pub struct MomentModel {
     pub alpha: f64,
     /// `L_μ` in reduced coordinates, by rows.
     pub laplacian: Vec<Sparse>,
-    /// Whether the projection Π = (I − 11ᵀ/N) ⊗ I applies.
+    /// Whether the projection Π = (I − 11ᵀ/N) ⊗ I applies
+    /// (`coordinates == Coordinates::Projected`).
     pub projected: bool,
+    /// The coordinates of the disagreement.
+    pub coordinates: Coordinates,
     /// Whether `L_μ` is symmetric (the fast path applies).
     pub symmetric: bool,
     /// The `u` vectors of the groups.
     pub groups: Vec<Sparse>,
     /// The noise terms.
     pub terms: Vec<NoiseTerm>,
+}
+
+/// The coordinates in which the disagreement is written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Coordinates {
+    /// `ξ = Πx`, `Π = (I − 11ᵀ/N) ⊗ I` (symmetric `L_μ`): `N` agents.
+    Projected,
+    /// `e_i = x_i − x_leader` over the followers (leader-follower).
+    Leader,
+    /// `e_i = x_i − x_r`, `i ≠ r` (directed graphs, unequal means): the
+    /// quotient of the state space by the consensus subspace, like `Πx`,
+    /// so the same spectrum; `D = ‖Πx‖²` is read off `e` as
+    /// `Σ‖e_i‖² − ‖Σ e_i‖²/N`.
+    Reference(usize),
+}
+
+impl MomentModel {
+    /// The reference agent `r` of `e_i = x_i − x_r` (the leader included).
+    pub fn reference(&self) -> Option<usize> {
+        match self.coordinates {
+            Coordinates::Projected => None,
+            Coordinates::Leader => Some(0),
+            Coordinates::Reference(r) => Some(r),
+        }
+    }
+
+    /// The full-coordinate agent of reduced agent `i`.
+    pub fn agent_of(&self, i: usize) -> usize {
+        match self.reference() {
+            Some(r) if i >= r => i + 1,
+            _ => i,
+        }
+    }
 }
 
 /// Why the exact analysis does not apply.
@@ -67,6 +103,17 @@ pub enum NotCovered {
 impl MomentModel {
     /// The model of `graph` with `channels`, agent `(a, b)`, gain `k` (a
     /// `1 × n` matrix) and α.
+    ///
+    /// The coordinates of the disagreement ([`Coordinates`]): the orthogonal
+    /// projection `ξ = Πx` when `L_μ` is symmetric (the modal path needs
+    /// it); otherwise the differences `e_i = x_i − x_r` to a reference agent
+    /// `r` (the leader; for directed graphs an agent that hears nobody, the
+    /// root of a directed tree or path, else agent 1). In the second form a
+    /// directed tree's closed loop is block triangular with exact zeros, so
+    /// the reducible structure of `M(θ)` survives rounding (the orthogonal
+    /// projection would fill every entry with rounding noise, and the
+    /// defective Perron root of a chain turns noise of 1e-17 into errors of
+    /// ε^(1/(N−1)) in ρ).
     pub fn new(
         graph: &Graph,
         channels: &Channels,
@@ -75,6 +122,31 @@ impl MomentModel {
         k: &Matrix,
         alpha: f64,
     ) -> Result<Self, NotCovered> {
+        Self::build(graph, channels, a, b, k, alpha, false)
+    }
+
+    /// The same model written in reference coordinates `e_i = x_i − x_r`
+    /// also when `L_μ` is symmetric (for certificates, [`super::certificate`]).
+    pub fn new_in_reference(
+        graph: &Graph,
+        channels: &Channels,
+        a: &Matrix,
+        b: &Matrix,
+        k: &Matrix,
+        alpha: f64,
+    ) -> Result<Self, NotCovered> {
+        Self::build(graph, channels, a, b, k, alpha, true)
+    }
+
+    fn build(
+        graph: &Graph,
+        channels: &Channels,
+        a: &Matrix,
+        b: &Matrix,
+        k: &Matrix,
+        alpha: f64,
+        force_reference: bool,
+    ) -> Result<Self, NotCovered> {
         if b.ncols() != 1 {
             return Err(NotCovered::MultiInput(b.ncols()));
         }
@@ -82,24 +154,24 @@ impl MomentModel {
             return Err(NotCovered::NotWhite);
         }
         let n = a.nrows();
+        let na = graph.agents();
         let lf = graph.topology() == Topology::LeaderFollower;
-        let off = usize::from(lf);
-        let agents = graph.agents() - off;
-        // Reduced index of an agent (None: the leader, whose e is 0).
-        let red = |i: usize| if lf { i.checked_sub(1) } else { Some(i) };
         let links = graph.links();
         let mean = channels.link_mean();
         let var = channels.link_variance();
         let input = channels.input_variance();
-        let mut lap: Vec<HashMap<usize, f64>> = vec![HashMap::new(); agents];
+        // Whether agent i's input reads link `l` (the leader listens to nobody).
+        let listens = |to: usize| !(lf && to == 0);
+        // L_μ in full coordinates.
+        let mut full: Vec<HashMap<usize, f64>> = vec![HashMap::new(); na];
         for (li, l) in links.iter().enumerate() {
-            let Some(i) = red(l.to) else { continue };
-            *lap[i].entry(i).or_insert(0.0) += mean[li];
-            if let Some(j) = red(l.from) {
-                *lap[i].entry(j).or_insert(0.0) -= mean[li];
+            if !listens(l.to) {
+                continue;
             }
+            *full[l.to].entry(l.to).or_insert(0.0) += mean[li];
+            *full[l.to].entry(l.from).or_insert(0.0) -= mean[li];
         }
-        let laplacian: Vec<Sparse> = lap
+        let full: Vec<Sparse> = full
             .into_iter()
             .map(|row| {
                 let mut r: Sparse = row.into_iter().filter(|&(_, v)| v != 0.0).collect();
@@ -107,84 +179,135 @@ impl MomentModel {
                 r
             })
             .collect();
-        let symmetric = laplacian
+        let symmetric_full = full
             .iter()
             .enumerate()
-            .all(|(i, row)| row.iter().all(|&(j, v)| get(&laplacian[j], i) == v));
-        let a2 = alpha * alpha;
-        let mut groups: Vec<Sparse> = (0..agents).map(|i| vec![(i, 1.0)]).collect();
-        let mut edge_group: HashMap<(usize, usize), usize> = HashMap::new();
-        let mut terms = Vec::new();
-        let diff = |i: usize, j: Option<usize>| -> Sparse {
-            match j {
-                Some(j) => vec![(i, 1.0), (j, -1.0)],
-                None => vec![(i, 1.0)],
-            }
+            .all(|(i, row)| row.iter().all(|&(j, v)| get(&full[j], i) == v));
+        let coordinates = if lf {
+            Coordinates::Leader
+        } else if symmetric_full && !force_reference {
+            Coordinates::Projected
+        } else {
+            Coordinates::Reference(full.iter().position(Vec::is_empty).unwrap_or(0))
         };
-        for (li, l) in links.iter().enumerate() {
-            let Some(i) = red(l.to) else { continue };
-            let j = red(l.from);
-            let w = a2 * mean[li] * mean[li] * var[li];
-            let vin = input[l.to];
-            if w > 0.0 {
-                if channels.coupling() == Coupling::Reciprocal && j.is_some() {
-                    let jj = j.unwrap_or(0);
-                    let key = (i.min(jj), i.max(jj));
-                    // One term per edge, entering through e_i − e_j; added once.
-                    if let std::collections::hash_map::Entry::Vacant(e) = edge_group.entry(key) {
-                        e.insert(groups.len());
-                        let g = groups.len();
-                        groups.push(vec![(key.0, 1.0), (key.1, -1.0)]);
-                        terms.push(NoiseTerm {
-                            group: g,
-                            v: vec![(key.0, 1.0), (key.1, -1.0)],
-                            w,
-                            power: 1,
-                        });
+        let reference = match coordinates {
+            Coordinates::Projected => None,
+            Coordinates::Leader => Some(0),
+            Coordinates::Reference(r) => Some(r),
+        };
+        let agents = na - usize::from(reference.is_some());
+        // Reduced index of an agent (None: the reference, whose e is 0).
+        let red = |i: usize| match reference {
+            None => Some(i),
+            Some(r) if i == r => None,
+            Some(r) => Some(if i < r { i } else { i - 1 }),
+        };
+        // v: a linear form on x with v·1 = 0, read on e (the reference drops out).
+        let form = |v: &Sparse| -> Sparse {
+            v.iter()
+                .filter_map(|&(j, c)| red(j).map(|jj| (jj, c)))
+                .filter(|&(_, c)| c != 0.0)
+                .collect()
+        };
+        // u: where an input perturbation enters; e_l = x_l − x_r moves by u_l − u_r.
+        let entry = |u: &Sparse| -> Sparse {
+            let ur = reference.map_or(0.0, |r| get(u, r));
+            let mut out: Sparse = if ur == 0.0 {
+                u.iter().filter_map(|&(j, c)| red(j).map(|jj| (jj, c))).collect()
+            } else {
+                (0..agents).map(|l| (l, -ur)).collect::<Vec<_>>()
+            };
+            if ur != 0.0 {
+                for &(j, c) in u {
+                    if let Some(jj) = red(j) {
+                        out[jj].1 += c;
                     }
-                } else {
-                    terms.push(NoiseTerm {
-                        group: i,
-                        v: diff(i, j),
-                        w,
-                        power: 1,
-                    });
-                }
-                if vin > 0.0 {
-                    // Input × link: Δ̃_i Δ_ij (NOTES.md §8), through e_i.
-                    terms.push(NoiseTerm {
-                        group: i,
-                        v: diff(i, j),
-                        w: w * vin,
-                        power: 2,
-                    });
                 }
             }
+            out.retain(|&(_, c)| c != 0.0);
+            out
+        };
+        let mut laplacian: Vec<Sparse> = Vec::with_capacity(agents);
+        for i in 0..na {
+            if red(i).is_none() {
+                continue;
+            }
+            // Row i of L_μ less the reference's row (its input moves every e_l).
+            let mut row: HashMap<usize, f64> = HashMap::new();
+            for &(j, v) in &full[i] {
+                if let Some(jj) = red(j) {
+                    *row.entry(jj).or_insert(0.0) += v;
+                }
+            }
+            if let Some(r) = reference {
+                for &(j, v) in &full[r] {
+                    if let Some(jj) = red(j) {
+                        *row.entry(jj).or_insert(0.0) -= v;
+                    }
+                }
+            }
+            let mut r: Sparse = row.into_iter().filter(|&(_, v)| v != 0.0).collect();
+            r.sort_by_key(|&(j, _)| j);
+            laplacian.push(r);
         }
-        for i in 0..agents {
-            let vin = input[i + off];
-            if vin > 0.0 && !laplacian[i].is_empty() {
-                terms.push(NoiseTerm {
-                    group: i,
-                    v: laplacian[i].clone(),
-                    w: a2 * vin,
-                    power: 1,
-                });
+        let symmetric = !matches!(coordinates, Coordinates::Reference(_))
+            && laplacian
+                .iter()
+                .enumerate()
+                .all(|(i, row)| row.iter().all(|&(j, v)| get(&laplacian[j], i) == v));
+        let a2 = alpha * alpha;
+        // Terms in full coordinates: (u, v, w, power).
+        let mut raw: Vec<(Sparse, Sparse, f64, u8)> = Vec::new();
+        let mut edges_seen: HashSet<(usize, usize)> = HashSet::new();
+        for (li, l) in links.iter().enumerate() {
+            if !listens(l.to) {
+                continue;
+            }
+            let (i, j) = (l.to, l.from);
+            let w = a2 * mean[li] * mean[li] * var[li];
+            let vin = input[i];
+            if w <= 0.0 {
+                continue;
+            }
+            let diff: Sparse = vec![(i, 1.0), (j, -1.0)];
+            if channels.coupling() == Coupling::Reciprocal && listens(j) {
+                // One term per edge, entering through e_i − e_j; added once.
+                if edges_seen.insert((i.min(j), i.max(j))) {
+                    let e: Sparse = vec![(i.min(j), 1.0), (i.max(j), -1.0)];
+                    raw.push((e.clone(), e, w, 1));
+                }
+            } else {
+                raw.push((vec![(i, 1.0)], diff.clone(), w, 1));
+            }
+            if vin > 0.0 {
+                // Input × link: Δ̃_i Δ_ij (NOTES.md §8), through e_i.
+                raw.push((vec![(i, 1.0)], diff, w * vin, 2));
             }
         }
-        // Keep only the groups some term enters through: the others are zero
-        // rows of M(θ) and only add eigenvalues 0 (and spoil the
-        // Collatz–Wielandt lower bound).
-        let mut map = vec![usize::MAX; groups.len()];
-        let mut kept = Vec::new();
-        for t in &mut terms {
-            if map[t.group] == usize::MAX {
-                map[t.group] = kept.len();
-                kept.push(groups[t.group].clone());
+        for (i, row) in full.iter().enumerate() {
+            let vin = input[i];
+            if vin > 0.0 && listens(i) && !row.is_empty() {
+                raw.push((vec![(i, 1.0)], row.clone(), a2 * vin, 1));
             }
-            t.group = map[t.group];
         }
-        let groups = kept;
+        // Groups: the distinct u in reduced coordinates that some term
+        // enters through (the others are zero rows of M(θ), which only add
+        // eigenvalues 0 and spoil the Collatz–Wielandt lower bound).
+        let mut groups: Vec<Sparse> = Vec::new();
+        let mut index: HashMap<Vec<(usize, u64)>, usize> = HashMap::new();
+        let mut terms = Vec::new();
+        for (u, v, w, power) in raw {
+            let (u, v) = (entry(&u), form(&v));
+            if u.is_empty() || v.is_empty() {
+                continue;
+            }
+            let key: Vec<(usize, u64)> = u.iter().map(|&(j, c)| (j, c.to_bits())).collect();
+            let group = *index.entry(key).or_insert_with(|| {
+                groups.push(u);
+                groups.len() - 1
+            });
+            terms.push(NoiseTerm { group, v, w, power });
+        }
         Ok(MomentModel {
             agents,
             n,
@@ -193,7 +316,8 @@ impl MomentModel {
             k: (0..n).map(|c| k[(0, c)]).collect(),
             alpha,
             laplacian,
-            projected: !lf,
+            projected: coordinates == Coordinates::Projected,
+            coordinates,
             symmetric,
             groups,
             terms,

@@ -2,6 +2,7 @@
 //! by the modal kernel (symmetric `L_μ`) or by Markov parameters (any graph).
 //! The derivations are in the module docs of [`super`].
 
+use faer::linalg::matmul::triangular::BlockStructure;
 use faer::{Accum, Par};
 use rayon::prelude::*;
 
@@ -89,8 +90,28 @@ impl Structure {
         match self {
             Structure::Modal { lambda, .. } => lambda.iter().map(|&l| (l, 0.0)).collect(),
             Structure::Markov => {
-                let ev = crate::linalg::eigenvalues(model.laplacian_dense().as_ref());
-                let mut v: Vec<(f64, f64)> = ev.iter().map(|c| (c.re, c.im)).collect();
+                // By the blocks of the Frobenius normal form of L_μ: exact
+                // (the diagonal entries) for the one-agent blocks of
+                // directed trees and chains, whose Jordan blocks a dense
+                // solver would return to ε^(1/m) only.
+                let na = model.agents;
+                let rows = &model.laplacian;
+                let blocks = super::frobenius::components(na, |i| {
+                    rows[i].iter().filter(|&&(_, v)| v != 0.0).map(|&(j, _)| j)
+                });
+                let mut v: Vec<(f64, f64)> = Vec::with_capacity(na);
+                for b in &blocks {
+                    if let [i] = b[..] {
+                        v.push((get(&rows[i], i), 0.0));
+                        continue;
+                    }
+                    let sub = Matrix::from_fn(b.len(), b.len(), |r, c| get(&rows[b[r]], b[c]));
+                    v.extend(
+                        crate::linalg::eigenvalues(sub.as_ref())
+                            .iter()
+                            .map(|c| (c.re, c.im)),
+                    );
+                }
                 if model.projected && !v.is_empty() {
                     // Drop one eigenvalue 0: the consensus direction.
                     let (idx, _) = v
@@ -104,6 +125,10 @@ impl Structure {
             }
         }
     }
+}
+
+fn get(row: &[(usize, f64)], j: usize) -> f64 {
+    row.iter().find(|&&(c, _)| c == j).map_or(0.0, |&(_, v)| v)
 }
 
 /// `ρ(T₀) = max_k ρ(A + αλ_k b kᵀ)²` over the disagreement modes, and the
@@ -312,23 +337,43 @@ pub fn reduced(model: &MomentModel, structure: &Structure, theta: f64) -> Option
             let mut h = Matrix::zeros(na, na);
             for gcol in &factor {
                 let ug = Matrix::from_fn(na, lambda.len(), |i, k| u[(i, k)] * gcol[k]);
-                faer::linalg::matmul::matmul(
+                // H_r = U diag(g_r) Uᵀ is symmetric: the lower triangle by
+                // a triangular product (half the work), then mirrored.
+                faer::linalg::matmul::triangular::matmul(
                     h.as_mut(),
+                    BlockStructure::TriangularLower,
                     Accum::Replace,
                     ug.as_ref(),
+                    BlockStructure::Rectangular,
                     u.transpose(),
+                    BlockStructure::Rectangular,
                     1.0,
                     Par::rayon(0),
                 );
+                for j in 1..na {
+                    for i in 0..j {
+                        h[(i, j)] = h[(j, i)];
+                    }
+                }
                 accumulate(model, &h, &mut red, 1.0);
             }
         }
         Structure::Markov => {
+            // The time-domain sums cost O(steps · nnz) and keep every exact
+            // zero of a block-triangular closed loop; doubling costs
+            // O((N·n)³) per group but only log₂(steps) products, so it takes
+            // over when the sums converge slowly (θ near ρ(T₀)).
             let d = (model.agents * model.n) as f64;
-            if d * d * d * model.groups.len() as f64 * 60.0 <= 3e9 {
+            let doubling_cost = d * d * d * model.groups.len() as f64 * 60.0;
+            let affordable = doubling_cost <= 3e9;
+            let budget = if affordable { doubling_cost.min(4e8) } else { 4e8 };
+            if markov(model, theta, &mut red, budget).is_none() {
+                if !affordable {
+                    return None;
+                }
+                red.m1 = Matrix::zeros(g, g);
+                red.m2 = Matrix::zeros(g, g);
                 doubling(model, theta, &mut red)?
-            } else {
-                markov(model, theta, &mut red)?
             }
         }
     }
@@ -450,47 +495,71 @@ fn doubling(model: &MomentModel, theta: f64, red: &mut Reduced) -> Option<()> {
 }
 
 /// The time-domain sums `M[h, g] = Σ_c∈h w_c Σ_t θ^{−(t+1)} ((v_c ⊗ k)ᵀ (ΠĀ)ᵗ Π(u_g ⊗ b))²`.
-fn markov(model: &MomentModel, theta: f64, red: &mut Reduced) -> Option<()> {
+/// Every term is nonnegative, so a partial sum is a lower bound of `M`
+/// entry by entry; the sums stop when the last 30 steps each added less
+/// than 1e-18 of the largest entry.
+fn markov(model: &MomentModel, theta: f64, red: &mut Reduced, budget: f64) -> Option<()> {
     let (na, n) = (model.agents, model.n);
     let g = model.groups.len();
-    let mut q = Matrix::zeros(na * n, g);
+    let dim = na * n;
+    // Column gi of q at gi·dim: the state (ΠĀ/√θ)ᵗ Π(u_g ⊗ b).
+    let mut q = vec![0.0; dim * g];
     for (gi, u) in model.groups.iter().enumerate() {
+        let col = &mut q[gi * dim..(gi + 1) * dim];
         for &(a, ua) in u {
             for r in 0..n {
-                q[(a * n + r, gi)] += ua * model.b[r];
+                col[a * n + r] += ua * model.b[r];
             }
         }
         if model.projected {
-            project(&mut q, gi, na, n);
+            project_slice(col, na, n);
         }
     }
+    let mut next = vec![0.0; dim * g];
+    let mut kq = vec![0.0; na];
     let weight = 1.0 / theta;
+    let scale = theta.sqrt().recip();
     let mut quiet = 0;
-    // A work budget of about 4e8 operations per evaluation: the sums need
-    // about 40/(1 − ρ(T₀)/θ) steps, so θ within ~1e-4 of ρ(T₀) is out of
-    // reach (reported as an open bracket).
+    let mut total = 0.0f64;
+    // A work budget of `budget` operations per evaluation (at most 4e8):
+    // the sums need about 40/(1 − ρ(T₀)/θ) steps, so θ within ~1e-4 of
+    // ρ(T₀) is out of reach (doubling, or an open bracket).
     let nnz: usize = model.laplacian.iter().map(Vec::len).sum::<usize>() + na;
-    let per_step = g * (model.terms.len() * 3 + nnz * n * 2 + na * n * n) + 1;
-    let max_steps = (400_000_000 / per_step).max(10_000);
+    let vlen: usize = model.terms.iter().map(|t| t.v.len()).sum();
+    let per_step = g * (vlen * 2 + model.terms.len() * 3 + nnz * 2 + dim * (n + 2)) + 1;
+    let max_steps = ((budget / per_step as f64) as usize).max(2_000);
     for _ in 0..max_steps {
-        // kᵀ-projection per agent and group.
-        let kq = Matrix::from_fn(na, g, |i, gi| {
-            (0..n).map(|s| model.k[s] * q[(i * n + s, gi)]).sum()
-        });
         let mut step_max = 0.0f64;
-        for t in &model.terms {
-            for gi in 0..g {
-                let r: f64 = t.v.iter().map(|&(a, va)| va * kq[(a, gi)]).sum();
+        for gi in 0..g {
+            let col = &q[gi * dim..(gi + 1) * dim];
+            for (j, kqj) in kq.iter_mut().enumerate() {
+                *kqj = (0..n).map(|s| model.k[s] * col[j * n + s]).sum();
+            }
+            for t in &model.terms {
+                let r: f64 = t.v.iter().map(|&(a, va)| va * kq[a]).sum();
                 let v = weight * t.w * r * r;
                 step_max = step_max.max(v);
-                if t.power == 1 {
-                    red.m1[(t.group, gi)] += v;
-                } else {
-                    red.m2[(t.group, gi)] += v;
+                let m = if t.power == 1 { &mut red.m1 } else { &mut red.m2 };
+                let e = &mut m[(t.group, gi)];
+                *e += v;
+                total = total.max(*e);
+            }
+            // q ← ΠĀq/√θ keeps the weight θ^{−(t+1)} inside q (no overflow).
+            let out = &mut next[gi * dim..(gi + 1) * dim];
+            for i in 0..na {
+                let lk: f64 = model.laplacian[i].iter().map(|&(j, v)| v * kq[j]).sum();
+                for r in 0..n {
+                    let mut v = model.alpha * model.b[r] * lk;
+                    for c in 0..n {
+                        v += model.a[(r, c)] * col[i * n + c];
+                    }
+                    out[i * n + r] = v * scale;
                 }
             }
+            if model.projected {
+                project_slice(out, na, n);
+            }
         }
-        let total = crate::linalg::max_abs(red.m1.as_ref()).max(crate::linalg::max_abs(red.m2.as_ref()));
         if !total.is_finite() {
             return None;
         }
@@ -502,12 +571,17 @@ fn markov(model: &MomentModel, theta: f64, red: &mut Reduced) -> Option<()> {
         } else {
             quiet = 0;
         }
-        // q ← ΠĀq/√θ keeps the weight θ^{−(t+1)} inside q (no overflow).
-        q = apply_closed_loop(model, &q);
-        let s = theta.sqrt().recip();
-        for c in 0..g {
-            q.col_mut(c).iter_mut().for_each(|v| *v *= s);
-        }
+        std::mem::swap(&mut q, &mut next);
     }
     None
+}
+
+/// Applies Π to one state vector (agents × n, agent-major) in place.
+fn project_slice(x: &mut [f64], na: usize, n: usize) {
+    for r in 0..n {
+        let mean = (0..na).map(|i| x[i * n + r]).sum::<f64>() / na as f64;
+        for i in 0..na {
+            x[i * n + r] -= mean;
+        }
+    }
 }

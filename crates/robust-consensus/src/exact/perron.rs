@@ -1,22 +1,46 @@
-//! The Perron root of a nonnegative matrix with Collatz–Wielandt bounds.
+//! The Perron root of a nonnegative matrix with verified Collatz–Wielandt
+//! bounds.
 //!
-//! For `M ≥ 0` and `x > 0`: `min_i (Mx)_i/x_i ≤ ρ(M) ≤ max_i (Mx)_i/x_i`
-//! (the lower bound holds over the support of any `x ≥ 0`, `x ≠ 0`). Power
-//! iteration on the shifted `M + δI` (δ = 1 % of the largest row sum, which
-//! makes the iteration aperiodic without moving the Perron vector) tightens
-//! both bounds.
+//! For `M ≥ 0` and `x > 0`: `ρ(M) ≤ max_i (Mx)_i/x_i`; for `w ≥ 0`,
+//! `w ≠ 0`: `ρ(M) ≥ min_{i: w_i > 0} (Mw)_i/w_i`. Both bounds are evaluated
+//! here with the rounding error of `Mx` bounded (`|fl(Mx) − Mx| ≤ γ_d Mx`
+//! for nonnegative data), so a bracket returned is a fact about the matrix
+//! it was given, whatever the vector and however it was found.
+//!
+//! The vectors: the matrix is first cut into the irreducible diagonal
+//! blocks of its Frobenius normal form ([`super::frobenius`]); a reducible
+//! `M` has the largest Perron root of its blocks (exact for blocks of one
+//! entry: the defective roots of directed chains need no iteration), so
+//! its bracket is the largest of the blocks' verified brackets. In an
+//! irreducible block, power iteration on `M + δI` (δ = 1 % of the largest
+//! row sum: aperiodic, same Perron vector); where it stalls (a small
+//! spectral gap), inverse iteration with a shift above the upper bound,
+//! whose iterates `(σI − M)⁻¹x` stay positive.
 
+use faer::linalg::solvers::Solve;
+
+use super::frobenius;
 use crate::linalg::Matrix;
 
-/// A Perron root bracket and its vector.
+/// A Perron root bracket and its vectors.
 #[derive(Debug, Clone)]
 pub struct Perron {
-    /// Lower bound.
+    /// Verified lower bound.
     pub lower: f64,
-    /// Upper bound.
+    /// Verified upper bound.
     pub upper: f64,
-    /// The (approximate) Perron vector, positive, max-normalised.
+    /// A positive vector whose Collatz–Wielandt upper bound is `upper`,
+    /// max-normalised.
     pub vector: Vec<f64>,
+    /// A nonnegative vector whose Collatz–Wielandt lower bound is `lower`
+    /// (the Perron vector of the dominant block, zero elsewhere).
+    pub lower_vector: Vec<f64>,
+    /// The number of irreducible diagonal blocks of the matrix's Frobenius
+    /// normal form (1: irreducible). When above 1, `upper` is the largest
+    /// of the blocks' verified upper bounds (`ρ` of a block triangular
+    /// matrix is that of its largest diagonal block) and `vector` is only a
+    /// positive start vector.
+    pub blocks: usize,
     /// Iterations used.
     pub iterations: usize,
 }
@@ -28,15 +52,133 @@ impl Perron {
     }
 }
 
+/// `γ_d = d u/(1 − d u)` with `u` the unit roundoff, doubled for the
+/// division by `x_i`.
+fn gamma(d: usize) -> f64 {
+    let u = f64::EPSILON * 0.5;
+    let g = (d as f64 + 2.0) * u;
+    2.0 * g / (1.0 - g)
+}
+
+/// `y = M x` for `M` dense column-major.
+fn apply(m: &Matrix, x: &[f64]) -> Vec<f64> {
+    let d = m.nrows();
+    let mut y = vec![0.0; d];
+    for (j, &xj) in x.iter().enumerate() {
+        if xj == 0.0 {
+            continue;
+        }
+        for (yi, mij) in y.iter_mut().zip(m.col(j).iter()) {
+            *yi += mij * xj;
+        }
+    }
+    y
+}
+
+/// The verified Collatz–Wielandt upper bound of a positive `x`
+/// (`+∞` when some `x_i` is not positive and finite).
+pub fn upper_bound(m: &Matrix, x: &[f64]) -> f64 {
+    if x.iter().any(|&v| !(v > 0.0 && v.is_finite())) {
+        return f64::INFINITY;
+    }
+    let g = gamma(m.nrows());
+    let y = apply(m, x);
+    y.iter()
+        .zip(x)
+        .map(|(yi, xi)| yi * (1.0 + g) / xi)
+        .fold(0.0, f64::max)
+}
+
+/// The verified Collatz–Wielandt lower bound of a nonnegative `w ≠ 0`
+/// (0 when `w` is zero, negative or not finite).
+pub fn lower_bound(m: &Matrix, w: &[f64]) -> f64 {
+    if w.iter().any(|&v| !(v >= 0.0 && v.is_finite())) || w.iter().all(|&v| v == 0.0) {
+        return 0.0;
+    }
+    let g = gamma(m.nrows());
+    let y = apply(m, w);
+    y.iter()
+        .zip(w)
+        .filter(|&(_, &wi)| wi > 0.0)
+        .map(|(yi, wi)| (yi * (1.0 - g) / wi).max(0.0))
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// Perron root of `m` (square, nonnegative), from the start vector `x0`
-/// (positive; `None`: all ones), to relative width `tol`.
+/// (positive; `None`: all ones), to relative width `tol` where the
+/// iteration gets there; the bracket is verified in any case.
 pub fn perron(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perron {
+    let d = m.nrows();
+    let blocks = frobenius::components(d, |i| (0..d).filter(move |&j| m[(i, j)] > 0.0));
+    if blocks.len() <= 1 {
+        return irreducible(m, x0, tol, max_iter);
+    }
+    let mut lower = -1.0f64;
+    let mut lower_vector = vec![0.0; d];
+    let mut top = 0.0f64;
+    let mut iterations = 0;
+    for b in &blocks {
+        let (l, u, v) = if b.len() == 1 {
+            let v = m[(b[0], b[0])];
+            (v, v, vec![1.0])
+        } else {
+            let sub = Matrix::from_fn(b.len(), b.len(), |i, j| m[(b[i], b[j])]);
+            let warm: Option<Vec<f64>> = x0.map(|x| b.iter().map(|&i| x[i]).collect());
+            let p = irreducible(&sub, warm.as_deref(), tol, max_iter);
+            iterations += p.iterations;
+            (p.lower, p.upper, p.lower_vector)
+        };
+        top = top.max(u);
+        if l > lower {
+            lower = l;
+            lower_vector.iter_mut().for_each(|x| *x = 0.0);
+            for (&i, &vi) in b.iter().zip(&v) {
+                lower_vector[i] = vi;
+            }
+        }
+    }
+    // Verified on the whole matrix (the block bounds are the same numbers).
+    lower = lower_bound(m, &lower_vector).max(0.0);
+    Perron {
+        lower: lower.min(top),
+        upper: top,
+        vector: positive_vector(m, top),
+        lower_vector,
+        blocks: blocks.len(),
+        iterations,
+    }
+}
+
+/// A positive vector for a reducible `m` with block roots at most `top`
+/// (a warm start): `(cI − m)⁻¹1` for `c` a little above `top`, else ones.
+/// Its Collatz–Wielandt bound need not be tight: for a defective root a
+/// positive `x` with `max (Mx)_i/x_i ≤ ρ + δ` needs entries spread over
+/// `δ^(size − 1)`, beyond floating point for a chain; the upper bound of a
+/// reducible matrix is the largest of its blocks' instead.
+fn positive_vector(m: &Matrix, top: f64) -> Vec<f64> {
+    let d = m.nrows();
+    let ones = Matrix::from_fn(d, 1, |_, _| 1.0);
+    let c = top * (1.0 + 1e-3) + f64::MIN_POSITIVE;
+    let shifted = Matrix::from_fn(d, d, |i, j| if i == j { c } else { 0.0 } - m[(i, j)]);
+    let sol = shifted.partial_piv_lu().solve(ones.as_ref());
+    let norm = (0..d).map(|i| sol[(i, 0)]).fold(0.0, f64::max);
+    if norm > 0.0 && norm.is_finite() && (0..d).all(|i| sol[(i, 0)] > 0.0) {
+        (0..d).map(|i| (sol[(i, 0)] / norm).max(1e-300)).collect()
+    } else {
+        vec![1.0; d]
+    }
+}
+
+/// Power iteration, then inverse iteration where it stalls.
+fn irreducible(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perron {
     let d = m.nrows();
     if d == 0 {
         return Perron {
             lower: 0.0,
             upper: 0.0,
             vector: Vec::new(),
+            lower_vector: Vec::new(),
+            blocks: 0,
             iterations: 0,
         };
     }
@@ -48,6 +190,8 @@ pub fn perron(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perr
             lower: 0.0,
             upper: 0.0,
             vector: vec![1.0; d],
+            lower_vector: vec![1.0; d],
+            blocks: 1,
             iterations: 0,
         };
     }
@@ -56,27 +200,32 @@ pub fn perron(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perr
         Some(v) if v.len() == d && v.iter().all(|&a| a > 0.0 && a.is_finite()) => v.to_vec(),
         _ => vec![1.0; d],
     };
-    let mut y = vec![0.0; d];
     let mut best = (0.0f64, f64::INFINITY);
+    let mut best_lo = x.clone();
+    let mut best_hi = x.clone();
     let mut it = 0;
-    while it < max_iter {
+    let g = gamma(d);
+    // Power iteration: stop at the tolerance, or after the cap when the
+    // bracket stops tightening (then inverse iteration takes over).
+    let cap = max_iter.min(1000);
+    while it < cap {
         it += 1;
-        // y = M x (column-major access).
-        y.iter_mut().for_each(|v| *v = 0.0);
-        for (j, &xj) in x.iter().enumerate() {
-            let col = m.col(j);
-            for (yi, mij) in y.iter_mut().zip(col.iter()) {
-                *yi += mij * xj;
-            }
-        }
+        let y = apply(m, &x);
         let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
         for (yi, xi) in y.iter().zip(&x) {
             let r = yi / xi;
-            lo = lo.min(r);
-            hi = hi.max(r);
+            lo = lo.min(r * (1.0 - g));
+            hi = hi.max(r * (1.0 + g));
         }
-        best = (best.0.max(lo), best.1.min(hi));
-        if best.1 - best.0 <= tol * best.1 {
+        if lo > best.0 {
+            best.0 = lo;
+            best_lo.clone_from(&x);
+        }
+        if hi < best.1 {
+            best.1 = hi;
+            best_hi.clone_from(&x);
+        }
+        if best.1 - best.0 <= (tol + 3.0 * g) * best.1 {
             break;
         }
         let mut norm = 0.0f64;
@@ -90,23 +239,88 @@ pub fn perron(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perr
         // Keep every entry positive (underflow in nearly decoupled parts).
         x.iter_mut().for_each(|v| *v = (*v / norm).max(1e-300));
     }
-    if best.1 - best.0 > tol * best.1 && d <= DENSE_FALLBACK {
-        // Slow power iteration (a small spectral gap or a reducible M): the
-        // Perron root is the spectral radius of M, from the dense
-        // eigenvalues; keep the Collatz–Wielandt bounds as the outer bracket.
-        let rho = crate::linalg::spectral_radius(m.as_ref());
-        if rho.is_finite() && rho >= best.0 * (1.0 - 1e-12) && rho <= best.1 * (1.0 + 1e-12) {
-            let w = 1e-13 * rho;
-            best = ((rho - w).max(best.0), (rho + w).min(best.1).max(rho));
+    if best.1 - best.0 > (tol + 3.0 * g) * best.1 {
+        // Inverse iteration with σ above the upper bound: (σI − M)⁻¹ > 0.
+        for _ in 0..4 {
+            let sigma = best.1 * (1.0 + 1e-10);
+            let shifted = Matrix::from_fn(d, d, |i, j| if i == j { sigma } else { 0.0 } - m[(i, j)]);
+            let lu = shifted.partial_piv_lu();
+            let mut v = best_hi.clone();
+            let before = best;
+            for _ in 0..6 {
+                it += 1;
+                let rhs = Matrix::from_fn(d, 1, |i, _| v[i]);
+                let sol = lu.solve(rhs.as_ref());
+                let norm = (0..d).map(|i| sol[(i, 0)]).fold(0.0, f64::max);
+                if !(norm > 0.0 && norm.is_finite()) {
+                    break;
+                }
+                v = (0..d).map(|i| (sol[(i, 0)] / norm).max(1e-300)).collect();
+                let lo = lower_bound(m, &v);
+                let hi = upper_bound(m, &v);
+                if lo > best.0 {
+                    best.0 = lo;
+                    best_lo.clone_from(&v);
+                }
+                if hi < best.1 {
+                    best.1 = hi;
+                    best_hi.clone_from(&v);
+                }
+                if best.1 - best.0 <= (tol + 3.0 * g) * best.1 {
+                    break;
+                }
+            }
+            if best.1 - best.0 <= (tol + 3.0 * g) * best.1 || best == before {
+                break;
+            }
         }
     }
     Perron {
-        lower: best.0,
+        lower: best.0.min(best.1),
         upper: best.1,
-        vector: x,
+        vector: best_hi,
+        lower_vector: best_lo,
+        blocks: 1,
         iterations: it,
     }
 }
 
-/// Up to this size a stalled power iteration falls back to dense eigenvalues.
-const DENSE_FALLBACK: usize = 3000;
+#[cfg(test)]
+mod tests {
+    use super::perron;
+    use crate::linalg::Matrix;
+
+    #[test]
+    fn a_defective_triangular_root_is_bracketed_tightly() {
+        // Lower triangular, equal diagonal 0.7: a Jordan block of size 30.
+        let d = 30;
+        let m = Matrix::from_fn(d, d, |i, j| match i.checked_sub(j) {
+            Some(0) => 0.7,
+            Some(1) => 0.4,
+            Some(2) => 0.1,
+            _ => 0.0,
+        });
+        let p = perron(&m, None, 1e-14, 5000);
+        assert!(p.lower <= 0.7 && 0.7 <= p.upper, "{} {}", p.lower, p.upper);
+        assert!(p.upper - p.lower <= 1e-12, "{} {}", p.lower, p.upper);
+    }
+
+    #[test]
+    fn an_irreducible_matrix_with_a_small_gap_is_bracketed() {
+        // A directed cycle with a weak chord: spectral gap near zero.
+        let d = 40;
+        let m = Matrix::from_fn(d, d, |i, j| {
+            if (i + 1) % d == j {
+                1.0
+            } else if i == 0 && j == 0 {
+                1e-3
+            } else {
+                0.0
+            }
+        });
+        let p = perron(&m, None, 1e-14, 5000);
+        let rho = crate::linalg::spectral_radius(m.as_ref());
+        assert!(p.lower <= rho * (1.0 + 1e-12) && rho <= p.upper * (1.0 + 1e-12));
+        assert!(p.upper - p.lower <= 1e-10 * rho, "{} {}", p.lower, p.upper);
+    }
+}

@@ -366,6 +366,7 @@ impl Sweep {
             exact_options: ExactOptions {
                 best_alpha: BestAlphaPolicy::Never,
                 critical_delivery: false,
+                certificate: false,
             },
         };
         let (a, design) = analyze_with(s, opts)?;

@@ -1,0 +1,781 @@
+//! Certificates of the exact verdict that anyone can check, and their
+//! checker.
+//!
+//! # What is certified
+//!
+//! The disagreement is written `e_i = x_i − x_r` (`i ≠ r`, `d = (N − 1)·n`
+//! numbers) for a reference agent `r`: the quotient of the state space by
+//! the consensus subspace, so `T` on `e` has the spectrum of the projected
+//! operator of the module docs of [`super`]. With
+//! `Ā = I ⊗ A + α L_μ ⊗ BK` and the noise terms `A_c = √w_c (u_c v_cᵀ) ⊗ BK`
+//! of the table there, in `e`: `Â = SĀE`, `A_c = U_c V_cᵀ` with
+//! `U_c = S(u_c ⊗ B)`, `V_c = E(v_c ⊗ Kᵀ)` (`S` takes differences to agent
+//! `r`, `E` drops agent `r`; `v_c·1 = 0`, so `E` loses nothing), and
+//!
+//! `T(X) = Â X Âᵀ + Σ_c w_c U_c (V_cᵀ X V_c) U_cᵀ`.
+//!
+//! * **lyapunov**: a symmetric `X ≻ 0` with `X − T(X) ≻ 0`. Then
+//!   `T(X) ≺ X` and `ρ(T) < 1`: mean-square consensus. Built as
+//!   `X = (I − T)⁻¹(I)`, so `X − T(X) = I` up to rounding:
+//!   `Z = (I − T₀)⁻¹I`, `W = (I − M(1))⁻¹ W(Z)` in the noise coordinates,
+//!   `X = (I − T₀)⁻¹(I + Y(W))` (two dense Stein equations by doubling).
+//! * **perron**: weights `w ≥ 0`, `w ≠ 0`, on the noise coordinates (the
+//!   distinct `U`, listed with the file) with `M(1)w ≥ w`. The checker
+//!   forms `Z_K = Σ_{t<2^K} T₀ᵗ(Y(w))` (a partial sum: every term is PSD, so
+//!   it underestimates `(I − T₀)⁻¹Y(w)`) and tests `W(Z_K) ≥ w`; then
+//!   `T(Z_K) ⪰ T₀(Z_K) + Y(w) = Z_{K+1} ⪰ Z_K ⪰ 0`, `Z_K ≠ 0`, so
+//!   `Tʲ(Z_K) ⪰ Z_K` for all `j` and `ρ(T) ≥ 1`: no mean-square consensus.
+//! * **mean-unstable**: `Â` has an eigenvalue of modulus at least 1 (dense
+//!   eigenvalues: this one is as good as the eigenvalue solver).
+//!
+//! # How the checker bounds rounding
+//!
+//! Definiteness: the Cholesky factor `R̂` of `fl(S) − τI` in floating point
+//! satisfies `R̂ᵀR̂ = fl(S) − τI + ΔH`, `‖ΔH‖₂ ≤ γ_{d+1}‖R̂‖_F²` (Higham,
+//! *Accuracy and Stability of Numerical Algorithms*, Thm. 10.3); with the
+//! error of forming `S` itself bounded by `‖E‖_F` (entrywise
+//! `γ (|Â||X||Â|ᵀ + Σ w |U||V|ᵀ|X||V||U|ᵀ)`), success with
+//! `τ > γ_{d+1}‖R̂‖_F² + ‖E‖_F` proves `λ_min(S) ≥ τ − γ_{d+1}‖R̂‖_F² − ‖E‖_F > 0`.
+//! The checker shares no code with the analysis that found the
+//! certificate: it builds `T` from the operator's parameters written in
+//! the file.
+
+use serde::{Deserialize, Serialize};
+
+use super::model::{Coordinates, MomentModel};
+use super::operator;
+use crate::channel::Coupling;
+use crate::graph::Topology;
+use crate::linalg::Matrix;
+use crate::scenario::Scenario;
+
+/// The format tag of a certificate file.
+pub const FORMAT: &str = "rcons-certificate/1";
+
+/// The largest `d = (N − 1)·n` for which `rcons analyze` forms and checks
+/// the full certificate by default (`--certificate` forms it at any size):
+/// two dense Stein equations and a Cholesky factorisation, `O(d³)`.
+pub const FULL_CHECK_DIMENSION: usize = 200;
+
+/// The parameters of `T`, as a certificate file states them.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Operator {
+    /// `A`, `n × n`, by rows.
+    #[serde(rename = "A")]
+    pub a: Vec<Vec<f64>>,
+    /// `B`, `n × m`, by rows.
+    #[serde(rename = "B")]
+    pub b: Vec<Vec<f64>>,
+    /// `K`, `m × n`, by rows.
+    #[serde(rename = "K")]
+    pub k: Vec<Vec<f64>>,
+    /// α (as applied; the links' means are separate).
+    pub alpha: f64,
+    /// `N`.
+    pub agents: usize,
+    /// The reference agent `r` of `e_i = x_i − x_r`, 1-based.
+    pub reference: usize,
+    /// Leader-follower: agent `r` (the leader) listens to nobody.
+    pub leader: bool,
+    /// `"independent"` or `"reciprocal"` (`Δ_ij = Δ_ji`).
+    pub coupling: String,
+    /// The directed links with their mean gain and variance.
+    pub links: Vec<OperatorLink>,
+    /// `σ̃_i²` of every agent's input channel.
+    pub input_variance: Vec<f64>,
+}
+
+/// One directed link `i ← j` of an [`Operator`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorLink {
+    /// The sending agent `j`, 1-based.
+    pub from: usize,
+    /// The receiving agent `i`, 1-based.
+    pub to: usize,
+    /// The mean gain `μ_ij`.
+    pub mean: f64,
+    /// `σ_ij²`.
+    pub variance: f64,
+}
+
+/// One noise coordinate of a Perron certificate: where the noise enters
+/// (`u`, sparse, over the `N − 1` reduced agents in order, 1-based) and its
+/// weight.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Weight {
+    /// `(reduced agent, coefficient)` pairs.
+    pub u: Vec<(usize, f64)>,
+    /// `w ≥ 0`.
+    pub w: f64,
+}
+
+/// A certificate file (`rcons analyze --certificate FILE`, checked by
+/// `rcons verify FILE`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CertificateFile {
+    /// [`FORMAT`].
+    pub format: String,
+    /// `"lyapunov"`, `"perron"` or `"mean-unstable"`.
+    pub kind: String,
+    /// What the numbers are claimed to satisfy.
+    pub statement: String,
+    /// The operator.
+    pub operator: Operator,
+    /// lyapunov: `X`, `d × d`, in `e` (agent-major: entry `i·n + s`).
+    #[serde(default, skip_serializing_if = "Option::is_none", rename = "X")]
+    pub x: Option<Vec<Vec<f64>>>,
+    /// perron: the weights `w`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights: Option<Vec<Weight>>,
+    /// The margin found: lyapunov a lower bound of `λ_min(D⁻¹(X − T(X))D⁻¹)`,
+    /// `D² = diag(X − T(X))`,
+    /// perron `min (M(1)w)_h/w_h − 1`, mean-unstable `max|λ(Â)|² − 1`.
+    pub margin: f64,
+}
+
+/// What the checker found.
+#[derive(Debug, Clone, Serialize)]
+pub struct Verification {
+    /// Whether the certificate holds.
+    pub holds: bool,
+    /// The kind checked.
+    pub kind: String,
+    /// What was checked, with the numbers.
+    pub statement: String,
+    /// The verified margin (as [`CertificateFile::margin`]); negative or
+    /// null when it does not hold.
+    pub margin: Option<f64>,
+}
+
+/// Why a certificate file cannot be checked.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CertificateError {
+    /// A field is malformed.
+    #[error("{field}: {reason}")]
+    Field {
+        /// The field, as in the file.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+fn field(f: impl Into<String>, r: impl Into<String>) -> CertificateError {
+    CertificateError::Field {
+        field: f.into(),
+        reason: r.into(),
+    }
+}
+
+/// A sparse vector over agents.
+type SparseVec = Vec<(usize, f64)>;
+
+/// `T` in `e` as dense matrices, built from an [`Operator`].
+struct Dense {
+    n: usize,
+    m: usize,
+    d: usize,
+    /// `Â`.
+    a_hat: Matrix,
+    /// `(U_c, V_c, w_c)`, each `d × m`.
+    terms: Vec<(Matrix, Matrix, f64)>,
+    /// The reduced agents' `u` of each term (to match noise coordinates).
+    term_u: Vec<Vec<(usize, f64)>>,
+}
+
+fn matrix(rows: &[Vec<f64>], name: &str, r: usize, c: usize) -> Result<Matrix, CertificateError> {
+    if rows.len() != r || rows.iter().any(|row| row.len() != c) {
+        return Err(field(format!("operator.{name}"), format!("must be {r} × {c}")));
+    }
+    if rows.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(field(
+            format!("operator.{name}"),
+            "has an entry that is not finite",
+        ));
+    }
+    Ok(Matrix::from_fn(r, c, |i, j| rows[i][j]))
+}
+
+impl Dense {
+    fn of(op: &Operator) -> Result<Dense, CertificateError> {
+        let n = op.a.len();
+        if n == 0 {
+            return Err(field("operator.A", "is empty"));
+        }
+        let m = op.b.first().map_or(0, Vec::len);
+        if m == 0 {
+            return Err(field("operator.B", "is empty"));
+        }
+        let a = matrix(&op.a, "A", n, n)?;
+        let b = matrix(&op.b, "B", n, m)?;
+        let k = matrix(&op.k, "K", m, n)?;
+        if !op.alpha.is_finite() {
+            return Err(field("operator.alpha", "is not finite"));
+        }
+        let na = op.agents;
+        if !(2..=20_000).contains(&na) {
+            return Err(field("operator.agents", format!("= {na}: must be 2 to 20000")));
+        }
+        if (na - 1) * n > 20_000 {
+            return Err(field(
+                "operator.agents",
+                "(N − 1)·n exceeds 20000: too large to check densely",
+            ));
+        }
+        if !(1..=na).contains(&op.reference) {
+            return Err(field(
+                "operator.reference",
+                format!("= {}: must be 1 to {na}", op.reference),
+            ));
+        }
+        let reciprocal = match op.coupling.as_str() {
+            "independent" => false,
+            "reciprocal" => true,
+            other => {
+                return Err(field(
+                    "operator.coupling",
+                    format!("\"{other}\": expected \"independent\" or \"reciprocal\""),
+                ));
+            }
+        };
+        if op.input_variance.len() != na {
+            return Err(field(
+                "operator.input_variance",
+                format!("must have {na} entries"),
+            ));
+        }
+        if op.input_variance.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(field("operator.input_variance", "entries must be finite and ≥ 0"));
+        }
+        for (i, l) in op.links.iter().enumerate() {
+            let bad = |r: String| field(format!("operator.links[{}]", i + 1), r);
+            if !(1..=na).contains(&l.from) || !(1..=na).contains(&l.to) || l.from == l.to {
+                return Err(bad(format!(
+                    "from = {}, to = {}: agents are 1 to {na}, distinct",
+                    l.from, l.to
+                )));
+            }
+            if !(l.mean.is_finite() && l.variance.is_finite() && l.variance >= 0.0) {
+                return Err(bad("mean and variance must be finite, variance ≥ 0".into()));
+            }
+        }
+        let r = op.reference - 1;
+        let listens = |i: usize| !(op.leader && i == r);
+        let red = |i: usize| {
+            if i == r {
+                None
+            } else {
+                Some(if i < r { i } else { i - 1 })
+            }
+        };
+        let d = (na - 1) * n;
+        let bk = &b * &k;
+        // L_μ (full, dense).
+        let mut l = Matrix::zeros(na, na);
+        for link in &op.links {
+            let (i, j) = (link.to - 1, link.from - 1);
+            if listens(i) {
+                l[(i, i)] += link.mean;
+                l[(i, j)] -= link.mean;
+            }
+        }
+        // Â = SĀE: block (i, j) = δ_ij A + α(L_ij − L_rj) BK.
+        let mut a_hat = Matrix::zeros(d, d);
+        for i in 0..na {
+            let Some(ii) = red(i) else { continue };
+            for j in 0..na {
+                let Some(jj) = red(j) else { continue };
+                let c = op.alpha * (l[(i, j)] - l[(r, j)]);
+                for s in 0..n {
+                    for t in 0..n {
+                        a_hat[(ii * n + s, jj * n + t)] =
+                            c * bk[(s, t)] + if i == j { a[(s, t)] } else { 0.0 };
+                    }
+                }
+            }
+        }
+        // Noise terms in full coordinates: (u, v, w).
+        let a2 = op.alpha * op.alpha;
+        let mut full: Vec<(SparseVec, SparseVec, f64)> = Vec::new();
+        let mut seen = std::collections::HashSet::new();
+        for link in &op.links {
+            let (i, j) = (link.to - 1, link.from - 1);
+            let w = a2 * link.mean * link.mean * link.variance;
+            if !listens(i) || w <= 0.0 {
+                continue;
+            }
+            let diff = vec![(i, 1.0), (j, -1.0)];
+            if reciprocal && listens(j) {
+                if seen.insert((i.min(j), i.max(j))) {
+                    let e = vec![(i.min(j), 1.0), (i.max(j), -1.0)];
+                    full.push((e.clone(), e, w));
+                }
+            } else {
+                full.push((vec![(i, 1.0)], diff.clone(), w));
+            }
+            let vin = op.input_variance[i];
+            if vin > 0.0 {
+                full.push((vec![(i, 1.0)], diff, w * vin));
+            }
+        }
+        for i in 0..na {
+            let vin = op.input_variance[i];
+            if vin > 0.0 && listens(i) {
+                let row: Vec<(usize, f64)> = (0..na)
+                    .filter(|&j| l[(i, j)] != 0.0)
+                    .map(|j| (j, l[(i, j)]))
+                    .collect();
+                if !row.is_empty() {
+                    full.push((vec![(i, 1.0)], row, a2 * vin));
+                }
+            }
+        }
+        let mut terms = Vec::new();
+        let mut term_u = Vec::new();
+        for (u, v, w) in full {
+            // S u: e_l moves by u_l − u_r.
+            let ur = u.iter().filter(|&&(j, _)| j == r).map(|&(_, c)| c).sum::<f64>();
+            let mut ue = vec![-ur; na - 1];
+            for &(j, c) in &u {
+                if let Some(jj) = red(j) {
+                    ue[jj] += c;
+                }
+            }
+            let mut uu = Matrix::zeros(d, m);
+            let mut vv = Matrix::zeros(d, m);
+            for (ii, &c) in ue.iter().enumerate() {
+                for s in 0..n {
+                    for q in 0..m {
+                        uu[(ii * n + s, q)] = c * b[(s, q)];
+                    }
+                }
+            }
+            for &(j, c) in &v {
+                if let Some(jj) = red(j) {
+                    for s in 0..n {
+                        for q in 0..m {
+                            vv[(jj * n + s, q)] += c * k[(q, s)];
+                        }
+                    }
+                }
+            }
+            term_u.push(
+                ue.iter()
+                    .enumerate()
+                    .filter(|&(_, &c)| c != 0.0)
+                    .map(|(i, &c)| (i + 1, c))
+                    .collect(),
+            );
+            terms.push((uu, vv, w));
+        }
+        Ok(Dense {
+            n,
+            m,
+            d,
+            a_hat,
+            terms,
+            term_u,
+        })
+    }
+
+    /// `T(X)` and the entrywise bound `|X|`-propagated for its rounding.
+    fn apply(&self, x: &Matrix) -> (Matrix, Matrix) {
+        let abs = |m: &Matrix| Matrix::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)].abs());
+        let mut t = &self.a_hat * (x * self.a_hat.transpose());
+        let (ah, xa) = (abs(&self.a_hat), abs(x));
+        let mut bound = &ah * (&xa * ah.transpose());
+        for (u, v, w) in &self.terms {
+            let core = v.transpose() * (x * v);
+            t += crate::linalg::scale((u * (&core * u.transpose())).as_ref(), *w);
+            let (ua, va) = (abs(u), abs(v));
+            let core_abs = va.transpose() * (&xa * &va);
+            bound += crate::linalg::scale((&ua * (&core_abs * ua.transpose())).as_ref(), *w);
+        }
+        (t, bound)
+    }
+
+    /// `Σ_{t<2^K} Âᵗ Y Âᵗᵀ` by doubling, until the increment is below 1e-17
+    /// of the sum (at most 60 doublings).
+    fn partial_stein(&self, y: &Matrix) -> (Matrix, usize) {
+        let mut x = y.clone();
+        let mut p = self.a_hat.clone();
+        for k in 1..=60 {
+            let inc = &p * (&x * p.transpose());
+            let big = crate::linalg::max_abs(inc.as_ref());
+            x += &inc;
+            let size = crate::linalg::max_abs(x.as_ref());
+            if !size.is_finite() || big <= 1e-17 * size {
+                return (x, k);
+            }
+            p = &p * &p;
+        }
+        (x, 60)
+    }
+}
+
+/// `γ_k = k u/(1 − k u)`.
+fn gamma(k: usize) -> f64 {
+    let u = 0.5 * f64::EPSILON;
+    let g = k as f64 * u;
+    g / (1.0 - g)
+}
+
+/// A verified lower bound of `λ_min(D⁻¹SD⁻¹)`, `D = diag(√S_ii)`, for
+/// symmetric `S` formed with an entrywise error at most `err` (None: not
+/// shown positive definite; positive ⟹ `S ≻ 0`).
+///
+/// The Cholesky factor `R̂` of `fl(S) − τD²` satisfies
+/// `R̂ᵀR̂ = fl(S) − τD² + ΔH` with `|ΔH| ≤ γ_{d+1}|R̂ᵀ||R̂|`, and by
+/// Cauchy–Schwarz `(|R̂ᵀ||R̂|)_ij ≤ ‖r_i‖‖r_j‖ = √(S̃_ii S̃_jj)`, so
+/// `‖D⁻¹ΔHD⁻¹‖₂ ≤ γ_{d+1} d (1 + τ)`-ish; success with
+/// `τ > γ_{d+1} d (1 + 2γ) + ‖D⁻¹ err D⁻¹‖_F` proves the bound. τ is taken
+/// as half the scaled matrix's smallest computed eigenvalue when that is
+/// larger, so the margin reported is not needlessly small.
+fn verified_min_eigenvalue(s: &Matrix, err: &Matrix) -> Option<f64> {
+    let d = s.nrows();
+    if (0..d).any(|i| !(s[(i, i)] > 0.0 && s[(i, i)].is_finite())) {
+        return None;
+    }
+    let dg: Vec<f64> = (0..d).map(|i| s[(i, i)].sqrt()).collect();
+    let scaled = Matrix::from_fn(d, d, |i, j| s[(i, j)] / (dg[i] * dg[j]));
+    // Rounding of the scaling itself: two divisions per entry.
+    let mut e2 = 0.0;
+    for j in 0..d {
+        for i in 0..d {
+            let e = err[(i, j)] / (dg[i] * dg[j]) + 4.0 * f64::EPSILON * scaled[(i, j)].abs();
+            e2 += e * e;
+        }
+    }
+    let floor = gamma(d + 1) * d as f64 * (1.0 + 4.0 * gamma(d + 1)) + e2.sqrt();
+    let estimate = crate::linalg::symmetric_eigenvalues(scaled.as_ref())
+        .first()
+        .copied()
+        .unwrap_or(0.0);
+    for tau in [0.5 * estimate, 2.0 * floor + f64::MIN_POSITIVE] {
+        if tau.is_nan() || tau <= floor {
+            continue;
+        }
+        let shifted = Matrix::from_fn(d, d, |i, j| scaled[(i, j)] - if i == j { tau } else { 0.0 });
+        if shifted.llt(faer::Side::Lower).is_ok() {
+            return Some(tau - floor);
+        }
+    }
+    None
+}
+
+/// Checks a certificate file, independently of how it was found.
+pub fn verify(file: &CertificateFile) -> Result<Verification, CertificateError> {
+    if file.format != FORMAT {
+        return Err(field(
+            "format",
+            format!("\"{}\": expected \"{FORMAT}\"", file.format),
+        ));
+    }
+    let dense = Dense::of(&file.operator)?;
+    let d = dense.d;
+    match file.kind.as_str() {
+        "lyapunov" => {
+            let rows = file
+                .x
+                .as_ref()
+                .ok_or_else(|| field("X", "missing (a lyapunov certificate states X)"))?;
+            let x =
+                matrix(rows, "X", d, d).map_err(|_| field("X", format!("must be {d} × {d} and finite")))?;
+            if (0..d).any(|i| (0..i).any(|j| x[(i, j)] != x[(j, i)])) {
+                return Err(field("X", "is not symmetric"));
+            }
+            let (t, bound) = dense.apply(&x);
+            let s = &x - &t;
+            // Rounding of T(X) (products of length d and 2d + 2m, summed)
+            // and of the subtraction, entrywise.
+            let g = gamma(2 * d + 2 * dense.m + dense.terms.len() + 4);
+            let err = Matrix::from_fn(d, d, |i, j| {
+                g * bound[(i, j)] + f64::EPSILON * (x[(i, j)].abs() + t[(i, j)].abs())
+            });
+            let lam_x = verified_min_eigenvalue(&x, &Matrix::zeros(d, d));
+            let lam_s = verified_min_eigenvalue(&s, &err);
+            let holds = lam_x.is_some() && lam_s.is_some();
+            let margin = lam_s;
+            Ok(Verification {
+                holds,
+                kind: "lyapunov".into(),
+                statement: match (lam_x, lam_s) {
+                    (Some(a), Some(b)) => format!(
+                        "X ≻ 0 and X − T(X) ≻ 0, d = {d} (smallest eigenvalues of the diagonally scaled matrices at least {a:.3e} and {b:.3e}, rounding bounded): T(X) ≺ X, so ρ(T) < 1 and the network reaches mean-square consensus"
+                    ),
+                    (None, _) => "X is not shown positive definite".into(),
+                    (_, None) => "X − T(X) is not shown positive definite".into(),
+                },
+                margin,
+            })
+        }
+        "perron" => {
+            if dense.m != 1 {
+                return Err(field(
+                    "operator.B",
+                    "a perron certificate is checked for single-input agents (m = 1)",
+                ));
+            }
+            let weights = file
+                .weights
+                .as_ref()
+                .ok_or_else(|| field("weights", "missing (a perron certificate states w)"))?;
+            let na1 = file.operator.agents - 1;
+            for (i, wt) in weights.iter().enumerate() {
+                if !(wt.w.is_finite() && wt.w >= 0.0) {
+                    return Err(field(format!("weights[{}].w", i + 1), "must be finite and ≥ 0"));
+                }
+                if wt
+                    .u
+                    .iter()
+                    .any(|&(a, c)| !(1..=na1).contains(&a) || !c.is_finite())
+                {
+                    return Err(field(
+                        format!("weights[{}].u", i + 1),
+                        format!("agents are 1 to {na1}, coefficients finite"),
+                    ));
+                }
+            }
+            if weights.iter().all(|w| w.w == 0.0) {
+                return Err(field("weights", "are all zero"));
+            }
+            // Y(w) = Σ_g w_g (u_g ⊗ b)(u_g ⊗ b)ᵀ.
+            let n = dense.n;
+            let b: Vec<f64> = file.operator.b.iter().map(|r| r[0]).collect();
+            let mut y = Matrix::zeros(d, d);
+            for wt in weights {
+                let mut q = vec![0.0; d];
+                for &(a, c) in &wt.u {
+                    for s in 0..n {
+                        q[(a - 1) * n + s] += c * b[s];
+                    }
+                }
+                for i in 0..d {
+                    for j in 0..d {
+                        y[(i, j)] += wt.w * q[i] * q[j];
+                    }
+                }
+            }
+            let (z, doublings) = dense.partial_stein(&y);
+            // (M w)_h = Σ_{c ∈ h} w_c V_cᵀ Z V_c, h matched by u.
+            let mut mw = vec![0.0; weights.len()];
+            for ((_, v, w), u) in dense.terms.iter().zip(&dense.term_u) {
+                if let Some(h) = weights.iter().position(|wt| same(&wt.u, u)) {
+                    let core = v.transpose() * (&z * v);
+                    mw[h] += w * core[(0, 0)];
+                }
+            }
+            let g = gamma(4 * (d + 4) * doublings.max(1));
+            let ratio = weights
+                .iter()
+                .zip(&mw)
+                .filter(|(wt, _)| wt.w > 0.0)
+                .map(|(wt, &m)| m * (1.0 - g) / wt.w)
+                .fold(f64::INFINITY, f64::min);
+            let holds = ratio >= 1.0;
+            Ok(Verification {
+                holds,
+                kind: "perron".into(),
+                statement: format!(
+                    "Z = Σ_{{t<2^{doublings}}} T₀ᵗ(Y(w)) ⪰ 0 has (M w)_h ≥ {ratio:.9}·w_h on the support of w{}",
+                    if holds {
+                        ": T(Z) ⪰ Z, so ρ(T) ≥ 1 and the network does not reach mean-square consensus"
+                    } else {
+                        " (< 1: the certificate does not hold)"
+                    }
+                ),
+                margin: Some(ratio - 1.0),
+            })
+        }
+        "mean-unstable" => {
+            let r = crate::linalg::spectral_radius(dense.a_hat.as_ref());
+            let holds = r * r >= 1.0 - 1e-12;
+            Ok(Verification {
+                holds,
+                kind: "mean-unstable".into(),
+                statement: format!(
+                    "the mean dynamics Â have spectral radius {r:.12} (dense eigenvalues), so ρ(T₀) = {:.12}{}",
+                    r * r,
+                    if holds {
+                        " ≥ 1: no mean-square consensus"
+                    } else {
+                        " < 1: the certificate does not hold"
+                    }
+                ),
+                margin: Some(r * r - 1.0),
+            })
+        }
+        other => Err(field(
+            "kind",
+            format!("\"{other}\": expected \"lyapunov\", \"perron\" or \"mean-unstable\""),
+        )),
+    }
+}
+
+fn same(a: &[(usize, f64)], b: &[(usize, f64)]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(p, q)| p.0 == q.0 && p.1 == q.1)
+}
+
+/// The operator of a scenario's exact model, for a certificate.
+pub fn operator_of(s: &Scenario, model: &MomentModel, alpha: f64, k: &Matrix) -> Operator {
+    let ch = &s.channels;
+    let rows = |m: &Matrix| crate::linalg::to_rows(m.as_ref());
+    Operator {
+        a: rows(&s.agent.a),
+        b: rows(&s.agent.b),
+        k: rows(k),
+        alpha,
+        agents: s.graph.agents(),
+        reference: model.reference().unwrap_or(0) + 1,
+        leader: s.graph.topology() == Topology::LeaderFollower,
+        coupling: match ch.coupling() {
+            Coupling::Independent => "independent",
+            Coupling::Reciprocal => "reciprocal",
+        }
+        .into(),
+        links: s
+            .graph
+            .links()
+            .iter()
+            .enumerate()
+            .map(|(li, l)| OperatorLink {
+                from: l.from + 1,
+                to: l.to + 1,
+                mean: ch.link_mean()[li],
+                variance: ch.link_variance()[li],
+            })
+            .collect(),
+        input_variance: ch.input_variance().to_vec(),
+    }
+}
+
+/// Builds the full certificate of a decided model and checks it: the
+/// Lyapunov `X = (I − T)⁻¹(I)` when stable, the Perron weights when not.
+/// `red` is `M(1)` and `unit_lower_vector` its Perron lower vector, on
+/// `model`'s noise coordinates. Those coordinates are the same in
+/// reference coordinates (the model is rebuilt there when projected: its
+/// groups come in the same order, each `u` mapped to `Su`, and `M(1)` is a
+/// property of the quotient), so `M(1)` is reused.
+pub fn full_certificate(
+    s: &Scenario,
+    model: &MomentModel,
+    red: &operator::Reduced,
+    stable: bool,
+    unit_lower_vector: Option<&[f64]>,
+) -> Option<(CertificateFile, Verification)> {
+    let kmat = Matrix::from_fn(1, model.n, |_, c| model.k[c]);
+    let em = if matches!(model.coordinates, Coordinates::Projected) {
+        MomentModel::new_in_reference(&s.graph, &s.channels, &s.agent.a, &s.agent.b, &kmat, model.alpha)
+            .ok()?
+    } else {
+        model.clone()
+    };
+    let op = operator_of(s, &em, em.alpha, &kmat);
+    let dense = Dense::of(&op).ok()?;
+    let d = dense.d;
+    let n = em.n;
+    let q_of = |u: &[(usize, f64)]| -> Vec<f64> {
+        let mut q = vec![0.0; d];
+        for &(a, c) in u {
+            for r in 0..n {
+                q[a * n + r] += c * em.b[r];
+            }
+        }
+        q
+    };
+    let weights_of = |x: &Matrix| -> Vec<f64> {
+        let mut w = vec![0.0; em.groups.len()];
+        for t in &em.terms {
+            let mut v = vec![0.0; d];
+            for &(a, c) in &t.v {
+                for r in 0..n {
+                    v[a * n + r] += c * em.k[r];
+                }
+            }
+            let mut s2 = 0.0;
+            for i in 0..d {
+                if v[i] != 0.0 {
+                    for j in 0..d {
+                        s2 += v[i] * x[(i, j)] * v[j];
+                    }
+                }
+            }
+            w[t.group] += t.w * s2;
+        }
+        w
+    };
+    let y_of = |w: &[f64]| -> Matrix {
+        let mut y = Matrix::zeros(d, d);
+        for (g, u) in em.groups.iter().enumerate() {
+            let q = q_of(u);
+            for i in 0..d {
+                for j in 0..d {
+                    y[(i, j)] += w[g] * q[i] * q[j];
+                }
+            }
+        }
+        y
+    };
+    if em.groups.len() != red.m1.nrows() {
+        return None;
+    }
+    let (file, verification) = if stable {
+        let z = dense.partial_stein(&Matrix::identity(d, d)).0;
+        let w0 = weights_of(&z);
+        let g = em.groups.len();
+        let lhs = Matrix::from_fn(
+            g,
+            g,
+            |i, j| if i == j { 1.0 } else { 0.0 } - red.m1[(i, j)] - red.m2[(i, j)],
+        );
+        let rhs = Matrix::from_fn(g, 1, |i, _| w0[i]);
+        let w = crate::linalg::solve(lhs.as_ref(), rhs.as_ref())?;
+        let w: Vec<f64> = (0..g).map(|i| w[(i, 0)].max(0.0)).collect();
+        let mut c = y_of(&w);
+        for i in 0..d {
+            c[(i, i)] += 1.0;
+        }
+        let x = crate::linalg::symmetrize(dense.partial_stein(&c).0.as_ref());
+        let mut file = CertificateFile {
+            format: FORMAT.into(),
+            kind: "lyapunov".into(),
+            statement: "X ≻ 0 and X − T(X) ≻ 0 (X = (I − T)⁻¹(I)): ρ(T) < 1".into(),
+            operator: op,
+            x: Some(crate::linalg::to_rows(x.as_ref())),
+            weights: None,
+            margin: 0.0,
+        };
+        let v = verify(&file).ok()?;
+        file.margin = v.margin.unwrap_or(0.0);
+        (file, v)
+    } else {
+        let w = unit_lower_vector?;
+        let weights: Vec<Weight> = em
+            .groups
+            .iter()
+            .zip(w)
+            .map(|(u, &w)| Weight {
+                u: u.iter().map(|&(a, c)| (a + 1, c)).collect(),
+                w,
+            })
+            .collect();
+        let mut file = CertificateFile {
+            format: FORMAT.into(),
+            kind: "perron".into(),
+            statement: "w ≥ 0, w ≠ 0 with M(1)w ≥ w: ρ(T) ≥ 1".into(),
+            operator: op,
+            x: None,
+            weights: Some(weights),
+            margin: 0.0,
+        };
+        let v = verify(&file).ok()?;
+        file.margin = v.margin.unwrap_or(0.0);
+        (file, v)
+    };
+    Some((file, verification))
+}
