@@ -32,6 +32,15 @@ fn outward(x: f64, up: bool) -> String {
     }
 }
 
+/// ρ with enough digits to show on which side of 1 it lies.
+fn near_one(r: f64) -> String {
+    if (r - 1.0).abs() < 1e-5 {
+        format!("{r:.12}")
+    } else {
+        num(r)
+    }
+}
+
 fn opt(x: Option<f64>, none: &str) -> String {
     x.map_or_else(|| none.to_string(), num)
 }
@@ -281,8 +290,8 @@ fn exact_section(t: &mut Table, a: &Analysis) {
         t,
         "mean-square consensus",
         match (e.mean_square_stable, e.spectral_radius) {
-            (Some(true), Some(r)) => format!("yes (ρ = {})", num(r)),
-            (Some(false), Some(r)) => format!("no (ρ = {})", num(r)),
+            (Some(true), Some(r)) => format!("yes (ρ = {})", near_one(r)),
+            (Some(false), Some(r)) => format!("no (ρ = {})", near_one(r)),
             (None, Some(_)) => "undecided (ρ ≈ 1)".into(),
             _ => "-".into(),
         },
@@ -316,13 +325,30 @@ fn exact_section(t: &mut Table, a: &Analysis) {
         );
     }
     if let Some(b) = &e.best_alpha {
+        let edge = |at: bool| {
+            if at {
+                "   (end of the range scanned, α/30 .. 30α)"
+            } else {
+                ""
+            }
+        };
         t.row(
             "α minimising ρ",
-            format!("{} (ρ = {})", num(b.alpha_min_radius), num(b.min_radius)),
+            format!(
+                "{} (ρ = {}){}",
+                num(b.alpha_min_radius),
+                num(b.min_radius),
+                edge(b.min_radius_at_edge)
+            ),
         );
         t.row(
             "α maximising s*",
-            format!("{} (s* = {})", num(b.alpha_max_scale), num(b.max_scale)),
+            format!(
+                "{} (s* = {}){}",
+                num(b.alpha_max_scale),
+                num(b.max_scale),
+                edge(b.max_scale_at_edge)
+            ),
         );
         if let (Some(a2), Some(r2), Some(s2)) = (b.remark2_alpha, b.remark2_radius, b.remark2_scale) {
             t.row(
@@ -334,7 +360,20 @@ fn exact_section(t: &mut Table, a: &Analysis) {
         t.row("best α", note);
     }
     if let Some(c) = &e.certificate {
-        t.row("certificate", c.kind);
+        let full = match &c.full_check {
+            Some(v) if v.holds => format!("   (checked in the state space: {})", v.kind),
+            Some(_) => "   (reduced only: the full certificate did not check in double precision)".into(),
+            None => "   (reduced: M(1) by Collatz–Wielandt)".into(),
+        };
+        t.row("certificate", format!("{}{full}", c.kind));
+    }
+    if let Some(b) = e.critical_scale_bracket
+        && b[1].is_finite()
+    {
+        t.row(
+            "s* bracket (verified)",
+            format!("[{}, {}]", outward(b[0], false), outward(b[1], true)),
+        );
     }
     t.row(
         "time",

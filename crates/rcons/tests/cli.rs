@@ -719,3 +719,130 @@ fn exact_analysis_is_skipped_with_its_memory_for_the_large_grid() {
     let j = json(&["analyze", "--json", "--no-exact"]);
     assert!(j["exact"].is_null());
 }
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rcons-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Every example whose exact analysis runs (all but the 10⁴- and
+/// 9·10⁴-agent ones, skipped for memory, and regular6-1000, whose dense
+/// certificate of dimension 1998 is left to the README's command) writes a
+/// certificate that `rcons verify` accepts, of the kind of its verdict.
+#[test]
+fn every_example_certificate_verifies() {
+    let dir = scratch_dir("certificates");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(examples())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.push(examples().join("regular6/regular6-24.toml"));
+    files.push(examples().join("regular6/regular6-200.toml"));
+    files.sort();
+    let mut checked = 0;
+    for f in &files {
+        let name = f.file_stem().unwrap().to_string_lossy().into_owned();
+        if name.starts_with("bench-ring") || name.starts_with("grid-") {
+            continue;
+        }
+        let cert = dir.join(format!("{name}.json"));
+        let o = rcons(&[
+            "analyze",
+            f.to_str().unwrap(),
+            "--certificate",
+            cert.to_str().unwrap(),
+            "--json",
+        ]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let kind = j["exact"]["certificate"]["kind"].as_str().unwrap().to_string();
+        let o = rcons(&["verify", cert.to_str().unwrap(), "--json"]);
+        assert!(o.status.success(), "{name}: {} {}", stdout(&o), stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["holds"], true, "{name}");
+        assert_eq!(v["kind"].as_str().unwrap(), kind, "{name}");
+        checked += 1;
+    }
+    assert!(checked >= 8, "only {checked} examples");
+}
+
+#[test]
+fn a_tampered_certificate_fails_and_a_malformed_one_is_bad_input() {
+    let dir = scratch_dir("tampered");
+    let cert = dir.join("paper.json");
+    let o = rcons(&["analyze", "--certificate", cert.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut c: serde_json::Value = serde_json::from_slice(&std::fs::read(&cert).unwrap()).unwrap();
+    // Three times the variance: ρ ≈ 1.3 and X no longer decreases.
+    for l in c["operator"]["links"].as_array_mut().unwrap() {
+        l["variance"] = serde_json::json!(4.5);
+    }
+    let bad = dir.join("tampered.json");
+    std::fs::write(&bad, serde_json::to_string(&c).unwrap()).unwrap();
+    let o = rcons(&["verify", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stdout(&o));
+    assert!(stdout(&o).contains("does NOT hold"), "{}", stdout(&o));
+    // X of the wrong size, a negative variance, an unknown kind: exit 2.
+    for (edit, needle) in [
+        (serde_json::json!({"X": [[1.0]]}), "X: must be 10 × 10"),
+        (serde_json::json!({"kind": "magic"}), "kind: \"magic\""),
+        (serde_json::json!({"format": "other/1"}), "format"),
+    ] {
+        let mut m = c.clone();
+        for (k, v) in edit.as_object().unwrap() {
+            m[k] = v.clone();
+        }
+        let p = dir.join("malformed.json");
+        std::fs::write(&p, serde_json::to_string(&m).unwrap()).unwrap();
+        let o = rcons(&["verify", p.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{needle}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{needle}: {}", stderr(&o));
+        assert!(!stderr(&o).contains("panicked"));
+    }
+    let mut m = c.clone();
+    m["operator"]["links"][0]["variance"] = serde_json::json!(-1.0);
+    let p = dir.join("negative.json");
+    std::fs::write(&p, serde_json::to_string(&m).unwrap()).unwrap();
+    let o = rcons(&["verify", p.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("operator.links[1]"), "{}", stderr(&o));
+    // Not JSON at all.
+    std::fs::write(&p, "not json").unwrap();
+    let o = rcons(&["verify", p.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    // --certificate into a folder that does not exist: refused before work.
+    let o = rcons(&["analyze", "--certificate", "/nonexistent-dir/c.json"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+/// The issue's directed chain: ρ = (1 − α)² + α²σ² = 0.9999 (stable), with
+/// a verified bracket and a certificate whose statement holds.
+#[test]
+fn a_near_marginal_directed_chain_is_decided_right() {
+    let dir = scratch_dir("chain");
+    let f = dir.join("chain.toml");
+    std::fs::write(
+        &f,
+        "[agent]\nA = [[1.0]]\nB = [[1.0]]\n[graph]\ntopology = \"directed\"\nagents = 6\n\
+         edges = [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6]]\n[channel]\nvariance = 2.9996\n\
+         [protocol]\nalpha = 0.5\ndelta = 0.5\nQ = 1.0\n",
+    )
+    .unwrap();
+    let j = json(&["analyze", f.to_str().unwrap(), "--json"]);
+    let e = &j["exact"];
+    assert_eq!(e["mean_square_stable"], true, "{e}");
+    assert!(close(&e["spectral_radius"], 0.9999, 1e-12), "{e}");
+    assert!(close(&e["mean_radius"], 0.25, 1e-15), "{e}");
+    let b = e["spectral_radius_bracket"].as_array().unwrap();
+    assert!(
+        b[0].as_f64().unwrap() <= 0.9999 && 0.9999 <= b[1].as_f64().unwrap(),
+        "{e}"
+    );
+    assert!(b[1].as_f64().unwrap() < 1.0, "{e}");
+    assert_eq!(e["certificate"]["kind"], "lyapunov");
+    let sstar = 0.75 / (0.25 * 2.9996);
+    assert!(close(&e["critical_scale"], sstar, 1e-9 * sstar), "{e}");
+}

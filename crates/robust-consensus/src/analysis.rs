@@ -28,14 +28,24 @@
 //!   `certified_sigma2_max`, `optimal_alpha`, `remark2_alpha`.
 //! * `exact`: the exact mean-square analysis ([`crate::exact`]):
 //!   `skipped` (with `reason` and `memory_needed_bytes`), `method`
-//!   (`"modal"` or `"markov"`), `spectral_radius`, `spectral_radius_bracket`,
-//!   `mean_square_stable`, `mean_radius` (ρ(T₀)), `certificate` (`kind`,
-//!   `statement`, `margin`), `critical_scale`, `critical_scale_note`,
-//!   `critical_sigma2_max` (s*·σ²_max), `critical_delivery` (dropout only),
-//!   `conservatism`, `best_alpha` (`alpha_min_radius`, `min_radius`,
-//!   `alpha_max_scale`, `max_scale`, `remark2_alpha`, `remark2_radius`,
-//!   `remark2_scale`, `scale_gain`, `radius_gain`) or `best_alpha_note`,
-//!   `seconds`.
+//!   (`"modal"` or `"markov"`), `spectral_radius`, `spectral_radius_bracket`
+//!   (verified at both ends: ρ lies in it), `mean_square_stable` (true or
+//!   false only with a verified certificate; null: undecided, ρ too close to
+//!   1 to verify either way), `mean_radius` (ρ(T₀)), `certificate` (`kind`:
+//!   `"lyapunov"`, `"perron"`, `"mean-unstable"` or `"undecided"`;
+//!   `statement`, a fact the numbers satisfy; `margin`; `full_check`: null,
+//!   or the check of the full certificate in the state space, `holds`,
+//!   `kind`, `statement`, `margin`), `critical_scale`,
+//!   `critical_scale_bracket` (stable at the lower end, not at the upper),
+//!   `critical_scale_note`, `critical_sigma2_max` (s*·σ²_max),
+//!   `critical_delivery` (dropout only), `conservatism`, `best_alpha`
+//!   (`alpha_min_radius`, `min_radius`, `alpha_max_scale`, `max_scale`,
+//!   `min_radius_at_edge` and `max_scale_at_edge`: the optimum is at an end
+//!   of the scanned range `[α/30, 30α]`, so the true one may lie beyond,
+//!   `remark2_alpha`, `remark2_radius`, `remark2_scale`, `scale_gain`,
+//!   `radius_gain`) or `best_alpha_note`, `seconds`. The certificate file of
+//!   `rcons analyze --certificate FILE` is documented in
+//!   [`crate::exact::certificate`].
 //! * `verdict`: one line: the exact answer first, then the theorem's.
 
 use serde::Serialize;
@@ -404,8 +414,13 @@ fn verdict(s: &SufficientReport, delta: f64, exact: Option<&ExactReport>) -> Str
     let theorem = theorem_verdict(s, delta);
     match exact {
         Some(e) if !e.skipped => match (e.mean_square_stable, e.spectral_radius) {
-            (Some(true), Some(r)) => format!("exact: mean-square consensus (ρ = {r:.6} < 1). {theorem}"),
-            (Some(false), Some(r)) => format!("exact: NO mean-square consensus (ρ = {r:.6} ≥ 1). {theorem}"),
+            (Some(true), Some(r)) => {
+                format!("exact: mean-square consensus (ρ = {} < 1). {theorem}", shown(r))
+            }
+            (Some(false), Some(r)) => format!(
+                "exact: NO mean-square consensus (ρ = {} ≥ 1). {theorem}",
+                shown(r)
+            ),
             (None, Some(_)) => {
                 let [lo, hi] = e.spectral_radius_bracket.unwrap_or([f64::NAN; 2]);
                 format!(
@@ -415,6 +430,15 @@ fn verdict(s: &SufficientReport, delta: f64, exact: Option<&ExactReport>) -> Str
             _ => theorem,
         },
         _ => theorem,
+    }
+}
+
+/// ρ with 6 decimals, or 12 within 1e-5 of 1 (so the side of 1 shows).
+fn shown(r: f64) -> String {
+    if (r - 1.0).abs() < 1e-5 {
+        format!("{r:.12}")
+    } else {
+        format!("{r:.6}")
     }
 }
 

@@ -182,10 +182,12 @@ struct Dense {
     d: usize,
     /// `Â`.
     a_hat: Matrix,
-    /// `(U_c, V_c, w_c)`, each `d × m`.
-    terms: Vec<(Matrix, Matrix, f64)>,
-    /// The reduced agents' `u` of each term (to match noise coordinates).
-    term_u: Vec<Vec<(usize, f64)>>,
+    /// `B` and `K`.
+    b: Matrix,
+    k: Matrix,
+    /// `(u_c, v_c, w_c)` over the reduced agents: `U_c = u_c ⊗ B`,
+    /// `V_c = v_c ⊗ Kᵀ`.
+    terms: Vec<(SparseVec, SparseVec, f64)>,
 }
 
 fn matrix(rows: &[Vec<f64>], name: &str, r: usize, c: usize) -> Result<Matrix, CertificateError> {
@@ -336,7 +338,6 @@ impl Dense {
             }
         }
         let mut terms = Vec::new();
-        let mut term_u = Vec::new();
         for (u, v, w) in full {
             // S u: e_l moves by u_l − u_r.
             let ur = u.iter().filter(|&&(j, _)| j == r).map(|&(_, c)| c).sum::<f64>();
@@ -346,41 +347,77 @@ impl Dense {
                     ue[jj] += c;
                 }
             }
-            let mut uu = Matrix::zeros(d, m);
-            let mut vv = Matrix::zeros(d, m);
-            for (ii, &c) in ue.iter().enumerate() {
-                for s in 0..n {
-                    for q in 0..m {
-                        uu[(ii * n + s, q)] = c * b[(s, q)];
-                    }
-                }
-            }
-            for &(j, c) in &v {
-                if let Some(jj) = red(j) {
-                    for s in 0..n {
-                        for q in 0..m {
-                            vv[(jj * n + s, q)] += c * k[(q, s)];
-                        }
-                    }
-                }
-            }
-            term_u.push(
-                ue.iter()
-                    .enumerate()
-                    .filter(|&(_, &c)| c != 0.0)
-                    .map(|(i, &c)| (i + 1, c))
-                    .collect(),
-            );
-            terms.push((uu, vv, w));
+            let ue: SparseVec = ue.into_iter().enumerate().filter(|&(_, c)| c != 0.0).collect();
+            let ve: SparseVec = v.iter().filter_map(|&(j, c)| red(j).map(|jj| (jj, c))).collect();
+            terms.push((ue, ve, w));
         }
         Ok(Dense {
             n,
             m,
             d,
             a_hat,
+            b,
+            k,
             terms,
-            term_u,
         })
+    }
+
+    /// The noise coordinates' `u` of term `c` as a certificate names them
+    /// (1-based agents).
+    fn term_u(&self, c: usize) -> SparseVec {
+        self.terms[c].0.iter().map(|&(a, v)| (a + 1, v)).collect()
+    }
+
+    /// `K (Σ_{a,b ∈ v} v_a v_b X_ab) Kᵀ` (`m × m`), from `x` or `|x|` with
+    /// `|K|`, `|v|` when `abs`.
+    fn core(&self, x: &Matrix, v: &SparseVec, abs: bool) -> Matrix {
+        let (n, m) = (self.n, self.m);
+        let f = |z: f64| if abs { z.abs() } else { z };
+        let mut blk = Matrix::zeros(n, n);
+        for &(a, ca) in v {
+            for &(b, cb) in v {
+                let c = f(ca) * f(cb);
+                for s in 0..n {
+                    for t in 0..n {
+                        blk[(s, t)] += c * f(x[(a * n + s, b * n + t)]);
+                    }
+                }
+            }
+        }
+        Matrix::from_fn(m, m, |p, q| {
+            let mut z = 0.0;
+            for s in 0..n {
+                for t in 0..n {
+                    z += f(self.k[(p, s)]) * blk[(s, t)] * f(self.k[(q, t)]);
+                }
+            }
+            z
+        })
+    }
+
+    /// `out += w (u ⊗ B) core (u ⊗ B)ᵀ` (with `|u|`, `|B|` when `abs`).
+    fn add_outer(&self, out: &mut Matrix, u: &SparseVec, core: &Matrix, w: f64, abs: bool) {
+        let (n, m) = (self.n, self.m);
+        let f = |z: f64| if abs { z.abs() } else { z };
+        let bcb = Matrix::from_fn(n, n, |s, t| {
+            let mut z = 0.0;
+            for p in 0..m {
+                for q in 0..m {
+                    z += f(self.b[(s, p)]) * core[(p, q)] * f(self.b[(t, q)]);
+                }
+            }
+            z
+        });
+        for &(a, ca) in u {
+            for &(b, cb) in u {
+                let c = w * f(ca) * f(cb);
+                for s in 0..n {
+                    for t in 0..n {
+                        out[(a * n + s, b * n + t)] += c * bcb[(s, t)];
+                    }
+                }
+            }
+        }
     }
 
     /// `T(X)` and the entrywise bound `|X|`-propagated for its rounding.
@@ -390,11 +427,10 @@ impl Dense {
         let (ah, xa) = (abs(&self.a_hat), abs(x));
         let mut bound = &ah * (&xa * ah.transpose());
         for (u, v, w) in &self.terms {
-            let core = v.transpose() * (x * v);
-            t += crate::linalg::scale((u * (&core * u.transpose())).as_ref(), *w);
-            let (ua, va) = (abs(u), abs(v));
-            let core_abs = va.transpose() * (&xa * &va);
-            bound += crate::linalg::scale((&ua * (&core_abs * ua.transpose())).as_ref(), *w);
+            let core = self.core(x, v, false);
+            self.add_outer(&mut t, u, &core, *w, false);
+            let core_abs = self.core(x, v, true);
+            self.add_outer(&mut bound, u, &core_abs, *w, true);
         }
         (t, bound)
     }
@@ -564,10 +600,10 @@ pub fn verify(file: &CertificateFile) -> Result<Verification, CertificateError> 
             let (z, doublings) = dense.partial_stein(&y);
             // (M w)_h = Σ_{c ∈ h} w_c V_cᵀ Z V_c, h matched by u.
             let mut mw = vec![0.0; weights.len()];
-            for ((_, v, w), u) in dense.terms.iter().zip(&dense.term_u) {
-                if let Some(h) = weights.iter().position(|wt| same(&wt.u, u)) {
-                    let core = v.transpose() * (&z * v);
-                    mw[h] += w * core[(0, 0)];
+            for (c, (_, v, w)) in dense.terms.iter().enumerate() {
+                let u = dense.term_u(c);
+                if let Some(h) = weights.iter().position(|wt| same(&wt.u, &u)) {
+                    mw[h] += w * dense.core(&z, v, false)[(0, 0)];
                 }
             }
             let g = gamma(4 * (d + 4) * doublings.max(1));
@@ -725,34 +761,83 @@ pub fn full_certificate(
         return None;
     }
     let (file, verification) = if stable {
-        let z = dense.partial_stein(&Matrix::identity(d, d)).0;
-        let w0 = weights_of(&z);
-        let g = em.groups.len();
-        let lhs = Matrix::from_fn(
-            g,
-            g,
-            |i, j| if i == j { 1.0 } else { 0.0 } - red.m1[(i, j)] - red.m2[(i, j)],
-        );
-        let rhs = Matrix::from_fn(g, 1, |i, _| w0[i]);
-        let w = crate::linalg::solve(lhs.as_ref(), rhs.as_ref())?;
-        let w: Vec<f64> = (0..g).map(|i| w[(i, 0)].max(0.0)).collect();
-        let mut c = y_of(&w);
-        for i in 0..d {
-            c[(i, i)] += 1.0;
+        // Levels of the agents in the condensation of L_e's pattern
+        // (upstream first): a cascade is certified with C = diag(s^level),
+        // each stage's own term dominating what flows in from upstream, so
+        // X = (I − T)⁻¹(C) stays well conditioned after diagonal scaling
+        // where C = I would spread it over (gain²/(1 − ρ))^depth.
+        let na = em.agents;
+        let blocks = super::frobenius::components(na, |i| {
+            em.laplacian[i]
+                .iter()
+                .filter(|&&(_, v)| v != 0.0)
+                .map(|&(j, _)| j)
+        });
+        let mut comp = vec![0usize; na];
+        for (ci, bl) in blocks.iter().enumerate() {
+            for &i in bl {
+                comp[i] = ci;
+            }
         }
-        let x = crate::linalg::symmetrize(dense.partial_stein(&c).0.as_ref());
-        let mut file = CertificateFile {
-            format: FORMAT.into(),
-            kind: "lyapunov".into(),
-            statement: "X ≻ 0 and X − T(X) ≻ 0 (X = (I − T)⁻¹(I)): ρ(T) < 1".into(),
-            operator: op,
-            x: Some(crate::linalg::to_rows(x.as_ref())),
-            weights: None,
-            margin: 0.0,
+        let mut level = vec![0u32; blocks.len()];
+        for (ci, bl) in blocks.iter().enumerate() {
+            for &i in bl {
+                for &(j, v) in &em.laplacian[i] {
+                    if v != 0.0 && comp[j] != ci {
+                        level[ci] = level[ci].max(level[comp[j]] + 1);
+                    }
+                }
+            }
+        }
+        let depth = level.iter().copied().max().unwrap_or(0);
+        let scales: &[f64] = if depth == 0 {
+            &[1.0]
+        } else {
+            &[1.0, 1e4, 1e8, 1e12]
         };
-        let v = verify(&file).ok()?;
-        file.margin = v.margin.unwrap_or(0.0);
-        (file, v)
+        let mut last = None;
+        for &scale in scales {
+            let cdiag: Vec<f64> = (0..d).map(|i| scale.powi(level[comp[i / n]] as i32)).collect();
+            if cdiag.iter().any(|c| !c.is_finite()) {
+                break;
+            }
+            let cmat = Matrix::from_fn(d, d, |i, j| if i == j { cdiag[i] } else { 0.0 });
+            let z = dense.partial_stein(&cmat).0;
+            let w0 = weights_of(&z);
+            let g = em.groups.len();
+            let lhs = Matrix::from_fn(
+                g,
+                g,
+                |i, j| if i == j { 1.0 } else { 0.0 } - red.m1[(i, j)] - red.m2[(i, j)],
+            );
+            let rhs = Matrix::from_fn(g, 1, |i, _| w0[i]);
+            let Some(w) = crate::linalg::solve(lhs.as_ref(), rhs.as_ref()) else {
+                continue;
+            };
+            let w: Vec<f64> = (0..g).map(|i| w[(i, 0)].max(0.0)).collect();
+            let mut c = y_of(&w);
+            for i in 0..d {
+                c[(i, i)] += cdiag[i];
+            }
+            let x = crate::linalg::symmetrize(dense.partial_stein(&c).0.as_ref());
+            let mut file = CertificateFile {
+                format: FORMAT.into(),
+                kind: "lyapunov".into(),
+                statement: "X ≻ 0 and X − T(X) ≻ 0 (X = (I − T)⁻¹(C), C diagonal): ρ(T) < 1".into(),
+                operator: op.clone(),
+                x: Some(crate::linalg::to_rows(x.as_ref())),
+                weights: None,
+                margin: 0.0,
+            };
+            let Ok(v) = verify(&file) else { continue };
+            file.margin = v.margin.unwrap_or(0.0);
+            let holds = v.holds;
+            last = Some((file, v));
+            if holds {
+                break;
+            }
+        }
+        last?
     } else {
         let w = unit_lower_vector?;
         let weights: Vec<Weight> = em

@@ -19,13 +19,54 @@
 //! | input channel of agent i | `e_i` | row i of `L_μ` | `α²σ̃_i²` |
 //! | input × link (NOTES.md §8) | `e_i` | `e_i − e_j` | `α²μ_ij²σ_ij²σ̃_i²` |
 //!
-//! The second moment `X = E ξξᵀ` of the disagreement `ξ = Πx`,
-//! `Π = (I − 11ᵀ/N) ⊗ I` (leader-follower: `ξ = e`, no projection), obeys
+//! The second moment `X = E ξξᵀ` of the disagreement obeys
 //! `X(k+1) = T(X(k))` with the quotient operator
 //! `T(X) = Π Ā X Āᵀ Π + Σ_c w_c Π A_c X A_cᵀ Π = T₀(X) + T₁(X)` (the
 //! consensus subspace is invariant, so ξ is closed; the projection at every
 //! step keeps the consensus modes out of ρ for directed graphs and unequal
 //! means). `E‖ξ(k)‖² = tr X(k)` decays like `ρ(T)ᵏ`.
+//!
+//! The disagreement is written in one of three coordinates
+//! ([`model::Coordinates`]), all representing the quotient of the state
+//! space by the consensus subspace, hence the same spectrum:
+//!
+//! * `ξ = Πx`, `Π = (I − 11ᵀ/N) ⊗ I`, when `L_μ` is symmetric (the modal
+//!   path needs the orthogonal projection);
+//! * `e = x_followers − 1 ⊗ x_leader` for leader-follower graphs;
+//! * `e_i = x_i − x_r` (`i ≠ r`) for directed graphs and unequal means,
+//!   `r` an agent that hears nobody (the root of a directed tree or chain)
+//!   when there is one, else agent 1. Then `Ā_e = SĀE` with
+//!   `L_e[i, j] = L[i, j] − L[r, j]`, the noise enters through `Su`
+//!   (`(Su)_l = u_l − u_r`) and reads `v` without agent `r` (`v·1 = 0`).
+//!   A directed tree's closed loop is block triangular here *with exact
+//!   zeros*, and so is `M(θ)`; under `Π` every entry would carry rounding
+//!   noise of 1e-17, which the defective Perron root of a chain (a Jordan
+//!   block of size N − 1) turns into errors of `ε^(1/(N−1))` in ρ: the
+//!   wrong verdicts of the previous version.
+//!
+//! # Verified verdicts
+//!
+//! Every bracket and verdict the analysis returns follows from checked
+//! inequalities ([`perron`]: Collatz–Wielandt bounds with the rounding of
+//! `Mx` bounded; reducible `M` by the blocks of its Frobenius normal form,
+//! [`frobenius`]). A θ is classified *above* (`ρ(M(θ)) ≥ 1`, so `ρ(T) ≥ θ`)
+//! or *below* (`ρ(M(θ)) < 1`, so `ρ(T) < θ`) only when the verified Perron
+//! bracket of the computed `M(θ)`, widened by the relative accuracy
+//! [`MODEL_ACCURACY`] = 1e-12 assumed of its entries (the Perron root of a
+//! nonnegative matrix moves by at most the relative change of its entries),
+//! excludes 1. The ρ bracket is `[max θ above (and ρ(T₀)), min θ below]`,
+//! probed at `est·(1 ± η)` after the search until it is 1e-11 wide or the
+//! probes stop deciding; `s*` likewise. `mean_square_stable` is the class
+//! of θ = 1: `null` (undecided, with the bracket) when it is neither.
+//!
+//! Where `(N − 1)·n ≤` [`certificate::FULL_CHECK_DIMENSION`] (and at any
+//! size with `rcons analyze --certificate`), the verdict is also certified
+//! in the state space by [`certificate`]: a Lyapunov `X ≻ 0` with
+//! `X − T(X) ≻ 0`, or Perron weights whose partial sums show `T(Z) ⪰ Z`,
+//! checked by a separate builder of `T` with the rounding bounded. Where
+//! that cannot be formed in double precision (a near-marginal directed
+//! chain makes `(I − T)⁻¹(I)` ill-conditioned beyond 1e16), the verdict
+//! rests on the reduced certificate and the report says so.
 //!
 //! # Reduction to the noise coordinates
 //!
@@ -45,10 +86,12 @@
 //! * **critical scale** `s*`: with every variance times `s`, `M(1)` becomes
 //!   `s M₁ + s² M₂` (`M₂` the cross terms), so `s*` solves
 //!   `ρ(s M₁ + s² M₂) = 1` — `1/ρ(M₁)` without input × link terms;
-//! * **certificate**: a positive `w` with `M(1) w < w` (checked by the
-//!   Collatz–Wielandt upper bound) and `ρ(T₀) < 1` give
+//! * **certificate**: `ρ(M(1)) < 1` verified (a positive `w` with
+//!   `M(1)w < w` for an irreducible `M(1)`, or the same for every diagonal
+//!   block of its Frobenius normal form) and `ρ(T₀) < 1` give
 //!   `X = (I − T₀)⁻¹(Y(w) + εI) ≻ 0` with `T(X) ≺ X` for small ε > 0:
-//!   `X − T(X) = Y(w − M(1)w − εW(X₀)) + εI`.
+//!   `X − T(X) = Y(w − M(1)w − εW(X₀)) + εI`; the full certificate in the
+//!   state space is [`certificate`].
 //!
 //! # Computing `M(θ)`
 //!
@@ -64,10 +107,13 @@
 //!   gives `M(θ)[h, g] = Σ_{c∈h} w_c Σ_r (v_cᵀ H_r u_g)²`,
 //!   `H_r = U diag(g_r) Uᵀ`: one dense product per rank. Cost
 //!   `O(r N³)` per θ, memory `O(N²)`.
-//! * **Markov path** (directed graphs, unequal means). Up to about
-//!   `(N·n)³·groups ≤ 5e7` the Stein equations
-//!   `X_g − ΠĀX_gĀᵀΠ/θ = q_g q_gᵀ/θ` are solved by Smith doubling (exact at
-//!   any θ above ρ(T₀)); beyond, by the time-domain sums:
+//! * **Markov path** (directed graphs, unequal means). The time-domain
+//!   sums first (they keep every exact zero of a block-triangular closed
+//!   loop, and each partial sum is a lower bound of `M`), within a work
+//!   budget of the cost of doubling (at most 4e8 operations); where they
+//!   converge too slowly (θ near ρ(T₀)) and `(N·n)³·groups·60 ≤ 3e9`, the
+//!   Stein equations `X_g − ĀX_gĀᵀ/θ = q_g q_gᵀ/θ` by Smith doubling (exact
+//!   at any θ above ρ(T₀)). The sums:
 //!   `(θ − T₀)⁻¹Y = Σ_t θ^{−(t+1)} (ΠĀ)ᵗ Y ((ΠĀ)ᵗ)ᵀ`, so
 //!   `M(θ)[h, g] = Σ_{c∈h} w_c Σ_t θ^{−(t+1)} ((v_c ⊗ k)ᵀ(ΠĀ)ᵗΠ(u_g ⊗ b))²`,
 //!   summed until the terms are below 1e-18 of the total for 30 steps. Cost
@@ -91,6 +137,25 @@
 //!
 //! Remark 4's thresholds (1, 1.5, 16/7) match neither coupling at N = 4
 //! (NOTES.md erratum 4).
+//!
+//! Directed out-trees (every agent but the root hears its parent; the
+//! directed path is one), independent links: in `e_i = x_i − x_root`,
+//! `e_i(k+1) = (A + α(1+Δ_i) b kᵀ) e_i − α(1+Δ_i) b kᵀ e_parent`, so the
+//! second-moment operator is block triangular on the pairs `(i, j)`
+//! (ordered by the sum of their depths), with diagonal blocks
+//! `X ↦ FXFᵀ + α²σ_i² (kᵀXk) bbᵀ` for `i = j` and `X ↦ FXFᵀ` for `i ≠ j`
+//! (`F = A + αbkᵀ`). For every tree shape and `N ≥ 2`:
+//!
+//! * `ρ(T₀) = ρ(F)²`, `ρ(T) = ρ(F ⊗ F + α²σ²_max (b ⊗ b)(k ⊗ k)ᵀ)`,
+//!   `s* = 1/(α²σ²_max kᵀZk)` with `Z − FZFᵀ = bbᵀ`;
+//! * single integrators (`K = −1`): `ρ = (1 − α)² + α²σ²`,
+//!   `s* = (1 − (1 − α)²)/(α²σ²)`, least ρ over α `σ²/(1 + σ²)` at
+//!   `α = 1/(1 + σ²)`, and `s*(α) = (2/α − 1)/σ²` unbounded as α → 0;
+//! * single integrators with dropout of delivery `q_i` into agent i:
+//!   `ρ = max_i (1 − αq_i)² + α²q_i(1 − q_i)`.
+//!
+//! The mean dynamics have a Jordan block of size `N − 1` and `M(θ)` a
+//! defective Perron root: these are the tests' hard cases.
 
 pub mod certificate;
 pub mod frobenius;
@@ -558,7 +623,8 @@ impl Exact {
 
 /// `X(0) = E ξ(0)ξ(0)ᵀ` in reduced coordinates for a scenario's initial
 /// states: `Πx₀x₀ᵀΠ` for given states; for random ones (`N(0, s²)` entries)
-/// `s²Π`, or `s²(I + 11ᵀ) ⊗ I` for leader-follower errors.
+/// `s²Π`, or `s²(I + 11ᵀ) ⊗ I` for the differences to the leader or the
+/// reference agent.
 pub fn initial_covariance(s: &Scenario, model: &MomentModel) -> Matrix {
     let (na, n) = (model.agents, model.n);
     let dim = na * n;
