@@ -741,6 +741,8 @@ fn every_example_certificate_verifies() {
         .collect();
     files.push(examples().join("regular6/regular6-24.toml"));
     files.push(examples().join("regular6/regular6-200.toml"));
+    files.push(examples().join("directed-chain/chain-50.toml"));
+    files.push(examples().join("directed-chain/chain-50-double.toml"));
     files.sort();
     let mut checked = 0;
     for f in &files {
