@@ -177,11 +177,37 @@ fn main() -> ExitCode {
                 // Interrupted on request: not an error, a way to resume.
                 eprintln!("{}", f.message.trim_end());
             } else if !f.message.is_empty() {
-                eprintln!("error: {}", f.message.trim_end());
+                eprintln!("error: {}", compact_numbers(f.message.trim_end()));
             }
             ExitCode::from(f.status)
         }
     }
+}
+
+/// Rewrites every number of more than 12 digits in a message (a huge
+/// value echoed back, a 150-digit eigenvalue) with 6 significant digits.
+fn compact_numbers(msg: &str) -> String {
+    let mut out = String::with_capacity(msg.len());
+    let chars: Vec<char> = msg.chars().collect();
+    let mut i = 0;
+    while i < chars.len() {
+        if chars[i].is_ascii_digit() {
+            let start = i;
+            while i < chars.len() && (chars[i].is_ascii_digit() || chars[i] == '.') {
+                i += 1;
+            }
+            let token: String = chars[start..i].iter().collect();
+            let digits = token.chars().filter(char::is_ascii_digit).count();
+            match token.parse::<f64>() {
+                Ok(v) if digits > 12 => out.push_str(&format!("{v:.6e}")),
+                _ => out.push_str(&token),
+            }
+        } else {
+            out.push(chars[i]);
+            i += 1;
+        }
+    }
+    out
 }
 
 /// Refuses an output file that cannot be written (a directory, a missing

@@ -346,7 +346,7 @@ fn exact_section(t: &mut Table, a: &Analysis) {
             format!(
                 "{} (s* = {}){}",
                 num(b.alpha_max_scale),
-                num(b.max_scale),
+                opt(b.max_scale, "unbounded"),
                 edge(b.max_scale_at_edge)
             ),
         );

@@ -8,6 +8,7 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use robust_consensus::analysis::{AnalyzeOptions, analyze_with};
 use robust_consensus::exact::{Exact, TRAJECTORY_DIMENSION_LIMIT, initial_covariance, model_of};
+use robust_consensus::limits;
 use robust_consensus::scenario::{InitialState, Scenario};
 use robust_consensus::simulation::output::{self, Summary};
 use robust_consensus::simulation::{NoiseSampling, RunOptions, Simulator};
@@ -38,17 +39,68 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> Failure + '_ {
     move |e| internal(format!("cannot write {}: {e}", path.display()))
 }
 
+/// The files `rcons simulate` writes into `--out`.
+const OUT_FILES: [&str; 7] = [
+    "mean_square.csv",
+    "mean_relative.csv",
+    "summary.json",
+    "trajectories.svg",
+    "trajectories.png",
+    "mean_square.svg",
+    "mean_square.png",
+];
+
+/// Refuses an output folder that cannot take the files, before any work:
+/// a file where the folder should be, a folder where a file should be, a
+/// folder that cannot be written.
+fn check_out(out: &Path, save_runs: bool) -> Result<(), Failure> {
+    if out.exists() && !out.is_dir() {
+        return Err(bad_input(format!(
+            "--out {}: is a file, not a folder",
+            out.display()
+        )));
+    }
+    std::fs::create_dir_all(out)
+        .map_err(|e| bad_input(format!("--out {}: cannot create the folder: {e}", out.display())))?;
+    let extra = save_runs.then_some("runs.csv");
+    for name in OUT_FILES.iter().copied().chain(extra) {
+        let p = out.join(name);
+        if p.is_dir() {
+            return Err(bad_input(format!(
+                "--out {}: {name} would be written there, but {} is a folder",
+                out.display(),
+                p.display()
+            )));
+        }
+    }
+    let probe = out.join(format!(".rcons-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"").map_err(|e| {
+        bad_input(format!(
+            "--out {}: the folder is not writable: {e}",
+            out.display()
+        ))
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
 pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
     let started = Instant::now();
-    for (name, v) in [
-        ("--runs", args.runs),
-        ("--steps", args.steps),
-        ("--threads", args.threads),
+    for (name, v, top) in [
+        ("--runs", args.runs, limits::MAX_RUNS),
+        ("--steps", args.steps, limits::MAX_STEPS),
+        ("--threads", args.threads, limits::MAX_THREADS),
     ] {
         if v == Some(0) {
             return Err(bad_input(format!("{name} must be at least 1")));
         }
+        if let Some(v) = v
+            && v > top
+        {
+            return Err(bad_input(format!("{name} = {v}: at most {top}")));
+        }
     }
+    check_out(&args.out, args.save_runs > 0)?;
     let (analysis, design) = analyze_with(&scenario, AnalyzeOptions::default()).map_err(bad_input)?;
     let sampling = if args.per_link_noise {
         NoiseSampling::PerLink
@@ -68,6 +120,32 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
         opts.seed = s;
     }
     opts.save_runs = args.save_runs.min(opts.runs);
+    // Memory before any work: the saved runs (kept until runs.csv is
+    // written), every run's D(k) of the blocks in flight (8 runs each, two
+    // blocks per thread), the statistics, the recorded mean states, and the
+    // lane blocks' states.
+    let (na, ns) = (scenario.graph.agents() as f64, scenario.agent.states() as f64);
+    let threads_f =
+        args.threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())) as f64;
+    let steps1 = opts.steps as f64 + 1.0;
+    let saved = 8.0 * opts.save_runs as f64 * steps1 * na * ns;
+    let recorded = 8.0 * steps1 * (16.0 * threads_f + 64.0)
+        + 8.0 * output::RELATIVE_VALUES_LIMIT as f64 * (threads_f + 2.0)
+        + threads_f * 2.0 * 64.0 * na * (4.0 * ns + 4.0);
+    let memory = limits::machine_memory();
+    if saved + recorded > 0.8 * memory {
+        return Err(bad_input(format!(
+            "{} runs × {} steps on {} agents (--save-runs {}): the simulation needs about {} ({} for the saved runs); this machine lets the process use {}",
+            opts.runs,
+            opts.steps,
+            scenario.graph.agents(),
+            opts.save_runs,
+            limits::gigabytes(saved + recorded),
+            limits::gigabytes(saved),
+            limits::gigabytes(memory)
+        )));
+    }
     std::fs::create_dir_all(&args.out).map_err(|e| {
         bad_input(format!(
             "--out {}: cannot create the folder: {e}",
@@ -201,6 +279,12 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
         mean_square_final: result.mean_square[t],
         mean_square_final_interval: result.interval[t],
         mean_square_final_std_error: result.std_error[t],
+        null_reasons: output::null_reasons(
+            result.mean_square[t],
+            result.interval[t],
+            result.std_error[t],
+            opts.runs,
+        ),
         decay_rate: result.decay_rate,
         decay_window: result.decay_window,
         exact_spectral_radius: exact_report.and_then(|e| e.spectral_radius),

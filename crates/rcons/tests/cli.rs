@@ -848,3 +848,57 @@ fn a_near_marginal_directed_chain_is_decided_right() {
     let sstar = 0.75 / (0.25 * 2.9996);
     assert!(close(&e["critical_scale"], sstar, 1e-9 * sstar), "{e}");
 }
+
+/// Output folders that cannot take the files are refused before any work,
+/// and sizes past the documented limits are refused with the field named.
+#[test]
+fn bad_outputs_and_sizes_are_refused_before_work() {
+    let dir = scratch_dir("outputs");
+    let collide = dir.join("collide");
+    std::fs::create_dir_all(collide.join("summary.json")).unwrap();
+    let o = rcons(&["simulate", "--runs", "4", "--out", collide.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("summary.json"), "{}", stderr(&o));
+    assert!(
+        !collide.join("mean_square.csv").exists(),
+        "wrote files before refusing"
+    );
+    let file = dir.join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let o = rcons(&["simulate", "--runs", "4", "--out", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is a file"), "{}", stderr(&o));
+    for (args, needle) in [
+        (vec!["simulate", "--runs", "2000000000"], "--runs"),
+        (vec!["simulate", "--steps", "1000000000000"], "--steps"),
+    ] {
+        let o = rcons(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+    }
+    let paper = std::fs::read_to_string(examples().join("paper.toml")).unwrap();
+    for (edit, needle) in [
+        (("agents = 6", "agents = 1000000000"), "graph.agents"),
+        (("agents = 6", "agents = 9223372036854775807"), "graph.agents"),
+        (("family = \"cycle\"", "family = \"complete\""), ""),
+        (("variance = 1.5", "variance = 1e308"), "channel.variance"),
+        (("alpha = 0.25", "alpha = 1e300"), "protocol.alpha"),
+        (("runs = 1000", "runs = 9223372036854775807"), "simulation.runs"),
+    ] {
+        let text = paper.replace(edit.0, edit.1);
+        let text = if needle.is_empty() {
+            text.replace("agents = 6", "agents = 3000000")
+        } else {
+            text
+        };
+        let needle = if needle.is_empty() { "graph.family" } else { needle };
+        let f = dir.join("s.toml");
+        std::fs::write(&f, &text).unwrap();
+        let o = rcons(&["analyze", f.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{needle}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{needle}: {}", stderr(&o));
+        assert!(!stderr(&o).contains("panicked"));
+        // No 300-digit numbers echoed back.
+        assert!(stderr(&o).lines().all(|l| l.len() < 400), "{}", stderr(&o));
+    }
+}

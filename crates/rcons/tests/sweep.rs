@@ -441,6 +441,41 @@ fn foreign_corrupted_and_different_folders_are_refused() {
         ),
         ("garbage", "hello world".to_string(), "fields"),
         ("out of range", lines[3].replacen("2,", "99,", 1), "out of range"),
+        // A cell corrupted inside a well-formed row: NaN where ρ stands, a
+        // boolean that is not one, an unknown status.
+        (
+            "nan cell",
+            {
+                let mut f: Vec<String> = lines[3].split(',').map(String::from).collect();
+                let k = lines[0].split(',').position(|c| c == "spectral_radius").unwrap();
+                f[k] = "NaN".into();
+                f.join(",")
+            },
+            "spectral_radius",
+        ),
+        (
+            "bool cell",
+            {
+                let mut f: Vec<String> = lines[3].split(',').map(String::from).collect();
+                let k = lines[0]
+                    .split(',')
+                    .position(|c| c == "mean_square_stable")
+                    .unwrap();
+                f[k] = "maybe".into();
+                f.join(",")
+            },
+            "mean_square_stable",
+        ),
+        (
+            "status cell",
+            {
+                let mut f: Vec<String> = lines[3].split(',').map(String::from).collect();
+                let last = f.len() - 1;
+                f[last] = "fine".into();
+                f.join(",")
+            },
+            "status",
+        ),
     ] {
         let dir = d.join(format!("corrupt-{}", what.replace(' ', "-")));
         std::fs::create_dir_all(&dir).unwrap();
@@ -456,6 +491,19 @@ fn foreign_corrupted_and_different_folders_are_refused() {
             stderr(&o)
         );
     }
+    // merge refuses the NaN-corrupted folder too, naming file and line.
+    let o = run(&[
+        "merge",
+        d.join("corrupt-nan-cell").to_str().unwrap(),
+        "--out",
+        d.join("merged-nan").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("results.csv line 4") && stderr(&o).contains("spectral_radius"),
+        "{}",
+        stderr(&o)
+    );
     // Duplicated row.
     let dup = d.join("dup");
     std::fs::create_dir_all(&dup).unwrap();

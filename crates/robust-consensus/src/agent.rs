@@ -1,7 +1,6 @@
 //! Agent dynamics `x_i(k+1) = A x_i(k) + B u_i(k)` (the paper's `followers`),
 //! the Mahler measure and the stabilizability test of Assumption 1.
 
-use faer::{Mat, c64};
 use serde::Serialize;
 
 use crate::linalg::{self, Matrix};
@@ -117,39 +116,87 @@ pub fn mahler_measure(a: &Matrix) -> f64 {
     eigenvalues(a).iter().map(|l| l.modulus().max(1.0)).product()
 }
 
-/// PBH test of stabilizability: `(A, B)` is stabilizable iff
-/// `rank [A − λI, B] = n` for every eigenvalue `λ` of `A` with `|λ| ≥ 1`.
+/// Stabilizability of `(A, B)` (Assumption 1): the uncontrollable modes,
+/// those of `A` on the complement of the controllable subspace, all lie in
+/// the open unit disc.
 ///
-/// Rank is decided by the smallest singular value relative to
-/// `max(1, ‖[A B]‖_F)`, with tolerance `1e-7`, loose enough for the
-/// `√ε` perturbation of the eigenvalues of a Jordan block.
+/// The controllable subspace comes from the orthogonal staircase
+/// (Van Dooren): `V₀ = orth(B)`, then the part of `A V_k` outside `V_k`,
+/// each rank decided by singular values relative to the norm of the matrix
+/// it came from (`‖B‖`, then `‖A‖`) with tolerance `1e-10`. The test is
+/// thereby scale-aware: scaling `B`, or `A` and its couplings together,
+/// does not change it, and `A = [[1e8, 1], [0, 1e8]]`, `B = [[0], [1]]` is
+/// controllable. `A` in a basis `[V, V⊥]` is block upper triangular; the
+/// eigenvalues of its `V⊥` block are the uncontrollable modes. Returns the
+/// first with `|λ| ≥ 1`, or `None` when `(A, B)` is stabilizable.
 pub fn unstabilizable_mode(a: &Matrix, b: &Matrix) -> Option<Eigenvalue> {
+    uncontrollable_modes(a, b)
+        .into_iter()
+        .find(|l| l.modulus() >= 1.0 - 1e-9)
+}
+
+/// The uncontrollable modes of `(A, B)` ([`unstabilizable_mode`] for the
+/// method): the eigenvalues of `A` on the complement of the controllable
+/// subspace (empty when `(A, B)` is controllable). With `(Aᵀ, C)` for `C`
+/// any factor of `Q = CᵀC`, the unobservable modes of `(A, Q)`.
+pub fn uncontrollable_modes(a: &Matrix, b: &Matrix) -> Vec<Eigenvalue> {
     let n = a.nrows();
-    let m = b.ncols();
-    let scale = (a.norm_l2().powi(2) + b.norm_l2().powi(2)).sqrt().max(1.0);
-    for l in eigenvalues(a) {
-        if l.modulus() < 1.0 - 1e-9 {
-            continue;
+    const TOL: f64 = 1e-10;
+    // Orthonormal columns spanning the part of `m` above `tol·‖m‖₂`.
+    let orth = |m: &Matrix, reference: f64| -> Vec<Vec<f64>> {
+        if m.ncols() == 0 || reference == 0.0 {
+            return Vec::new();
         }
-        let pbh = Mat::<c64>::from_fn(n, n + m, |i, j| {
-            if j < n {
-                let d = if i == j {
-                    c64::new(l.re, l.im)
-                } else {
-                    c64::new(0.0, 0.0)
-                };
-                c64::new(a[(i, j)], 0.0) - d
-            } else {
-                c64::new(b[(i, j - n)], 0.0)
+        let Ok(svd) = m.thin_svd() else {
+            return Vec::new();
+        };
+        let s = svd.S().column_vector();
+        let u = svd.U();
+        (0..s.nrows())
+            .filter(|&k| s[k] > TOL * reference)
+            .map(|k| (0..m.nrows()).map(|i| u[(i, k)]).collect())
+            .collect()
+    };
+    let norm_a = a.norm_l2().max(f64::MIN_POSITIVE);
+    let mut basis: Vec<Vec<f64>> = orth(b, b.norm_l2());
+    let mut fresh = basis.clone();
+    while basis.len() < n && !fresh.is_empty() {
+        // A·fresh, less its components along the basis (twice, for accuracy).
+        let mut cols: Vec<Vec<f64>> = fresh
+            .iter()
+            .map(|v| (0..n).map(|i| (0..n).map(|j| a[(i, j)] * v[j]).sum()).collect())
+            .collect();
+        for _ in 0..2 {
+            for c in &mut cols {
+                for q in &basis {
+                    let p: f64 = c.iter().zip(q).map(|(x, y)| x * y).sum();
+                    c.iter_mut().zip(q).for_each(|(x, y)| *x -= p * y);
+                }
             }
-        });
-        let sv = pbh.singular_values().unwrap_or_default();
-        let smin = sv.get(n.wrapping_sub(1)).copied().unwrap_or(0.0);
-        if smin <= 1e-7 * scale {
-            return Some(l);
         }
+        let m = Matrix::from_fn(n, cols.len(), |i, j| cols[j][i]);
+        let new = orth(&m, norm_a);
+        // Orthonormal against the basis already: append.
+        fresh = new.clone();
+        basis.extend(new);
     }
-    None
+    if basis.len() >= n {
+        return Vec::new();
+    }
+    let k = basis.len();
+    let perp = if k == 0 {
+        Matrix::identity(n, n)
+    } else {
+        // V⊥: the complement, from the full SVD of the basis.
+        let v = Matrix::from_fn(n, k, |i, j| basis[j][i]);
+        let Ok(full) = v.svd() else {
+            return Vec::new();
+        };
+        let u = full.U();
+        Matrix::from_fn(n, n - k, |i, j| u[(i, k + j)])
+    };
+    let a22 = perp.transpose() * (a * &perp);
+    eigenvalues(&a22)
 }
 
 #[cfg(test)]

@@ -39,7 +39,8 @@
 //!   `critical_scale_bracket` (stable at the lower end, not at the upper),
 //!   `critical_scale_note`, `critical_sigma2_max` (s*·σ²_max),
 //!   `critical_delivery` (dropout only), `conservatism`, `best_alpha`
-//!   (`alpha_min_radius`, `min_radius`, `alpha_max_scale`, `max_scale`,
+//!   (`alpha_min_radius`, `min_radius`, `alpha_max_scale`, `max_scale` with
+//!   `max_scale_note` (null when unbounded: no noise),
 //!   `min_radius_at_edge` and `max_scale_at_edge`: the optimum is at an end
 //!   of the scanned range `[α/30, 30α]`, so the true one may lie beyond,
 //!   `remark2_alpha`, `remark2_radius`, `remark2_scale`, `scale_gain`,
@@ -47,6 +48,14 @@
 //!   `rcons analyze --certificate FILE` is documented in
 //!   [`crate::exact::certificate`].
 //! * `verdict`: one line: the exact answer first, then the theorem's.
+//!
+//! **Non-finite values.** No number is written as `inf` or `NaN` (serde
+//! would write `null` without saying why): an unbounded quantity or one that
+//! does not exist is `null`, and its sibling `*_note` or `reason` field says
+//! which (`critical_scale_note`, `best_alpha.max_scale_note`,
+//! `sufficient.reason`; the margins documented above as "null when
+//! unbounded"). `summary.json` and the CSV files follow the same rule
+//! ([`crate::simulation::output`]).
 
 use serde::Serialize;
 

@@ -34,6 +34,7 @@ pub mod conditions;
 pub mod design;
 pub mod exact;
 pub mod graph;
+pub mod limits;
 pub mod linalg;
 pub mod riccati;
 pub mod scenario;

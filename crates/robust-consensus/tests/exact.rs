@@ -740,10 +740,10 @@ fn best_alpha_on_a_directed_path_matches_the_closed_form() {
     );
     assert!(b.max_scale_at_edge, "s* grows toward α → 0");
     let want_s = (2.0 / b.alpha_max_scale - 1.0) / sigma2;
+    let max_scale = b.max_scale.expect("bounded at every α > 0");
     assert!(
-        (b.max_scale - want_s).abs() <= 1e-8 * want_s,
-        "s* = {} vs {want_s}",
-        b.max_scale
+        (max_scale - want_s).abs() <= 1e-8 * want_s,
+        "s* = {max_scale} vs {want_s}"
     );
     // A brute-force scan finds nothing better inside the range.
     for i in 0..=400 {

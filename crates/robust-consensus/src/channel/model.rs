@@ -84,6 +84,8 @@ pub struct ModelError {
     pub problem: String,
 }
 
+use crate::limits::{MAX_K_FACTOR, MAX_MAGNITUDE, MAX_VARIANCE, MIN_MAGNITUDE};
+
 fn check(parameter: &'static str, ok: bool, problem: impl FnOnce() -> String) -> Result<(), ModelError> {
     if ok {
         Ok(())
@@ -131,28 +133,53 @@ impl ChannelModel {
     /// Checks the parameters.
     pub fn validate(self) -> Result<Self, ModelError> {
         match self {
-            ChannelModel::Gaussian { variance } => {
-                check("variance", variance.is_finite() && variance >= 0.0, || {
-                    format!("a variance must be a finite number ≥ 0, found {variance}")
-                })?
-            }
+            ChannelModel::Gaussian { variance } => check(
+                "variance",
+                variance.is_finite() && (0.0..=MAX_VARIANCE).contains(&variance),
+                || {
+                    format!(
+                        "a variance must be a finite number ≥ 0 and at most {MAX_VARIANCE:e}, found {variance}"
+                    )
+                },
+            )?,
             ChannelModel::Dropout { delivery } => check(
                 "delivery",
                 delivery.is_finite() && delivery > 0.0 && delivery <= 1.0,
                 || format!("the delivery probability q must be in (0, 1], found {delivery}"),
             )?,
             ChannelModel::Uniform { half_width } => {
-                check("half_width", half_width.is_finite() && half_width >= 0.0, || {
-                    format!("must be a finite number ≥ 0, found {half_width}")
-                })?
+                let top = (3.0 * MAX_VARIANCE).sqrt();
+                check(
+                    "half_width",
+                    half_width.is_finite() && (0.0..=top).contains(&half_width),
+                    || {
+                        format!(
+                            "must be a finite number ≥ 0 and at most {top:.4e} (σ² = a²/3 at most {MAX_VARIANCE:e}), found {half_width}"
+                        )
+                    },
+                )?
             }
             ChannelModel::Rice { k_factor, omega } => {
-                check("k_factor", k_factor.is_finite() && k_factor >= 0.0, || {
-                    format!("must be a finite number ≥ 0, found {k_factor}")
-                })?;
-                check("omega", omega.is_finite() && omega > 0.0, || {
-                    format!("the mean power must be a finite number > 0, found {omega}")
-                })?;
+                check(
+                    "k_factor",
+                    k_factor.is_finite() && (0.0..=MAX_K_FACTOR).contains(&k_factor),
+                    || format!("must be a finite number ≥ 0 and at most {MAX_K_FACTOR:e}, found {k_factor}"),
+                )?;
+                check(
+                    "omega",
+                    omega.is_finite() && (MIN_MAGNITUDE..=MAX_MAGNITUDE).contains(&omega),
+                    || {
+                        format!(
+                            "the mean power must be a number in [{MIN_MAGNITUDE:e}, {MAX_MAGNITUDE:e}], found {omega}"
+                        )
+                    },
+                )?;
+                let (mu, v) = (self.mean(), self.variance());
+                check(
+                    "k_factor",
+                    mu.is_finite() && mu > 0.0 && v.is_finite() && v <= MAX_VARIANCE,
+                    || format!("gives the mean gain μ = {mu:.6e} and σ² = {v:.6e}: not representable"),
+                )?;
             }
             ChannelModel::GilbertElliott {
                 p_good_to_bad,

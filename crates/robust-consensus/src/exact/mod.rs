@@ -735,8 +735,10 @@ pub struct BestAlpha {
     pub min_radius: f64,
     /// α maximising `s*`.
     pub alpha_max_scale: f64,
-    /// That `s*`.
-    pub max_scale: f64,
+    /// That `s*` (null: unbounded, `max_scale_note`).
+    pub max_scale: Option<f64>,
+    /// Why `max_scale` is null.
+    pub max_scale_note: Option<String>,
     /// Whether `alpha_min_radius` is at an end of the scanned range
     /// `[α/30, 30α]` (ρ may fall further outside it).
     pub min_radius_at_edge: bool,
@@ -747,7 +749,7 @@ pub struct BestAlpha {
     pub remark2_alpha: Option<f64>,
     /// ρ at Remark 2's α.
     pub remark2_radius: Option<f64>,
-    /// `s*` at Remark 2's α.
+    /// `s*` at Remark 2's α (null also when unbounded).
     pub remark2_scale: Option<f64>,
     /// `max s* / s*(Remark 2)`.
     pub scale_gain: Option<f64>,
@@ -1135,18 +1137,22 @@ pub fn best_alpha(ex: &Exact, ctx: Context) -> BestAlpha {
     let (alpha_max_scale, max_scale, max_scale_at_edge) = refine(&scale, -1.0);
     let r2 = ctx.remark2_alpha.map(|a| a / ctx.mean);
     let remark2_radius = r2.map(radius);
-    let remark2_scale = r2.map(scale);
+    let remark2_scale = r2.map(scale).filter(|s| s.is_finite());
     BestAlpha {
         alpha_min_radius,
         min_radius,
         alpha_max_scale,
-        max_scale,
+        max_scale: max_scale.is_finite().then_some(max_scale),
+        max_scale_note: (!max_scale.is_finite())
+            .then(|| "unbounded: no channel has a variance to scale (s* = ∞ at every α)".to_string()),
         min_radius_at_edge,
         max_scale_at_edge,
         remark2_alpha: r2,
         remark2_radius,
         remark2_scale,
-        scale_gain: remark2_scale.filter(|&s| s > 0.0).map(|s| max_scale / s),
+        scale_gain: remark2_scale
+            .filter(|&s| s > 0.0 && s.is_finite() && max_scale.is_finite())
+            .map(|s| max_scale / s),
         radius_gain: remark2_radius.map(|r| r - min_radius),
     }
 }

@@ -130,6 +130,36 @@ impl Family {
         }
     }
 
+    /// An upper estimate of the number of undirected edges on `n` nodes and
+    /// of the pairs the generator examines, before generating: sizes are
+    /// checked against [`crate::limits`] first.
+    pub fn size_estimate(&self, n: usize) -> (f64, f64) {
+        let nf = n as f64;
+        let pairs = nf * (nf - 1.0) / 2.0;
+        match *self {
+            Family::Path | Family::Star => (nf, nf),
+            Family::Cycle => (nf, nf),
+            Family::Complete => (pairs, pairs),
+            Family::Grid { rows, cols } => {
+                let e = 2.0 * rows as f64 * cols as f64;
+                (e, e)
+            }
+            Family::RingLattice { neighbors } | Family::WattsStrogatz { neighbors, .. } => {
+                let e = nf * neighbors as f64;
+                (e, e)
+            }
+            Family::RandomRegular { degree, .. } => {
+                let e = nf * degree as f64 / 2.0;
+                (e, 10.0 * e)
+            }
+            Family::ErdosRenyi { p, .. } => (pairs * p.clamp(0.0, 1.0), pairs),
+            Family::RandomGeometric { radius, .. } => {
+                let area = (std::f64::consts::PI * radius * radius).min(1.0);
+                (pairs * area, pairs * area + nf)
+            }
+        }
+    }
+
     /// Generates the undirected edges on `n` nodes.
     pub fn generate(&self, n: usize) -> Result<Vec<(usize, usize)>, FamilyError> {
         let too_small = |min: usize| {

@@ -75,6 +75,7 @@ use toml::Spanned;
 use crate::agent::Agent;
 use crate::channel::{ChannelModel, Channels, Coupling};
 use crate::graph::{Family, Graph, GraphError, Topology};
+use crate::limits;
 use crate::linalg::{Matrix, from_rows, is_positive_definite};
 use raw::RawScenario;
 
@@ -187,8 +188,9 @@ pub enum ScenarioError {
         /// First invalid byte.
         offset: usize,
     },
-    /// TOML syntax, an unknown key or a wrong type (the message shows the line).
-    #[error("{0}")]
+    /// TOML syntax, an unknown key or a wrong type (the message shows the
+    /// line; serde's names of the crate's raw types are put in user terms).
+    #[error("{}", user_terms(&.0.to_string()))]
     Toml(#[from] toml::de::Error),
     /// A field with an invalid value.
     #[error("{field}{}: {problem}", line.map(|l| format!(" (line {l})")).unwrap_or_default())]
@@ -208,6 +210,35 @@ pub enum ScenarioError {
         /// The graph error.
         source: GraphError,
     },
+}
+
+/// serde's messages in the terms of the file: "expected struct RawProtocol
+/// with 3 elements" names a Rust type; say "a table" instead, and that a
+/// section written `[[name]]` (an array of tables) is one `[name]` table.
+pub fn user_terms(msg: &str) -> String {
+    let mut out = String::with_capacity(msg.len());
+    let mut rest = msg;
+    while let Some(i) = rest.find("struct Raw") {
+        out.push_str(&rest[..i]);
+        let tail = &rest[i + "struct Raw".len()..];
+        let name_end = tail.find(|c: char| !c.is_alphanumeric()).unwrap_or(tail.len());
+        let mut after = &tail[name_end..];
+        if let Some(stripped) = after.strip_prefix(" with ") {
+            let n = stripped.find(" elements").map(|k| k + " elements".len());
+            if let Some(n) = n {
+                after = &stripped[n..];
+            }
+        }
+        out.push_str("a table (a [section] with keys)");
+        rest = after;
+    }
+    out.push_str(rest);
+    if out.contains("invalid length") || out.contains("invalid type: sequence") {
+        out.push_str(
+            "\n(a section is written [name], not [[name]]: only channel.link and channel.input are lists)",
+        );
+    }
+    out
 }
 
 /// The text of a scenario file and its folder (which resolves relative
@@ -302,11 +333,18 @@ fn matrix(field: &str, rows: &Spanned<Vec<Vec<f64>>>, lines: &Lines) -> Result<M
                 ),
             ));
         }
-        if let Some(j) = row.iter().position(|x| !x.is_finite()) {
+        if let Some(j) = row
+            .iter()
+            .position(|x| !x.is_finite() || x.abs() > limits::MAX_MAGNITUDE)
+        {
             return Err(invalid(
                 format!("{field}[{}][{}]", i + 1, j + 1),
                 line,
-                format!("{} is not a finite number", row[j]),
+                format!(
+                    "{} is not a finite number of magnitude at most {:e}",
+                    row[j],
+                    limits::MAX_MAGNITUDE
+                ),
             ));
         }
     }
@@ -338,6 +376,28 @@ fn system_matrices(
                 "must have {} rows (one per state of A), found {}",
                 am.nrows(),
                 bm.nrows()
+            ),
+        ));
+    }
+    // BᵀPB (+ R) must be invertible in the MARE: B of full column rank,
+    // decided relative to ‖B‖ (scale-aware).
+    let sv = bm.singular_values().unwrap_or_default();
+    let top = sv.first().copied().unwrap_or(0.0);
+    let rank = sv.iter().filter(|&&x| x > 1e-10 * top).count();
+    if rank == 0 {
+        return Err(invalid(
+            fb,
+            lines.of(b),
+            "is zero: no input reaches the agent, so (A, B) is not stabilizable (Assumption 1) unless A is stable, and BᵀPB = 0 in the MARE",
+        ));
+    }
+    if rank < bm.ncols() {
+        return Err(invalid(
+            fb,
+            lines.of(b),
+            format!(
+                "its {} columns have rank {rank}: an input that is zero or a combination of the others makes BᵀPB singular in the MARE; remove it",
+                bm.ncols()
             ),
         ));
     }
@@ -395,6 +455,17 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
             "only a leader-follower graph has pinned followers",
         ));
     }
+    if agents > limits::MAX_AGENTS {
+        return Err(invalid(
+            "graph.agents",
+            lines.of(&raw.agents),
+            format!(
+                "= {agents}: at most {} agents (the Laplacian, spectra and states of more would need {} or more)",
+                limits::MAX_AGENTS,
+                limits::gigabytes(agents as f64 * 400.0)
+            ),
+        ));
+    }
     if agents < 2 {
         return Err(invalid(
             "graph.agents",
@@ -425,6 +496,20 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
             agents
         };
         let offset = usize::from(topology == Topology::LeaderFollower);
+        let (edges, work) = family.size_estimate(nodes);
+        if 2.0 * edges > limits::MAX_LINKS as f64 || work > 50.0 * limits::MAX_LINKS as f64 {
+            return Err(invalid(
+                "graph.family",
+                lines.of(fam),
+                format!(
+                    "{} on {agents} agents would have about {:.3e} directed links (at most {:.0e}): {} for the links alone",
+                    fam.get_ref(),
+                    2.0 * edges,
+                    limits::MAX_LINKS as f64,
+                    limits::gigabytes(32.0 * edges)
+                ),
+            ));
+        }
         let edges = family
             .generate(nodes)
             .map_err(|e| invalid("graph.family", lines.of(fam), e.to_string()))?;
@@ -696,11 +781,14 @@ pub fn read_edges_csv(path: &Path) -> Result<Vec<(i64, i64)>, String> {
 }
 
 fn variance(field: &str, v: f64, line: Option<usize>) -> Result<f64, ScenarioError> {
-    if !v.is_finite() || v < 0.0 {
+    if !v.is_finite() || !(0.0..=limits::MAX_VARIANCE).contains(&v) {
         return Err(invalid(
             field,
             line,
-            format!("a variance must be a finite number ≥ 0, found {v}"),
+            format!(
+                "a variance must be a finite number ≥ 0 and at most {:e}, found {v}",
+                limits::MAX_VARIANCE
+            ),
         ));
     }
     Ok(v)
@@ -998,17 +1086,35 @@ fn validate_simulation(
     };
     let runs = count("simulation.runs", &raw.runs, d.runs)?;
     let steps = count("simulation.steps", &raw.steps, d.steps)?;
+    for (field, v, top, x) in [
+        ("simulation.runs", runs, limits::MAX_RUNS, &raw.runs),
+        ("simulation.steps", steps, limits::MAX_STEPS, &raw.steps),
+    ] {
+        if v > top {
+            return Err(invalid(
+                field,
+                x.as_ref().and_then(|x| lines.of(x)),
+                format!("= {v}: at most {top}"),
+            ));
+        }
+    }
     let seed = match &raw.seed {
         Some(s) => nonneg_int("simulation.seed", s, lines)? as u64,
         None => d.seed,
     };
     let scale = match &raw.x0_scale {
-        Some(v) if v.get_ref().is_finite() && *v.get_ref() > 0.0 => Some(*v.get_ref()),
+        Some(v) if v.get_ref().is_finite() && *v.get_ref() > 0.0 && *v.get_ref() <= limits::MAX_MAGNITUDE => {
+            Some(*v.get_ref())
+        }
         Some(v) => {
             return Err(invalid(
                 "simulation.x0_scale",
                 lines.of(v),
-                format!("must be a finite number > 0, found {}", v.get_ref()),
+                format!(
+                    "must be a number in (0, {:e}], found {}",
+                    limits::MAX_MAGNITUDE,
+                    v.get_ref()
+                ),
             ));
         }
         None => None,
@@ -1068,8 +1174,15 @@ fn validate_simulation(
                                 return Err(invalid(field, lines.of(v), format!("{other} is not a number")));
                             }
                         };
-                        if !x.is_finite() {
-                            return Err(invalid(field, lines.of(v), format!("{x} is not a finite number")));
+                        if !x.is_finite() || x.abs() > limits::MAX_MAGNITUDE {
+                            return Err(invalid(
+                                field,
+                                lines.of(v),
+                                format!(
+                                    "{x} is not a finite number of magnitude at most {:e}",
+                                    limits::MAX_MAGNITUDE
+                                ),
+                            ));
                         }
                         r.push(x);
                     }
@@ -1122,6 +1235,13 @@ fn validate_protocol(
     let alpha = match &raw.alpha {
         None => AlphaRule::Optimal,
         Some(v) => match (positive_number("protocol.alpha", v, lines)?, v.get_ref()) {
+            (Some(a), _) if a > limits::MAX_ALPHA => {
+                return Err(invalid(
+                    "protocol.alpha",
+                    lines.of(v),
+                    format!("= {a}: at most {:e}", limits::MAX_ALPHA),
+                ));
+            }
             (Some(a), _) if a > 0.0 => AlphaRule::Fixed(a),
             (Some(a), _) => {
                 return Err(invalid(
@@ -1160,8 +1280,13 @@ fn validate_protocol(
                     "protocol.delta",
                     lines.of(v),
                     format!(
-                        "δ̆ = {d} must be below 1/M(A) = {limit:.6}: for single-input B the MARE needs |δ̆| < 1/M(A) \
-                         (Lemma lric; for unstable A no solution exists beyond it) and the theorems need it too"
+                        "δ̆ = {d} must be below 1/M(A) = {}: for single-input B the MARE needs |δ̆| < 1/M(A) \
+                         (Lemma lric; for unstable A no solution exists beyond it) and the theorems need it too",
+                        if limit < 1e-4 {
+                            format!("{limit:.6e}")
+                        } else {
+                            format!("{limit:.6}")
+                        }
                     ),
                 ));
             }
@@ -1296,6 +1421,32 @@ pub fn riccati_problem(text: &str) -> Result<crate::riccati::Mare, ScenarioError
         }
         (None, None) => 1.0,
     };
+    // What the solver cannot recover from, named before it runs.
+    let qline = lines.of(&raw.q);
+    let qev = crate::linalg::symmetric_eigenvalues(q.as_ref());
+    let qtop = qev.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    if qev
+        .first()
+        .is_some_and(|&l| l < -1e-12 * qtop.max(f64::MIN_POSITIVE))
+    {
+        return Err(invalid(
+            "Q",
+            qline,
+            "must be positive semidefinite (the MARE's Q = CᵀC)",
+        ));
+    }
+    if let Some(l) = crate::agent::uncontrollable_modes(&a.transpose().to_owned(), &q)
+        .into_iter()
+        .find(|l| (l.modulus() - 1.0).abs() <= 1e-9)
+    {
+        return Err(invalid(
+            "Q",
+            qline,
+            format!(
+                "(A, Q) has the unobservable mode λ = {l} on the unit circle: the MARE has no stabilizing solution; make Q see that mode (e.g. Q positive definite)"
+            ),
+        ));
+    }
     crate::riccati::Mare::new(a, b, q, r, gamma).map_err(|e| {
         let field = match &e {
             crate::riccati::RiccatiError::InvalidGamma { .. }

@@ -490,7 +490,11 @@ impl Simulator {
             b0 = b1;
         }
         let wall = start.elapsed().as_secs_f64();
-        stats.finish(saved, wall, (self.links * opts.runs * opts.steps) as f64)
+        stats.finish(
+            saved,
+            wall,
+            self.links as f64 * opts.runs as f64 * opts.steps as f64,
+        )
     }
 
     fn block(

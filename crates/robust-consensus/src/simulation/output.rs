@@ -19,6 +19,17 @@
 //!   `run,step,agent,component,value`: the full sample paths of runs
 //!   `0..K` (from 0), up to the step before a divergence.
 //! * **`summary.json`** — see [`Summary`].
+//!
+//! **Non-finite values, one rule for every file** (the same as `rcons
+//! analyze --json`, [`crate::analysis`]): a number is never written as
+//! `inf` or `NaN`. In CSV a value that does not exist (the interval of one
+//! run, `D(k)` when no run is alive) is an empty cell. In JSON it is
+//! `null`, with the reason next to it: in `summary.json` the pairs
+//! `null_reasons` (`[field, reason]`, e.g. `["mean_square_final", "every
+//! run diverged …"]`); in the analysis a `*_note` field (`critical_scale_note`,
+//! `best_alpha.max_scale_note`, …). An unbounded quantity (s* without
+//! noise, a margin with `M(A) = 1`) is `null` with its note saying
+//! "unbounded".
 
 use std::io::Write;
 use std::path::Path;
@@ -34,7 +45,9 @@ pub const RELATIVE_VALUES_LIMIT: usize = 500_000;
 /// The stride of recorded relative states for `N` agents of dimension `n`
 /// and `T` steps.
 pub fn relative_stride(agents: usize, n: usize, steps: usize) -> usize {
-    ((steps + 1) * agents * n).div_ceil(RELATIVE_VALUES_LIMIT).max(1)
+    (steps.saturating_add(1).saturating_mul(agents).saturating_mul(n))
+        .div_ceil(RELATIVE_VALUES_LIMIT)
+        .max(1)
 }
 
 /// A CSV cell: the value, or nothing when it is not finite.
@@ -133,6 +146,38 @@ pub fn write_runs(path: &Path, r: &SimulationResult, agents: usize, n: usize) ->
     out.flush()
 }
 
+/// The reasons why `D(T)`, its interval or its standard error do not
+/// exist (for [`Summary::null_reasons`]): every run diverged, or one run has
+/// no spread.
+pub fn null_reasons(
+    final_value: f64,
+    interval: [f64; 2],
+    std_error: f64,
+    runs: usize,
+) -> Vec<(&'static str, String)> {
+    let mut out = Vec::new();
+    if !final_value.is_finite() {
+        out.push((
+            "mean_square_final",
+            "every run diverged before the last step (see diverged): D(T) of the surviving runs does not exist".to_string(),
+        ));
+    }
+    let why = if !final_value.is_finite() {
+        "no run survived to the last step".to_string()
+    } else if runs < 2 {
+        format!("{runs} run: a spread needs at least 2")
+    } else {
+        "too few runs survived to the last step for the batch means".to_string()
+    };
+    if !(interval[0].is_finite() && interval[1].is_finite()) {
+        out.push(("mean_square_final_interval", why.clone()));
+    }
+    if !std_error.is_finite() {
+        out.push(("mean_square_final_std_error", why));
+    }
+    out
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary<S: Serialize> {
@@ -168,6 +213,9 @@ pub struct Summary<S: Serialize> {
     pub mean_square_final_interval: [f64; 2],
     /// Its plain standard error.
     pub mean_square_final_std_error: f64,
+    /// Why a field above is null: `(field, reason)` pairs (the rule for
+    /// non-finite values: module docs).
+    pub null_reasons: Vec<(&'static str, String)>,
     /// Empirical decay rate of `D(k)` per step.
     pub decay_rate: Option<f64>,
     /// The steps it is fitted over.

@@ -209,13 +209,14 @@ impl Axis {
                         format!("{v} is not an integer, and {name} is an integer field"),
                     ));
                 }
-                for w in 1..rounded.len() {
-                    if rounded[..w].contains(&rounded[w]) {
-                        return Err(err(
-                            name,
-                            format!("the value {} repeats (after rounding to integers)", rounded[w]),
-                        ));
-                    }
+                // A set, not a scan of the values before: O(n), for ranges
+                // of millions of steps.
+                let mut seen = std::collections::HashSet::with_capacity(rounded.len());
+                if let Some(v) = rounded.iter().find(|v| !seen.insert((**v + 0.0).to_bits())) {
+                    return Err(err(
+                        name,
+                        format!("the value {v} repeats (after rounding to integers)"),
+                    ));
                 }
                 rounded
             }
@@ -327,6 +328,15 @@ fn range(name: &str, t: &toml::Table) -> Result<Vec<f64>, AxisError> {
     };
     let (from, to) = (number("from")?, number("to")?);
     let steps = match t.get("steps") {
+        Some(Value::Integer(s)) if *s as u64 > crate::limits::MAX_SWEEP_POINTS => {
+            return Err(err(
+                name,
+                format!(
+                    "`steps` = {s}: a sweep has at most {} points",
+                    crate::limits::MAX_SWEEP_POINTS
+                ),
+            ));
+        }
         Some(Value::Integer(s)) if *s >= 1 => *s as usize,
         Some(Value::Integer(s)) => {
             return Err(err(

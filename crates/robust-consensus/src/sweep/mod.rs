@@ -49,7 +49,10 @@
 //! | `status` | `ok`, or why the point has no metrics (invalid combination, no design) |
 //!
 //! Numbers are written in Rust's shortest round-trip form ([`number`]), booleans as
-//! `true`/`false`, missing values as empty fields. Monte Carlo runs of point
+//! `true`/`false`, missing values as empty fields (so are unbounded or undefined
+//! ones: a number cell is never `inf` or `NaN`). Resume and `rcons merge` check
+//! every cell of every row by its column and refuse a corrupted one with the file
+//! and line. Monte Carlo runs of point
 //! `p` are seeded from `(simulation.seed, p, run)`, so a point's row does
 //! not depend on how the sweep is split or on the thread count.
 
@@ -97,9 +100,9 @@ pub enum SweepError {
         /// The scenario's complaint.
         source: Box<ScenarioError>,
     },
-    /// More points than can be numbered.
-    #[error("the sweep has more than 2^53 points")]
-    TooLarge,
+    /// More points than [`crate::limits::MAX_SWEEP_POINTS`].
+    #[error("the sweep has {0:.3e} points: at most {max} (crate::limits)", max = crate::limits::MAX_SWEEP_POINTS)]
+    TooLarge(f64),
 }
 
 /// A validated sweep definition.
@@ -166,12 +169,18 @@ impl Sweep {
                 axes.push(axis);
                 continue;
             }
+            if !matches!(key.as_str(), "monte_carlo" | "exact") {
+                return Err(SweepError::Option {
+                    key: key.clone(),
+                    problem: "unknown option (options: monte_carlo, exact; axes are dotted field names in quotes, e.g. \"channel.variance\"; threads are set with --threads)".into(),
+                });
+            }
             let flag = match value {
                 toml::Value::Boolean(b) => *b,
                 other => {
                     return Err(SweepError::Option {
                         key: key.clone(),
-                        problem: format!("{} is not a boolean", other.type_str()),
+                        problem: format!("{} is not a boolean (true or false)", other.type_str()),
                     });
                 }
             };
@@ -191,13 +200,14 @@ impl Sweep {
                 "[sweep] has no axis: add one, e.g. \"channel.variance\" = { from = 0.0, to = 3.0, steps = 31 }".into(),
             ));
         }
-        let mut points: usize = 1;
+        let mut points: f64 = 1.0;
         for a in &axes {
-            points = points.checked_mul(a.values.len()).ok_or(SweepError::TooLarge)?;
+            points *= a.values.len() as f64;
         }
-        if points > 1 << 53 {
-            return Err(SweepError::TooLarge);
+        if points > crate::limits::MAX_SWEEP_POINTS as f64 {
+            return Err(SweepError::TooLarge(points));
         }
+        let points = points as usize;
         let canonical = toml::to_string(&table)
             .map_err(|e| SweepError::NoAxes(format!("cannot restate the scenario: {e}")))?;
         let edges_digest = match table.get("graph").and_then(|g| g.get("edges_file")) {
@@ -218,9 +228,20 @@ impl Sweep {
             exact,
             points,
         };
-        // Every single axis value must give a valid scenario.
+        // Every axis value must give a valid scenario: all of them up to 1000
+        // values an axis (each check parses the scenario, ~25 µs), beyond
+        // that both ends and 1000 evenly spaced ones; for `graph.agents`,
+        // whose check builds the graph, the ends and 10 (a point whose value
+        // is invalid is still recorded with its status).
         for a in &sweep.axes {
-            for i in 0..a.values.len() {
+            let len = a.values.len();
+            let sample = if a.name == "graph.agents" { 10 } else { 1000 };
+            let checked: Vec<usize> = if len <= sample {
+                (0..len).collect()
+            } else {
+                (0..=sample).map(|k| k * (len - 1) / sample).collect()
+            };
+            for i in checked {
                 let mut t = sweep.base.clone();
                 a.set(&mut t, i)?;
                 sweep.validate(&t).map_err(|source| SweepError::Value {
@@ -414,7 +435,10 @@ impl Sweep {
 /// with 300 zeros).
 pub fn number(x: f64) -> String {
     let a = x.abs();
-    if x == 0.0 || !x.is_finite() || (1e-5..1e16).contains(&a) {
+    if !x.is_finite() {
+        // Unbounded or undefined: a missing value (module docs).
+        String::new()
+    } else if x == 0.0 || (1e-5..1e16).contains(&a) {
         format!("{x}")
     } else {
         format!("{x:e}")

@@ -311,6 +311,41 @@ impl Layout {
                 expected.join(",")
             ));
         }
+        // Every metric cell, by its column (module docs of `sweep`).
+        let names: Vec<&str> = self.header.split(',').collect();
+        for (k, (&name, &cell)) in names.iter().zip(&fields).enumerate().skip(1 + expected.len()) {
+            let bad = |what: &str| format!("column {} ({name}) = `{cell}`: {what}", k + 1);
+            match name {
+                "holds" | "certified" | "mean_square_stable" => {
+                    if !matches!(cell, "" | "true" | "false") {
+                        return Err(bad("expected true, false or empty"));
+                    }
+                }
+                "theorem" => {
+                    if !matches!(cell, "" | "1" | "2" | "3") {
+                        return Err(bad("expected 1, 2, 3 or empty"));
+                    }
+                }
+                "mc_diverged" => {
+                    if !cell.is_empty() && cell.parse::<u64>().is_err() {
+                        return Err(bad("expected a count of runs"));
+                    }
+                }
+                "status" => {
+                    if !(cell == "ok"
+                        || cell.starts_with("invalid scenario: ")
+                        || cell.starts_with("no design: "))
+                    {
+                        return Err(bad("expected ok, \"invalid scenario: …\" or \"no design: …\""));
+                    }
+                }
+                _ => {
+                    if !cell.is_empty() && !cell.parse::<f64>().is_ok_and(f64::is_finite) {
+                        return Err(bad("expected a finite number or empty"));
+                    }
+                }
+            }
+        }
         Ok(p)
     }
 
