@@ -196,8 +196,21 @@ fn compact_numbers(msg: &str) -> String {
             while i < chars.len() && (chars[i].is_ascii_digit() || chars[i] == '.') {
                 i += 1;
             }
+            let digits = chars[start..i].iter().filter(|c| c.is_ascii_digit()).count();
+            // An exponent belongs to the number: `1.2345678901234e-1`.
+            if i < chars.len() && chars[i] == 'e' {
+                let mut j = i + 1;
+                if j < chars.len() && (chars[j] == '-' || chars[j] == '+') {
+                    j += 1;
+                }
+                if j < chars.len() && chars[j].is_ascii_digit() {
+                    while j < chars.len() && chars[j].is_ascii_digit() {
+                        j += 1;
+                    }
+                    i = j;
+                }
+            }
             let token: String = chars[start..i].iter().collect();
-            let digits = token.chars().filter(char::is_ascii_digit).count();
             match token.parse::<f64>() {
                 Ok(v) if digits > 12 => out.push_str(&format!("{v:.6e}")),
                 _ => out.push_str(&token),
@@ -208,6 +221,39 @@ fn compact_numbers(msg: &str) -> String {
         }
     }
     out
+}
+
+/// Refuses an output folder that cannot take the `files`, before any
+/// work: a file where the folder should be, a folder where a file should
+/// be, a folder that cannot be written. Creates the folder.
+pub(crate) fn check_out(out: &Path, files: &[&str]) -> Result<(), Failure> {
+    if out.exists() && !out.is_dir() {
+        return Err(bad_input(format!(
+            "--out {}: is a file, not a folder",
+            out.display()
+        )));
+    }
+    std::fs::create_dir_all(out)
+        .map_err(|e| bad_input(format!("--out {}: cannot create the folder: {e}", out.display())))?;
+    for name in files {
+        let p = out.join(name);
+        if p.is_dir() {
+            return Err(bad_input(format!(
+                "--out {}: {name} would be written there, but {} is a folder",
+                out.display(),
+                p.display()
+            )));
+        }
+    }
+    let probe = out.join(format!(".rcons-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"").map_err(|e| {
+        bad_input(format!(
+            "--out {}: the folder is not writable: {e}",
+            out.display()
+        ))
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
 }
 
 /// Refuses an output file that cannot be written (a directory, a missing
@@ -414,4 +460,23 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::compact_numbers;
+
+    #[test]
+    fn long_numbers_are_shortened_with_their_exponent() {
+        assert_eq!(
+            compact_numbers("residual 1.3488764567890123e-1 found"),
+            "residual 1.348876e-1 found"
+        );
+        assert_eq!(compact_numbers("x = 123456789012345678901"), "x = 1.234568e20");
+        assert_eq!(
+            compact_numbers("agents = 1000, line 3, 2.5e-3"),
+            "agents = 1000, line 3, 2.5e-3"
+        );
+        assert_eq!(compact_numbers("file s.toml: exists"), "file s.toml: exists");
+    }
 }

@@ -50,40 +50,6 @@ const OUT_FILES: [&str; 7] = [
     "mean_square.png",
 ];
 
-/// Refuses an output folder that cannot take the files, before any work:
-/// a file where the folder should be, a folder where a file should be, a
-/// folder that cannot be written.
-fn check_out(out: &Path, save_runs: bool) -> Result<(), Failure> {
-    if out.exists() && !out.is_dir() {
-        return Err(bad_input(format!(
-            "--out {}: is a file, not a folder",
-            out.display()
-        )));
-    }
-    std::fs::create_dir_all(out)
-        .map_err(|e| bad_input(format!("--out {}: cannot create the folder: {e}", out.display())))?;
-    let extra = save_runs.then_some("runs.csv");
-    for name in OUT_FILES.iter().copied().chain(extra) {
-        let p = out.join(name);
-        if p.is_dir() {
-            return Err(bad_input(format!(
-                "--out {}: {name} would be written there, but {} is a folder",
-                out.display(),
-                p.display()
-            )));
-        }
-    }
-    let probe = out.join(format!(".rcons-write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"").map_err(|e| {
-        bad_input(format!(
-            "--out {}: the folder is not writable: {e}",
-            out.display()
-        ))
-    })?;
-    let _ = std::fs::remove_file(&probe);
-    Ok(())
-}
-
 pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
     let started = Instant::now();
     for (name, v, top) in [
@@ -100,7 +66,9 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
             return Err(bad_input(format!("{name} = {v}: at most {top}")));
         }
     }
-    check_out(&args.out, args.save_runs > 0)?;
+    let extra = (args.save_runs > 0).then_some("runs.csv");
+    let files: Vec<&str> = OUT_FILES.iter().copied().chain(extra).collect();
+    crate::check_out(&args.out, &files)?;
     let (analysis, design) = analyze_with(&scenario, AnalyzeOptions::default()).map_err(bad_input)?;
     let sampling = if args.per_link_noise {
         NoiseSampling::PerLink
@@ -179,6 +147,14 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    // The estimate above was too low for what the process may use now.
+    let result = result.map_err(|e| {
+        bad_input(format!(
+            "{} runs on {} agents: {e}",
+            opts.runs,
+            scenario.graph.agents()
+        ))
+    })?;
 
     let (agents, n) = (scenario.graph.agents(), scenario.agent.states());
     let mut notes = Vec::new();

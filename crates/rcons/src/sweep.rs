@@ -176,6 +176,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let sweep = load(&args.file)?;
     let shard = shard_of(args.shard.as_deref())?;
     let pool = pool(args.threads)?;
+    crate::check_out(&args.out, &[RESULTS_FILE, store::SWEEP_FILE])?;
     let store = Store::open(&args.out, &sweep, shard).map_err(folder_failure)?;
     if store.dropped_partial() && !args.quiet {
         eprintln!("note: dropped an incomplete last row left by an interrupted run");
@@ -300,6 +301,7 @@ pub(crate) fn finish(
 /// `rcons merge DIR… --out DIR`.
 pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<(), Failure> {
     let started = Instant::now();
+    crate::check_out(out, &[RESULTS_FILE, store::SWEEP_FILE])?;
     let merged = store::merge(dirs, out).map_err(folder_failure)?;
     finish(
         &merged.header,

@@ -902,3 +902,114 @@ fn bad_outputs_and_sizes_are_refused_before_work() {
         assert!(stderr(&o).lines().all(|l| l.len() < 400), "{}", stderr(&o));
     }
 }
+
+/// Every null number has its reason beside it (the rule of `analysis.rs`
+/// and `simulation/output.rs`): a noise-free scenario (s* unbounded), the
+/// paper's example with M(A) = 1 (unbounded margins), one run (no
+/// spread), every run diverged (no D(T)).
+#[test]
+fn null_numbers_carry_their_reasons() {
+    let base = std::fs::read_to_string(examples().join("paper.toml")).unwrap();
+    let dir = tmp("null-reasons");
+    std::fs::create_dir_all(&dir).unwrap();
+    let noise_free = dir.join("noise-free.toml");
+    std::fs::write(&noise_free, base.replace("variance = 1.5", "variance = 0.0")).unwrap();
+    let loud = dir.join("loud.toml");
+    std::fs::write(&loud, base.replace("variance = 1.5", "variance = 200.0")).unwrap();
+
+    let j = json(&["analyze", noise_free.to_str().unwrap(), "--json", "--best-alpha"]);
+    let e = &j["exact"];
+    assert!(
+        e["critical_scale"].is_null() && e["critical_scale_note"].is_string(),
+        "{e}"
+    );
+    assert!(e["critical_sigma2_max"].is_null() && e["critical_scale_bracket"].is_null());
+    let b = &e["best_alpha"];
+    assert!(b["max_scale"].is_null(), "{b}");
+    assert!(b["max_scale_note"].as_str().unwrap().contains("unbounded"), "{b}");
+    assert!(b["remark2_scale"].is_null() && b["scale_gain"].is_null());
+    assert!(b["remark2_note"].as_str().unwrap().contains("unbounded"), "{b}");
+    let t = &j["sufficient"];
+    assert!(t["max_sigma2_max_optimal_alpha"].is_null() && t["max_sigma2_max_remark2"].is_null());
+    let note = t["margins_note"].as_str().unwrap();
+    assert!(
+        note.contains("max_sigma2_max_optimal_alpha is unbounded"),
+        "{note}"
+    );
+    assert!(note.contains("max_sigma2_max_remark2 is unbounded"), "{note}");
+
+    // The noisy paper example: every margin and s* finite, no notes.
+    let j = json(&["analyze", "--json", "--best-alpha"]);
+    assert!(j["exact"]["critical_scale"].is_f64());
+    assert!(j["exact"]["best_alpha"]["max_scale"].is_f64());
+    assert!(j["exact"]["best_alpha"]["remark2_note"].is_null());
+
+    let reasons = |s: &serde_json::Value| -> Vec<String> {
+        s["null_reasons"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p[0].as_str().unwrap().to_string())
+            .collect()
+    };
+    let summary = |out: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+    };
+    let one = dir.join("one");
+    let o = rcons(&[
+        "simulate",
+        "--runs",
+        "1",
+        "--steps",
+        "20",
+        "--quiet",
+        "--out",
+        one.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&one);
+    assert!(s["mean_square_final"].is_f64());
+    assert!(s["mean_square_final_std_error"].is_null());
+    assert_eq!(s["mean_square_final_interval"], serde_json::json!([null, null]));
+    assert_eq!(
+        reasons(&s),
+        ["mean_square_final_interval", "mean_square_final_std_error"]
+    );
+
+    let gone = dir.join("gone");
+    let o = rcons(&[
+        "simulate",
+        loud.to_str().unwrap(),
+        "--runs",
+        "16",
+        "--steps",
+        "400",
+        "--quiet",
+        "--out",
+        gone.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&gone);
+    assert_eq!(s["diverged_runs"], 16, "{}", s["diverged_runs"]);
+    assert!(s["mean_square_final"].is_null());
+    assert_eq!(
+        reasons(&s),
+        [
+            "mean_square_final",
+            "mean_square_final_interval",
+            "mean_square_final_std_error"
+        ]
+    );
+    // The CSV marks what does not exist with an empty cell, never inf/NaN.
+    for out in [&one, &gone] {
+        let text = std::fs::read_to_string(out.join("mean_square.csv")).unwrap();
+        for line in text.lines().skip(1) {
+            for cell in line.split(',') {
+                assert!(
+                    cell.is_empty() || cell.parse::<f64>().is_ok_and(f64::is_finite),
+                    "{cell} in {line}"
+                );
+            }
+        }
+    }
+}

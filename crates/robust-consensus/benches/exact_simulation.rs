@@ -50,7 +50,9 @@ fn simulation(c: &mut Criterion) {
         opts.runs = 8;
         opts.steps = 100;
         // 8 runs × 100 steps × 60 000 links = 4.8e7 link updates per iteration.
-        group.bench_function(format!("{name}-8x100"), |b| b.iter(|| sim.run(&opts, &|_| {})));
+        group.bench_function(format!("{name}-8x100"), |b| {
+            b.iter(|| sim.run(&opts, &|_| {}).unwrap())
+        });
     }
     group.finish();
 }

@@ -141,7 +141,7 @@ pub fn unstabilizable_mode(a: &Matrix, b: &Matrix) -> Option<Eigenvalue> {
 /// any factor of `Q = CᵀC`, the unobservable modes of `(A, Q)`.
 pub fn uncontrollable_modes(a: &Matrix, b: &Matrix) -> Vec<Eigenvalue> {
     let n = a.nrows();
-    const TOL: f64 = 1e-10;
+    const TOL: f64 = 1e-13;
     // Orthonormal columns spanning the part of `m` above `tol·‖m‖₂`.
     let orth = |m: &Matrix, reference: f64| -> Vec<Vec<f64>> {
         if m.ncols() == 0 || reference == 0.0 {

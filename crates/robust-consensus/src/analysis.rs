@@ -24,7 +24,8 @@
 //!   `lhs`, `rhs`, `holds`, `certified`, `delta_interval` (`[√LHS, 1/M(A)]`,
 //!   empty when the first is not below the second), `max_sigma2_max`,
 //!   `max_sigma2_max_optimal_alpha` (null when unbounded), `max_sigma2_max_remark2`
-//!   (`concons1n`; null for Theorem 3 and when unbounded),
+//!   (`concons1n`; null for Theorem 3 and when unbounded), `margins_note`
+//!   (why either is null),
 //!   `certified_sigma2_max`, `optimal_alpha`, `remark2_alpha`.
 //! * `exact`: the exact mean-square analysis ([`crate::exact`]):
 //!   `skipped` (with `reason` and `memory_needed_bytes`), `method`
@@ -194,6 +195,10 @@ pub struct SufficientReport {
     pub max_sigma2_max_optimal_alpha: Option<f64>,
     /// `concons1n`'s bound.
     pub max_sigma2_max_remark2: Option<f64>,
+    /// Why `max_sigma2_max_optimal_alpha` or `max_sigma2_max_remark2` is
+    /// null while a theorem applies (unbounded, or no Remark 2 for
+    /// Theorem 3).
+    pub margins_note: Option<String>,
     /// Largest σ²_max this design is certified for.
     pub certified_sigma2_max: Option<f64>,
     /// The optimal α.
@@ -371,6 +376,7 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
             max_sigma2_max: Some(c.max_sigma2(a)),
             max_sigma2_max_optimal_alpha: c.max_sigma2_any_alpha(),
             max_sigma2_max_remark2: c.remark2_bound(),
+            margins_note: margins_note(c),
             certified_sigma2_max: Some(c.certified_sigma2(a, d)),
             optimal_alpha: Some(c.optimal_alpha()),
             remark2_alpha: Some(c.remark2_alpha()),
@@ -451,6 +457,42 @@ fn shown(r: f64) -> String {
     }
 }
 
+/// Why a margin of [`SufficientReport`] is null.
+fn margins_note(c: &Condition) -> Option<String> {
+    let mut why = Vec::new();
+    if c.max_sigma2_any_alpha().is_none() {
+        why.push("max_sigma2_max_optimal_alpha is unbounded (M(A) = 1: a small enough α tolerates any σ²_max, Remark 4)");
+    }
+    if c.remark2_bound().is_none() {
+        why.push(if matches!(c.theorem, Theorem::Three) {
+            "max_sigma2_max_remark2 does not exist for Theorem 3 (concons1n is for Theorems 1–2)"
+        } else {
+            "max_sigma2_max_remark2 is unbounded (M(A) = 1)"
+        });
+    }
+    (!why.is_empty()).then(|| why.join("; "))
+}
+
+/// A number with 6 decimals in `[1e-3, 1e6)`, else with 6 significant digits.
+fn num(x: f64) -> String {
+    if x == 0.0 || (1e-3..1e6).contains(&x.abs()) {
+        format!("{x:.6}")
+    } else {
+        format!("{x:.6e}")
+    }
+}
+
+/// `[lo, hi)` with as many decimals as it takes for the ends to differ.
+fn interval(lo: f64, hi: f64) -> String {
+    let width = (hi - lo).abs();
+    let decimals = if width > 0.0 && width.is_finite() {
+        ((-width.log10()).ceil() as i64 + 2).clamp(6, 17) as usize
+    } else {
+        6
+    };
+    format!("[{lo:.decimals$}, {hi:.decimals$})")
+}
+
 fn theorem_verdict(s: &SufficientReport, delta: f64) -> String {
     let Some(t) = s.theorem else {
         return format!(
@@ -462,16 +504,17 @@ fn theorem_verdict(s: &SufficientReport, delta: f64) -> String {
     let [lo, hi] = s.delta_interval.unwrap_or([f64::NAN; 2]);
     match (holds, certified) {
         (true, true) => format!(
-            "Theorem {t} guarantees mean-square consensus with this design (K certified for σ²_max up to {:.6})",
-            s.certified_sigma2_max.unwrap_or(f64::NAN)
+            "Theorem {t} guarantees mean-square consensus with this design (K certified for σ²_max up to {})",
+            num(s.certified_sigma2_max.unwrap_or(f64::NAN))
         ),
         (true, false) => format!(
-            "Theorem {t}'s condition holds, but δ̆ = {delta} is outside [{lo:.6}, {hi:.6}): this K is not certified; choose δ̆ in that interval"
+            "Theorem {t}'s condition holds, but δ̆ = {delta} is outside {}: this K is not certified; choose δ̆ in that interval",
+            interval(lo, hi)
         ),
         _ => format!(
-            "Theorem {t}'s condition fails (LHS {:.6} ≥ 1/M(A)² = {:.6}): consensus is not guaranteed (the condition is only sufficient)",
-            s.lhs.unwrap_or(f64::NAN),
-            s.rhs.unwrap_or(f64::NAN)
+            "Theorem {t}'s condition fails (LHS {} ≥ 1/M(A)² = {}): consensus is not guaranteed (the condition is only sufficient)",
+            num(s.lhs.unwrap_or(f64::NAN)),
+            num(s.rhs.unwrap_or(f64::NAN))
         ),
     }
 }

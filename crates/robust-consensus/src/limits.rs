@@ -20,7 +20,8 @@
 //! | Rice `k_factor` | [`MAX_K_FACTOR`] = 10⁸ | beyond, `E R` and `Ω/μ² − 1` lose all digits (the channel is then noise-free) |
 //! | Rice `omega` | [`MIN_MAGNITUDE`] = 10⁻¹⁰⁰ to [`MAX_MAGNITUDE`] | |
 //!
-//! Memory that a run implies (the simulation's recorded statistics and
+//! A graph family's links times [`BYTES_PER_LINK`] must fit in 80 % of
+//! [`machine_memory`] before the family is generated. Memory that a run implies (the simulation's recorded statistics and
 //! saved runs, the exact analysis) is checked against
 //! [`machine_memory`] where it is allocated.
 
@@ -44,6 +45,11 @@ pub const MAX_ALPHA: f64 = 1e6;
 pub const MAX_MAGNITUDE: f64 = 1e100;
 /// Smallest positive magnitude of a scale parameter (Rice Ω).
 pub const MIN_MAGNITUDE: f64 = 1e-100;
+/// Bytes per directed link that building and analysing a graph takes at
+/// its peak (measured: a complete graph of 7000 agents, 4.9·10⁷ links,
+/// peaked at 3.3 GB), checked against [`machine_memory`] before a family
+/// is generated.
+pub const BYTES_PER_LINK: f64 = 70.0;
 /// Largest Rice K-factor.
 pub const MAX_K_FACTOR: f64 = 1e8;
 
@@ -80,4 +86,50 @@ pub fn machine_memory() -> f64 {
 /// `bytes` as "12.3 GB".
 pub fn gigabytes(bytes: f64) -> String {
     format!("{:.1} GB", bytes / 1e9)
+}
+
+/// A big buffer could not be allocated: the estimate checked before the
+/// work was too low for what the process may use now.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("cannot allocate {} for {what} (the process may use {})", gigabytes(*bytes as f64), gigabytes(machine_memory()))]
+pub struct OutOfMemory {
+    /// What the buffer was for.
+    pub what: &'static str,
+    /// Bytes asked for.
+    pub bytes: usize,
+}
+
+/// `len` copies of `value` in a vector reserved with `try_reserve_exact`,
+/// so a failed allocation is an error, not an abort.
+pub fn filled<T: Clone>(len: usize, value: T, what: &'static str) -> Result<Vec<T>, OutOfMemory> {
+    let bytes = len.saturating_mul(std::mem::size_of::<T>());
+    let mut v = Vec::new();
+    v.try_reserve_exact(len)
+        .map_err(|_| OutOfMemory { what, bytes })?;
+    v.resize(len, value);
+    Ok(v)
+}
+
+/// An empty vector with room for `len` elements, reserved fallibly.
+pub fn with_capacity<T>(len: usize, what: &'static str) -> Result<Vec<T>, OutOfMemory> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(len).map_err(|_| OutOfMemory {
+        what,
+        bytes: len.saturating_mul(std::mem::size_of::<T>()),
+    })?;
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn impossible_reservations_are_errors() {
+        let e = filled(usize::MAX / 16, 0.0f64, "the states").unwrap_err();
+        assert_eq!(e.what, "the states");
+        assert!(e.to_string().starts_with("cannot allocate"));
+        assert!(with_capacity::<[f64; 8]>(usize::MAX / 128, "x").is_err());
+        assert_eq!(filled(3, 1u8, "x").unwrap(), vec![1, 1, 1]);
+    }
 }

@@ -39,7 +39,7 @@ fn simulate(
         .num_threads(threads)
         .build()
         .unwrap();
-    pool.install(|| sim.run(&opts, &|_| {}))
+    pool.install(|| sim.run(&opts, &|_| {})).unwrap()
 }
 
 fn bits(v: &[f64]) -> Vec<u64> {

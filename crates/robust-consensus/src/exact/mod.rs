@@ -755,6 +755,9 @@ pub struct BestAlpha {
     pub scale_gain: Option<f64>,
     /// `ρ(Remark 2) − min ρ`.
     pub radius_gain: Option<f64>,
+    /// Why the `remark2_*` and `*_gain` fields are null: no theorem gives
+    /// Remark 2's α here, or `s*` is unbounded or zero there.
+    pub remark2_note: Option<String>,
 }
 
 /// The `exact` object of `rcons analyze --json`.
@@ -1137,7 +1140,8 @@ pub fn best_alpha(ex: &Exact, ctx: Context) -> BestAlpha {
     let (alpha_max_scale, max_scale, max_scale_at_edge) = refine(&scale, -1.0);
     let r2 = ctx.remark2_alpha.map(|a| a / ctx.mean);
     let remark2_radius = r2.map(radius);
-    let remark2_scale = r2.map(scale).filter(|s| s.is_finite());
+    let remark2_scale_raw = r2.map(scale);
+    let remark2_scale = remark2_scale_raw.filter(|s| s.is_finite());
     BestAlpha {
         alpha_min_radius,
         min_radius,
@@ -1154,5 +1158,17 @@ pub fn best_alpha(ex: &Exact, ctx: Context) -> BestAlpha {
             .filter(|&s| s > 0.0 && s.is_finite() && max_scale.is_finite())
             .map(|s| max_scale / s),
         radius_gain: remark2_radius.map(|r| r - min_radius),
+        remark2_note: match remark2_scale_raw {
+            None => Some(
+                "no theorem gives Remark 2's α for this scenario: remark2_* and the gains are null".into(),
+            ),
+            Some(s) if !s.is_finite() => Some(
+                "s* at Remark 2's α is unbounded (no noise): remark2_scale and scale_gain are null".into(),
+            ),
+            Some(s) if s <= 0.0 => {
+                Some("s* at Remark 2's α is 0 (unstable even without noise): scale_gain is null".into())
+            }
+            Some(_) => None,
+        },
     }
 }

@@ -122,14 +122,48 @@ pub enum RiccatiError {
     /// The iteration did not converge (for `γ < 1` typically because `γ` is
     /// below the critical value, for multi-input `B` not given by `M(A)`).
     #[error(
-        "the MARE solver did not converge after {iterations} iterations (relative residual {residual:e})"
+        "the MARE solver did not converge after {iterations} iterations (relative residual {residual:.6e}): {stall}"
     )]
     NoConvergence {
         /// Iterations spent.
         iterations: usize,
         /// Relative residual of the last iterate.
         residual: f64,
+        /// How it failed, with the likely cause.
+        stall: Stall,
     },
+}
+
+/// How the MARE iteration failed ([`RiccatiError::NoConvergence`]).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Stall {
+    /// The iterates grew without bound.
+    #[error(
+        "the iterates grew to ‖P‖_F = {norm:.3e}: no stabilizing solution exists for this γ (δ̆ too large; \
+         for multi-input B the limit is not 1/M(A)), or it is too large to compute in double precision"
+    )]
+    Diverged {
+        /// `‖P‖_F` of the last iterate (may be infinite).
+        norm: f64,
+    },
+    /// `BᵀPB + R` became singular (with `R = 0`: `B` loses rank through `P`).
+    #[error("BᵀPB + R became singular (R = 0 and P does not see the range of B)")]
+    Singular,
+    /// The residual stalled above the acceptance threshold.
+    #[error(
+        "the residual stalled above 1e-6 at ‖P‖_F = {norm:.3e}, ‖A‖_F = {norm_a:.3e}: the equation is too \
+         ill-conditioned for double precision (e.g. a long Jordan chain or widely spread eigenvalues of A)"
+    )]
+    Stalled {
+        /// `‖P‖_F` of the best iterate.
+        norm: f64,
+        /// `‖A‖_F`.
+        norm_a: f64,
+    },
+    /// The fixed point found does not stabilise the mean-square closed loop.
+    #[error("the fixed point found is not the stabilizing solution")]
+    NotStabilizing,
 }
 
 /// Relative residual above which a converged iterate is not accepted.
@@ -292,16 +326,27 @@ impl Mare {
 
     fn finish(&self, p: Matrix, iterations: usize) -> Result<MareSolution, RiccatiError> {
         let residual = self.relative_residual(&p);
+        let norm = fro(p.as_ref());
+        let fail = |stall| RiccatiError::NoConvergence {
+            iterations,
+            residual,
+            stall,
+        };
         let k = match self.gain(&p) {
             Some(k) if residual.is_finite() => k,
-            _ => {
-                return Err(RiccatiError::NoConvergence { iterations, residual });
-            }
+            Some(_) => return Err(fail(Stall::Diverged { norm })),
+            None => return Err(fail(Stall::Singular)),
         };
         // The stabilizing solution makes the mean-square closed loop
         // X ↦ (1−γ)AᵀXA + γA_KᵀXA_K stable (for γ = 1: ρ(A + BK) < 1).
-        if residual > ACCEPT_RESIDUAL || !self.is_stabilizing(&p) {
-            return Err(RiccatiError::NoConvergence { iterations, residual });
+        if residual > ACCEPT_RESIDUAL {
+            return Err(fail(Stall::Stalled {
+                norm,
+                norm_a: fro(self.a.as_ref()),
+            }));
+        }
+        if !self.is_stabilizing(&p) {
+            return Err(fail(Stall::NotStabilizing));
         }
         let residual_max = self
             .residual_matrix(&p)
@@ -358,6 +403,7 @@ impl Mare {
                 return Err(RiccatiError::NoConvergence {
                     iterations: *iterations,
                     residual: f64::INFINITY,
+                    stall: Stall::Singular,
                 });
             };
             *iterations += 1;
@@ -368,6 +414,7 @@ impl Mare {
                 return Err(RiccatiError::NoConvergence {
                     iterations: *iterations,
                     residual: self.relative_residual(&p),
+                    stall: Stall::Diverged { norm: size },
                 });
             }
             if it + 1 == next_newton || change < 1e-9 {
@@ -387,6 +434,10 @@ impl Mare {
         Err(RiccatiError::NoConvergence {
             iterations: *iterations,
             residual: self.relative_residual(&p),
+            stall: Stall::Stalled {
+                norm: fro(p.as_ref()),
+                norm_a: fro(self.a.as_ref()),
+            },
         })
     }
 

@@ -510,6 +510,23 @@ fn validate_graph(raw: &raw::RawGraph, lines: &Lines, base: &Path) -> Result<Gra
                 ),
             ));
         }
+        // Measured peak of building and analysing a graph: about 65 bytes
+        // per directed link (edge list, Laplacian, link tables).
+        let need = limits::BYTES_PER_LINK * 2.0 * edges;
+        let memory = limits::machine_memory();
+        if need > 0.8 * memory {
+            return Err(invalid(
+                "graph.family",
+                lines.of(fam),
+                format!(
+                    "{} on {agents} agents would have about {:.3e} directed links, needing about {}; this machine lets the process use {}",
+                    fam.get_ref(),
+                    2.0 * edges,
+                    limits::gigabytes(need),
+                    limits::gigabytes(memory)
+                ),
+            ));
+        }
         let edges = family
             .generate(nodes)
             .map_err(|e| invalid("graph.family", lines.of(fam), e.to_string()))?;

@@ -91,6 +91,7 @@ pub mod output;
 mod relay;
 pub mod stats;
 
+use crate::limits::{self, OutOfMemory};
 use std::time::Instant;
 
 use rand::{Rng, RngCore, SeedableRng};
@@ -450,7 +451,17 @@ impl Simulator {
 
     /// Runs the Monte Carlo; `progress` is called with the number of runs
     /// finished (from any thread).
-    pub fn run(&self, opts: &RunOptions, progress: &(dyn Fn(usize) + Sync)) -> SimulationResult {
+    ///
+    /// # Errors
+    ///
+    /// [`OutOfMemory`] when a big buffer (states, recorded statistics)
+    /// cannot be allocated: every one is reserved fallibly, so an estimate
+    /// that was too low ends in an error, not an abort.
+    pub fn run(
+        &self,
+        opts: &RunOptions,
+        progress: &(dyn Fn(usize) + Sync),
+    ) -> Result<SimulationResult, OutOfMemory> {
         let start = Instant::now();
         let stride = opts.relative_stride.max(1);
         let recorded: Vec<usize> = (0..=opts.steps).step_by(stride).collect();
@@ -467,7 +478,7 @@ impl Simulator {
         let mut b0 = 0;
         while b0 < blocks {
             let b1 = (b0 + wave).min(blocks);
-            let parts: Vec<BlockResult> = (b0..b1)
+            let parts: Vec<Result<BlockResult, OutOfMemory>> = (b0..b1)
                 .into_par_iter()
                 .map(|b| {
                     let r0 = b * RUNS_PER_BLOCK;
@@ -479,6 +490,7 @@ impl Simulator {
                 })
                 .collect();
             for part in parts {
+                let part = part?;
                 stats.merge_relative(&part.relative);
                 for rec in part.runs {
                     stats.add_run(&rec);
@@ -490,11 +502,11 @@ impl Simulator {
             b0 = b1;
         }
         let wall = start.elapsed().as_secs_f64();
-        stats.finish(
+        Ok(stats.finish(
             saved,
             wall,
             self.links as f64 * opts.runs as f64 * opts.steps as f64,
-        )
+        ))
     }
 
     fn block(
@@ -503,18 +515,18 @@ impl Simulator {
         opts: &RunOptions,
         recorded: &[usize],
         helped: bool,
-    ) -> BlockResult {
+    ) -> Result<BlockResult, OutOfMemory> {
         let (na, n) = (self.agents, self.n);
-        let mut relative = vec![0.0; recorded.len() * na * n];
+        let mut relative = limits::filled(recorded.len() * na * n, 0.0, "the recorded relative states")?;
         if self.vectorised() {
-            let out = self.lane_block(runs, opts, recorded, &mut relative, helped);
-            return BlockResult { runs: out, relative };
+            let out = self.lane_block(runs, opts, recorded, &mut relative, helped)?;
+            return Ok(BlockResult { runs: out, relative });
         }
         let mut out = Vec::with_capacity(runs.len());
         for r in runs {
-            out.push(self.one_run(r, opts, recorded, &mut relative));
+            out.push(self.one_run(r, opts, recorded, &mut relative)?);
         }
-        BlockResult { runs: out, relative }
+        Ok(BlockResult { runs: out, relative })
     }
 
     /// Whether the lane kernels apply (single input, and a deterministic,
@@ -538,7 +550,7 @@ impl Simulator {
         recorded: &[usize],
         relative: &mut [f64],
         helped: bool,
-    ) -> Vec<RunRecord> {
+    ) -> Result<Vec<RunRecord>, OutOfMemory> {
         let isa = Isa::detect();
         if helped && self.tiles() >= 2 {
             let relay = Relay::default();
@@ -573,7 +585,7 @@ impl Simulator {
         recorded: &[usize],
         relative: &mut [f64],
         relay: Option<&Relay>,
-    ) -> Vec<RunRecord> {
+    ) -> Result<Vec<RunRecord>, OutOfMemory> {
         use lanes::{LANES, LaneRng, V};
         let (na, n) = (self.agents, self.n);
         let r0 = runs.start;
@@ -592,7 +604,7 @@ impl Simulator {
                 }))
             })
             .collect();
-        let mut x: Vec<V> = vec![[0.0; LANES]; na * n];
+        let mut x: Vec<V> = limits::filled(na * n, [0.0; LANES], "the states of a block of runs")?;
         match &opts.x0 {
             InitialState::Given(v) => {
                 for (i, xi) in v.iter().enumerate() {
@@ -610,8 +622,8 @@ impl Simulator {
                 }
             }
         }
-        let mut y: Vec<V> = vec![[0.0; LANES]; na];
-        let mut y_next: Vec<V> = vec![[0.0; LANES]; na];
+        let mut y: Vec<V> = limits::filled(na, [0.0; LANES], "the inputs of a block of runs")?;
+        let mut y_next: Vec<V> = limits::filled(na, [0.0; LANES], "the inputs of a block of runs")?;
         let mut tile_sums: Vec<V> = vec![[0.0; LANES]; tiles * n];
         let mut tile_d: Vec<V> = vec![[0.0; LANES]; tiles];
         let mut sums: Vec<V> = vec![[0.0; LANES]; n];
@@ -632,13 +644,15 @@ impl Simulator {
         in_tile_order(&tile_sums, &mut sums);
         let next_tile = Padded(AtomicU64::new(0));
         let mut records: Vec<RunRecord> = (0..active)
-            .map(|l| RunRecord {
-                run: r0 + l,
-                disagreement: Vec::with_capacity(opts.steps + 1),
-                diverged_at: None,
-                path: Vec::new(),
+            .map(|l| {
+                Ok(RunRecord {
+                    run: r0 + l,
+                    disagreement: limits::with_capacity(opts.steps + 1, "D(k) of a run")?,
+                    diverged_at: None,
+                    path: Vec::new(),
+                })
             })
-            .collect();
+            .collect::<Result<_, OutOfMemory>>()?;
         let mut alive = [false; LANES];
         alive[..active].iter_mut().for_each(|a| *a = true);
         let saving = r0 < opts.save_runs;
@@ -646,7 +660,11 @@ impl Simulator {
         // states are recorded or saved: each tile copies its agents' states
         // in the pass that overwrites them.
         let keeps = !recorded.is_empty() || saving;
-        let mut before: Vec<V> = vec![[0.0; LANES]; if keeps { na * n } else { 0 }];
+        let mut before: Vec<V> = limits::filled(
+            if keeps { na * n } else { 0 },
+            [0.0; LANES],
+            "the states of a block of runs",
+        )?;
         // The relative states of a recorded step are added in by the tiles
         // of the next pass (from `before`, for the runs still alive after
         // the step's divergence test, relative to agent 1's state kept in
@@ -744,7 +762,7 @@ impl Simulator {
             // SAFETY: no pass runs any more; `rel` is the record's part of `relative`.
             unsafe { rec.add(std::slice::from_raw_parts_mut(rec.rel, na * n), &before) };
         }
-        records
+        Ok(records)
     }
 
     /// The number of tiles of [`TILE`] agents.
@@ -1135,10 +1153,16 @@ impl Simulator {
     }
 
     /// One run; adds its relative states into `relative`.
-    fn one_run(&self, run: usize, opts: &RunOptions, recorded: &[usize], relative: &mut [f64]) -> RunRecord {
+    fn one_run(
+        &self,
+        run: usize,
+        opts: &RunOptions,
+        recorded: &[usize],
+        relative: &mut [f64],
+    ) -> Result<RunRecord, OutOfMemory> {
         let (na, n, m) = (self.agents, self.n, self.m);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(run_seed(opts.seed, run as u64));
-        let mut x = vec![0.0; na * n];
+        let mut x = limits::filled(na * n, 0.0, "the states of a run")?;
         match &opts.x0 {
             InitialState::Given(v) => {
                 for (i, xi) in v.iter().enumerate() {
@@ -1152,14 +1176,20 @@ impl Simulator {
                 }
             }
         }
-        let mut xn = vec![0.0; na * n];
-        let mut y = vec![0.0; na * m];
-        let mut u = vec![0.0; na * m];
+        let mut xn = limits::filled(na * n, 0.0, "the states of a run")?;
+        let mut y = limits::filled(na * m, 0.0, "the inputs of a run")?;
+        let mut u = limits::filled(na * m, 0.0, "the inputs of a run")?;
         let mut gains = vec![1.0; self.slot_sampler.len()];
         let mut bad = vec![false; self.slot_sampler.len()];
         let keep_path = run < opts.save_runs;
-        let mut path = if keep_path { x.clone() } else { Vec::new() };
-        let mut disagreement = Vec::with_capacity(opts.steps + 1);
+        let mut path = if keep_path {
+            let mut p = limits::with_capacity((opts.steps + 1) * na * n, "a saved run")?;
+            p.extend_from_slice(&x);
+            p
+        } else {
+            Vec::new()
+        };
+        let mut disagreement = limits::with_capacity(opts.steps + 1, "D(k) of a run")?;
         let mut diverged_at = None;
         let mut next_rec = 0;
         for k in 0..=opts.steps {
@@ -1187,12 +1217,12 @@ impl Simulator {
                 path.extend_from_slice(&x);
             }
         }
-        RunRecord {
+        Ok(RunRecord {
             run,
             disagreement,
             diverged_at,
             path,
-        }
+        })
     }
 
     /// `D = Σ_i ‖x_i − c‖²` with the centre `c = x̄` (leader-follower:
@@ -1749,7 +1779,9 @@ mod tests {
             let (na, n) = (s.graph.agents(), s.agent.states());
             let runs = 0..lanes::LANES - 1;
             let mut rel_plain = vec![0.0; recorded.len() * na * n];
-            let plain = sim.lane_block_with(Isa::Plain, runs.clone(), &opts, &recorded, &mut rel_plain, None);
+            let plain = sim
+                .lane_block_with(Isa::Plain, runs.clone(), &opts, &recorded, &mut rel_plain, None)
+                .unwrap();
             let bits = |r: &[RunRecord]| -> Vec<Vec<u64>> {
                 r.iter()
                     .map(|x| x.disagreement.iter().map(|v| v.to_bits()).collect())
@@ -1768,7 +1800,9 @@ mod tests {
                     continue;
                 }
                 let mut rel = vec![0.0; recorded.len() * na * n];
-                let out = sim.lane_block_with(isa, runs.clone(), &opts, &recorded, &mut rel, None);
+                let out = sim
+                    .lane_block_with(isa, runs.clone(), &opts, &recorded, &mut rel, None)
+                    .unwrap();
                 assert_eq!(bits(&out), bits(&plain), "{isa:?}");
                 assert!(
                     rel.iter()

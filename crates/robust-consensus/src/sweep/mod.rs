@@ -46,7 +46,7 @@
 //! | `critical_scale` | exact `s*` (empty: unbounded or not computed) |
 //! | `critical_sigma2_max` | `s*·σ²_max` |
 //! | `mc_final_mean_square`, `mc_std_error`, `mc_diverged` | with `monte_carlo = true`: `D(T)`, its standard error, diverged runs |
-//! | `status` | `ok`, or why the point has no metrics (invalid combination, no design) |
+//! | `status` | `ok`, or why the point has no metrics: `invalid scenario: …` (an invalid combination), `no design: …`, `no simulation: …` (its buffers could not be allocated) |
 //!
 //! Numbers are written in Rust's shortest round-trip form ([`number`]), booleans as
 //! `true`/`false`, missing values as empty fields (so are unbounded or undefined
@@ -370,7 +370,7 @@ impl Sweep {
             Err(e) => format!("invalid scenario: {e}"),
             Ok(s) => match self.measure(&s, p, &mut m) {
                 Ok(()) => "ok".into(),
-                Err(e) => format!("no design: {e}"),
+                Err(e) => e,
             },
         };
         m[metrics - 1] = status
@@ -381,7 +381,8 @@ impl Sweep {
         fields.join(",")
     }
 
-    fn measure(&self, s: &Scenario, p: usize, m: &mut [String]) -> Result<(), crate::design::DesignError> {
+    /// The metrics of one point, or its status when it has none.
+    fn measure(&self, s: &Scenario, p: usize, m: &mut [String]) -> Result<(), String> {
         let opts = AnalyzeOptions {
             exact: self.exact,
             exact_options: ExactOptions {
@@ -390,7 +391,7 @@ impl Sweep {
                 certificate: false,
             },
         };
-        let (a, design) = analyze_with(s, opts)?;
+        let (a, design) = analyze_with(s, opts).map_err(|e| format!("no design: {e}"))?;
         let num = |v: Option<f64>| v.map(number).unwrap_or_default();
         let flag = |v: Option<bool>| v.map(|x| x.to_string()).unwrap_or_default();
         let t = &a.sufficient;
@@ -420,7 +421,9 @@ impl Sweep {
             // The points already run in parallel.
             run.helper_threads = false;
             run.seed = point_seed(s.simulation.seed, p as u64);
-            let r = sim.run(&run, &|_| {});
+            let r = sim
+                .run(&run, &|_| {})
+                .map_err(|e| format!("no simulation: {e}"))?;
             let last = r.steps;
             m[mc] = num(Some(r.mean_square[last]));
             m[mc + 1] = num(Some(r.std_error[last]));

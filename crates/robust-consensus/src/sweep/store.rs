@@ -334,9 +334,12 @@ impl Layout {
                 "status" => {
                     if !(cell == "ok"
                         || cell.starts_with("invalid scenario: ")
-                        || cell.starts_with("no design: "))
+                        || cell.starts_with("no design: ")
+                        || cell.starts_with("no simulation: "))
                     {
-                        return Err(bad("expected ok, \"invalid scenario: …\" or \"no design: …\""));
+                        return Err(bad(
+                            "expected ok, \"invalid scenario: …\", \"no design: …\" or \"no simulation: …\"",
+                        ));
                     }
                 }
                 _ => {
