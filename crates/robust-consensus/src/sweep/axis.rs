@@ -159,10 +159,14 @@ impl Axis {
     /// Parses `name = value` of the `[sweep]` section.
     pub fn parse(name: &str, spec: &Value) -> Result<Self, AxisError> {
         let path = parse_path(name).ok_or_else(|| {
-            err(
-                name,
-                "not a dotted field name like \"channel.variance\" or \"agent.A[1][2]\" (indices from 1)",
-            )
+            if name.contains("[0]") {
+                err(name, "indices count from 1 (agent.A[1][1] is the first entry)")
+            } else {
+                err(
+                    name,
+                    "not a dotted field name like \"channel.variance\" or \"agent.A[1][2]\" (indices from 1)",
+                )
+            }
         })?;
         let kind = field_kind(name, &path)?;
         let values = match spec {

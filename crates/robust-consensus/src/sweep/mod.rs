@@ -101,7 +101,7 @@ pub enum SweepError {
         source: Box<ScenarioError>,
     },
     /// More points than [`crate::limits::MAX_SWEEP_POINTS`].
-    #[error("the sweep has {0:.3e} points: at most {max} (crate::limits)", max = crate::limits::MAX_SWEEP_POINTS)]
+    #[error("the sweep has {0:.3e} points: at most {max} (one row each in results.csv; split it into several sweeps)", max = crate::limits::MAX_SWEEP_POINTS)]
     TooLarge(f64),
 }
 
