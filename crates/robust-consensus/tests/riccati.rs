@@ -262,3 +262,32 @@ fn darex_solutions_match_generalized_schur_method() {
         assert!(diff < 1e-12, "{name}: relative difference {diff:e}");
     }
 }
+
+/// The MARE is homogeneous in (P, Q, R): with Q of 3e-300 or 3e100 the
+/// paper's K is unchanged and P scales with Q (the solver normalises, so
+/// neither underflows nor overflows).
+#[test]
+fn scaled_weights_scale_p_and_keep_k() {
+    let a = from_rows(&[vec![1.0, 1.0], vec![0.0, 1.0]]);
+    let b = from_rows(&[vec![0.0], vec![1.0]]);
+    let eye = |c: f64| from_rows(&[vec![c, 0.0], vec![0.0, c]]);
+    let reference = Mare::paper(a.clone(), b.clone(), eye(3.0), 0.9)
+        .unwrap()
+        .solve()
+        .unwrap();
+    for c in [1e-300, 1e-100, 1e100] {
+        let s = Mare::paper(a.clone(), b.clone(), eye(3.0 * c), 0.9)
+            .unwrap()
+            .solve()
+            .unwrap();
+        for j in 0..2 {
+            assert!((s.k[(0, j)] - reference.k[(0, j)]).abs() < 1e-9, "c = {c:e}");
+        }
+        for i in 0..2 {
+            for j in 0..2 {
+                let rel = (s.p[(i, j)] / c - reference.p[(i, j)]).abs() / reference.p[(i, j)].abs();
+                assert!(rel < 1e-9, "c = {c:e}: P[{i}][{j}]");
+            }
+        }
+    }
+}

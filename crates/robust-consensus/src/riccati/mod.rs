@@ -122,7 +122,8 @@ pub enum RiccatiError {
     /// The iteration did not converge (for `γ < 1` typically because `γ` is
     /// below the critical value, for multi-input `B` not given by `M(A)`).
     #[error(
-        "the MARE solver did not converge after {iterations} iterations (relative residual {residual:.6e}): {stall}"
+        "the MARE solver did not converge after {iterations} iterations ({}): {stall}",
+        if residual.is_finite() { format!("relative residual {residual:.6e}") } else { "no finite residual".to_string() }
     )]
     NoConvergence {
         /// Iterations spent.
@@ -304,7 +305,28 @@ impl Mare {
     }
 
     /// Solves with the given method.
+    ///
+    /// The MARE is homogeneous in `(P, Q, R)`: `P(cQ, cR) = c·P(Q, R)` with
+    /// the same `K`. The problem is solved with `Q` and `R` divided by
+    /// `c = max(‖Q‖_F, ‖R‖_F)` and `P` scaled back, so a `Q` of `1e-300` or
+    /// `1e100` neither underflows nor overflows in the iteration.
     pub fn solve_with(&self, method: MareMethod) -> Result<MareSolution, RiccatiError> {
+        let c = fro(self.q.as_ref()).max(fro(self.r.as_ref()));
+        if c.is_finite() && c > 0.0 && !(0.5..=2.0).contains(&c) {
+            let unit = Self {
+                q: scale(self.q.as_ref(), 1.0 / c),
+                r: scale(self.r.as_ref(), 1.0 / c),
+                ..self.clone()
+            };
+            let mut sol = unit.solve_unscaled(method)?;
+            sol.p = scale(sol.p.as_ref(), c);
+            sol.residual_max *= c;
+            return Ok(sol);
+        }
+        self.solve_unscaled(method)
+    }
+
+    fn solve_unscaled(&self, method: MareMethod) -> Result<MareSolution, RiccatiError> {
         let mut iterations = 0;
         let start = match method {
             MareMethod::Auto => match sda::solve_dare(&self.a, &self.b, &self.q, &self.r) {
