@@ -444,7 +444,7 @@ mod tests {
             ("graph.family", "[1, 2]", "not a numeric field"),
             ("graph.nodes", "[1, 2]", "not a numeric field"),
             ("channel..variance", "[1]", "dotted field name"),
-            ("agent.A[0][1]", "[1]", "dotted field name"),
+            ("agent.A[0][1]", "[1]", "indices count from 1"),
             ("channel.variance", "[]", "empty"),
             (
                 "channel.variance",

@@ -1,0 +1,177 @@
+//! Instruction-set variants: detection at run time, and the AVX-512
+//! routines of the link sums that the lane pass calls (the AVX2 and
+//! baseline builds use the portable code of [`super::lanes`]; every variant
+//! gives the same bits, tested in [`super::lane_kernel`]).
+
+use super::*;
+
+/// The instruction set a lane pass is compiled for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Isa {
+    Plain,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    /// The widest the processor has.
+    pub(super) fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                return Isa::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Plain
+    }
+}
+
+/// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of [`lanes::aggregated`] in AVX-512 registers, with
+/// the same operations in the same order (so the same bits), over exactly
+/// `D` links (unrolled), or over any number with `D = 0`. `var` holds the
+/// link variances (`PER_LINK`), or is not read: then the second sum is
+/// `Σⱼ cⱼ²`, which the caller multiplies by the one variance
+/// ([`scaled_links_avx512`]).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(super) fn links_avx512<const D: usize, const PER_LINK: bool>(
+    y: &[lanes::V],
+    yi: std::arch::x86_64::__m512d,
+    from: &[u32],
+    var: &[f64],
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    use std::arch::x86_64::*;
+    let d = if D > 0 { D } else { from.len() };
+    let (from, var) = (&from[..d], &var[..if PER_LINK { d } else { 0 }]);
+    let mut s1 = _mm512_setzero_pd();
+    let mut s2 = _mm512_setzero_pd();
+    for t in 0..d {
+        // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
+        let c = _mm512_sub_pd(yi, unsafe { _mm512_loadu_pd(y[from[t] as usize].as_ptr()) });
+        s1 = _mm512_add_pd(s1, c);
+        let w = if PER_LINK {
+            _mm512_mul_pd(_mm512_set1_pd(var[t]), c)
+        } else {
+            c
+        };
+        s2 = _mm512_fmadd_pd(w, c, s2);
+    }
+    (s1, s2)
+}
+
+/// [`links_avx512`] under one variance for an agent `i` whose links are
+/// the band `i − K, …, i − 1, i + 1, …, i + K` ([`band_of`]), in that
+/// order (the link order): the same operations, with the neighbours at
+/// fixed distances, so that the loads need no index (10 % off the bench
+/// ring's run).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(super) fn band_links_avx512<const K: usize>(
+    y: &[lanes::V],
+    yi: std::arch::x86_64::__m512d,
+    i: usize,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    use std::arch::x86_64::*;
+    assert!(i >= K && i + K < y.len());
+    // SAFETY: `i ± d` for `d ≤ K` is within `y` (just checked).
+    let at = |d: isize| unsafe { y.as_ptr().add(i).offset(d) };
+    let mut s1 = _mm512_setzero_pd();
+    let mut s2 = _mm512_setzero_pd();
+    for t in 0..2 * K {
+        let d = if t < K {
+            t as isize - K as isize
+        } else {
+            (t - K + 1) as isize
+        };
+        // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
+        let c = _mm512_sub_pd(yi, unsafe { _mm512_loadu_pd((*at(d)).as_ptr()) });
+        s1 = _mm512_add_pd(s1, c);
+        s2 = _mm512_fmadd_pd(c, c, s2);
+    }
+    (s1, s2)
+}
+
+/// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of [`links_avx512`] for any number of links and
+/// either kind of variance: degrees up to 8 with the links unrolled (the
+/// exit of a loop over them was mispredicted at nearly every agent), and
+/// under one variance `σ²·Σⱼ cⱼ²`, as under per-link variances.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(super) fn scaled_links_avx512(
+    y: &[lanes::V],
+    yi: std::arch::x86_64::__m512d,
+    from: &[u32],
+    var: lanes::Var<'_>,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    use std::arch::x86_64::*;
+    macro_rules! by_degree {
+        ($per_link:literal, $v:expr) => {
+            match from.len() {
+                1 => links_avx512::<1, $per_link>(y, yi, from, $v),
+                2 => links_avx512::<2, $per_link>(y, yi, from, $v),
+                3 => links_avx512::<3, $per_link>(y, yi, from, $v),
+                4 => links_avx512::<4, $per_link>(y, yi, from, $v),
+                5 => links_avx512::<5, $per_link>(y, yi, from, $v),
+                6 => links_avx512::<6, $per_link>(y, yi, from, $v),
+                7 => links_avx512::<7, $per_link>(y, yi, from, $v),
+                8 => links_avx512::<8, $per_link>(y, yi, from, $v),
+                _ => links_avx512::<0, $per_link>(y, yi, from, $v),
+            }
+        };
+    }
+    match var {
+        lanes::Var::Uniform(v) => {
+            let (s1, s2) = by_degree!(false, &[]);
+            (s1, _mm512_mul_pd(_mm512_set1_pd(v), s2))
+        }
+        lanes::Var::PerLink(v) => by_degree!(true, v),
+    }
+}
+
+/// [`lanes::aggregated`] in AVX-512 registers (the same operations in the same
+/// order, so the same bits).
+///
+/// # Safety
+/// The processor must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn aggregated_avx512(
+    y: &[lanes::V],
+    from: &[u32],
+    var: lanes::Var<'_>,
+    z: &lanes::V,
+    i: usize,
+) -> lanes::V {
+    use std::arch::x86_64::*;
+    // SAFETY (all loads and stores): a `V` is 8 contiguous f64; unaligned.
+    let yi = unsafe { _mm512_loadu_pd(y[i].as_ptr()) };
+    let (s1, s2) = scaled_links_avx512(y, yi, from, var);
+    let zv = unsafe { _mm512_loadu_pd(z.as_ptr()) };
+    let u = _mm512_fmadd_pd(_mm512_sqrt_pd(s2), zv, s1);
+    let mut out = [0.0; lanes::LANES];
+    unsafe { _mm512_storeu_pd(out.as_mut_ptr(), u) };
+    out
+}
+
+/// One chunk of agents for [`Simulator::gaussian_chunk_avx512`]: their
+/// states (agent `first` on) and next `y`, every agent's `y`, the chunk's
+/// link and input normals (`zi` empty without input noise), the centre.
+#[cfg(target_arch = "x86_64")]
+pub(super) struct GaussianChunk<'a> {
+    pub(super) x: &'a mut [lanes::V],
+    pub(super) y: &'a [lanes::V],
+    pub(super) y_next: &'a mut [lanes::V],
+    pub(super) z: &'a [lanes::V],
+    pub(super) zi: &'a [lanes::V],
+    pub(super) first: usize,
+    pub(super) centre: &'a [lanes::V],
+}

@@ -1,0 +1,725 @@
+//! The lane kernels: [`LANES`](super::lanes::LANES) runs side by side
+//! through one fused in-place pass per step (module docs of [`super`]),
+//! compiled for AVX-512F, AVX2 with FMA or the baseline ([`super::isa`]),
+//! the agents cut in tiles that two threads share ([`super::tiles`]).
+
+use super::*;
+
+impl Simulator {
+    /// Whether the lane kernels apply (single input, and a deterministic,
+    /// aggregated-Gaussian or dropout kernel).
+    pub(super) fn vectorised(&self) -> bool {
+        self.m == 1 && self.kernel != Kernel::General
+    }
+
+    /// Up to [`LANES`](lanes::LANES) runs side by side (module docs of
+    /// [`lanes`]), with the per-step pass compiled for AVX-512F or AVX2 with
+    /// FMA when the processor has them (chosen at run time). With the same
+    /// operations in the same order, each multiply-add written as a fused
+    /// one (a single rounding, so the same result in hardware or in the
+    /// baseline's `f64::mul_add`), the AVX-512, the AVX2 and the baseline
+    /// code give the same bits. With `helped` (and two or more tiles), a
+    /// helper thread shares every pass ([`Simulator::lane_block_with`]).
+    pub(super) fn lane_block(
+        &self,
+        runs: std::ops::Range<usize>,
+        opts: &RunOptions,
+        recorded: &[usize],
+        relative: &mut [f64],
+        helped: bool,
+    ) -> Result<Vec<RunRecord>, OutOfMemory> {
+        let isa = Isa::detect();
+        if helped && self.tiles() >= 2 {
+            let relay = Relay::default();
+            std::thread::scope(|scope| {
+                scope.spawn(|| {
+                    let mut scratch = self.scratch();
+                    relay.serve(|pass| self.work_tiles(isa, pass, &mut scratch, true))
+                });
+                let _stop = relay.stop_on_drop();
+                self.lane_block_with(isa, runs, opts, recorded, relative, Some(&relay))
+            })
+        } else {
+            self.lane_block_with(isa, runs, opts, recorded, relative, None)
+        }
+    }
+
+    /// The agents of a block are cut in tiles of [`TILE`] agents, each
+    /// with its own generators (tile 0 seeded from `(seed, r)`, tile
+    /// `t ≥ 1` from `run_seed` of that seed and `t`); each pass sums, tile
+    /// by tile, the tile's share of `D(k)` and of the column sums, and the
+    /// shares are added in tile order. So which thread runs which tile
+    /// changes nothing in the bits: with a `relay` to a helper thread, both
+    /// threads take the tiles of every pass one at a time from a shared
+    /// counter, from either end ([`Simulator::work_tiles`]), which keeps
+    /// both busy to the end of each pass whatever their speeds, and any
+    /// number of blocks balances (40 runs are 5 blocks of 8).
+    pub(super) fn lane_block_with(
+        &self,
+        isa: Isa,
+        runs: std::ops::Range<usize>,
+        opts: &RunOptions,
+        recorded: &[usize],
+        relative: &mut [f64],
+        relay: Option<&Relay>,
+    ) -> Result<Vec<RunRecord>, OutOfMemory> {
+        use lanes::{LANES, LaneRng, V};
+        let (na, n) = (self.agents, self.n);
+        let r0 = runs.start;
+        let active = runs.len();
+        let mut seeds = [0u64; LANES];
+        for (l, s) in seeds.iter_mut().enumerate() {
+            *s = run_seed(opts.seed, (r0 + l.min(active - 1)) as u64);
+        }
+        let tiles = self.tiles();
+        let mut rngs: Vec<Padded<LaneRng>> = (0..tiles)
+            .map(|t| {
+                Padded(LaneRng::new(if t == 0 {
+                    seeds
+                } else {
+                    seeds.map(|s| run_seed(s, t as u64))
+                }))
+            })
+            .collect();
+        let mut x: Vec<V> = limits::filled(na * n, [0.0; LANES], "the states of a block of runs")?;
+        match &opts.x0 {
+            InitialState::Given(v) => {
+                for (i, xi) in v.iter().enumerate() {
+                    for (c, &val) in xi.iter().enumerate() {
+                        x[i * n + c] = [val; LANES];
+                    }
+                }
+            }
+            InitialState::Random { scale } => {
+                rngs[0].0.fill_normals(&mut x);
+                for xi in x.iter_mut() {
+                    for v in xi.iter_mut() {
+                        *v *= scale;
+                    }
+                }
+            }
+        }
+        let mut y: Vec<V> = limits::filled(na, [0.0; LANES], "the inputs of a block of runs")?;
+        let mut y_next: Vec<V> = limits::filled(na, [0.0; LANES], "the inputs of a block of runs")?;
+        let mut tile_sums: Vec<V> = vec![[0.0; LANES]; tiles * n];
+        let mut tile_d: Vec<V> = vec![[0.0; LANES]; tiles];
+        let mut sums: Vec<V> = vec![[0.0; LANES]; n];
+        let mut scratch = self.scratch();
+        // y = αK x(0) and the column sums of x(0), tile by tile as the
+        // passes produce them for the states they write.
+        for (t, ts) in tile_sums.chunks_exact_mut(n).enumerate() {
+            for i in t * TILE..((t + 1) * TILE).min(na) {
+                y[i] = self.lane_gain(&x[i * n..(i + 1) * n]);
+                for (c, sc) in ts.iter_mut().enumerate() {
+                    let v = &x[i * n + c];
+                    for l in 0..LANES {
+                        sc[l] += v[l];
+                    }
+                }
+            }
+        }
+        in_tile_order(&tile_sums, &mut sums);
+        let next_tile = Padded(AtomicU64::new(0));
+        let mut records: Vec<RunRecord> = (0..active)
+            .map(|l| {
+                Ok(RunRecord {
+                    run: r0 + l,
+                    disagreement: limits::with_capacity(opts.steps + 1, "D(k) of a run")?,
+                    diverged_at: None,
+                    path: Vec::new(),
+                })
+            })
+            .collect::<Result<_, OutOfMemory>>()?;
+        let mut alive = [false; LANES];
+        alive[..active].iter_mut().for_each(|a| *a = true);
+        let saving = r0 < opts.save_runs;
+        // x(k) as it was before the step overwrote it, at the steps whose
+        // states are recorded or saved: each tile copies its agents' states
+        // in the pass that overwrites them.
+        let keeps = !recorded.is_empty() || saving;
+        let mut before: Vec<V> = limits::filled(
+            if keeps { na * n } else { 0 },
+            [0.0; LANES],
+            "the states of a block of runs",
+        )?;
+        // The relative states of a recorded step are added in by the tiles
+        // of the next pass (from `before`, for the runs still alive after
+        // the step's divergence test, relative to agent 1's state kept in
+        // `first`), or here after the last pass.
+        let mut first: Vec<V> = vec![[0.0; LANES]; n];
+        let mut pending: Option<PendingRecord> = None;
+        let rel_base = relative.as_mut_ptr();
+        let mut centre: Vec<V> = vec![[0.0; LANES]; n];
+        let mut next_rec = 0;
+        for k in 0..=opts.steps {
+            let record_now = next_rec < recorded.len() && recorded[next_rec] == k;
+            let last = k == opts.steps;
+            let keep = (record_now || saving) && !last;
+            self.lane_centre(&x, &sums, &mut centre);
+            // D(k) and the size of x(k), and x(k + 1) unless this is the
+            // last step.
+            let d = if last {
+                if let Some(rec) = pending.take() {
+                    // SAFETY: no pass runs; `rel` is the record's part of `relative`.
+                    unsafe { rec.add(std::slice::from_raw_parts_mut(rec.rel, na * n), &before) };
+                }
+                self.lane_disagreement(&x, &centre)
+            } else {
+                next_tile.0.store(0, Ordering::Relaxed);
+                let pass = TilePass {
+                    x: x.as_mut_ptr(),
+                    y: y.as_ptr(),
+                    y_next: y_next.as_mut_ptr(),
+                    centre: centre.as_ptr(),
+                    rngs: rngs.as_mut_ptr(),
+                    sums: tile_sums.as_mut_ptr(),
+                    d: tile_d.as_mut_ptr(),
+                    next: &next_tile.0,
+                    before: before.as_mut_ptr(),
+                    copy: keep,
+                    pending: pending.take(),
+                };
+                match relay {
+                    Some(relay) => relay.run(pass, |pass| self.work_tiles(isa, pass, &mut scratch, false)),
+                    None => self.work_tiles(isa, pass, &mut scratch, false),
+                }
+                std::mem::swap(&mut y, &mut y_next);
+                in_tile_order(&tile_sums, &mut sums);
+                let mut d = [[0.0; LANES]];
+                in_tile_order(&tile_d, &mut d);
+                d[0]
+            };
+            let size = self.lane_size(&centre);
+            let norm2: V = std::array::from_fn(|l| d[l] + size[l]);
+            let xk = if keep { &before } else { &x };
+            for l in 0..active {
+                if !alive[l] {
+                    continue;
+                }
+                let rec = &mut records[l];
+                if !(d[l].is_finite() && norm2[l].is_finite()) || norm2[l] > DIVERGENCE_NORM2 {
+                    rec.diverged_at = Some(k);
+                    alive[l] = false;
+                    continue;
+                }
+                rec.disagreement.push(d[l]);
+                if rec.run < opts.save_runs {
+                    rec.path.extend(xk.iter().map(|v| v[l]));
+                }
+            }
+            if record_now {
+                let mut lanes = [0; LANES];
+                let mut count = 0;
+                for l in (0..active).filter(|&l| alive[l]) {
+                    lanes[count] = l;
+                    count += 1;
+                }
+                first.copy_from_slice(&xk[..n]);
+                let rec = PendingRecord {
+                    // SAFETY: record `next_rec` is within `relative`.
+                    rel: unsafe { rel_base.add(next_rec * na * n) },
+                    first: first.as_ptr(),
+                    n,
+                    lanes,
+                    count,
+                };
+                if last {
+                    // SAFETY: no pass runs; `rel` is the record's part of `relative`.
+                    unsafe { rec.add(std::slice::from_raw_parts_mut(rec.rel, na * n), &x) };
+                } else {
+                    pending = Some(rec);
+                }
+                next_rec += 1;
+            }
+            if last || !alive.iter().any(|&a| a) {
+                break;
+            }
+        }
+        if let Some(rec) = pending.take() {
+            // SAFETY: no pass runs any more; `rel` is the record's part of `relative`.
+            unsafe { rec.add(std::slice::from_raw_parts_mut(rec.rel, na * n), &before) };
+        }
+        Ok(records)
+    }
+
+    /// `y_i = αK x_i` of every lane (single input).
+    #[inline(always)]
+    pub(super) fn lane_gain(&self, xi: &[lanes::V]) -> lanes::V {
+        gain(&self.ak, xi)
+    }
+
+    /// The variances of the incoming links `s..e` of one receiver.
+    #[inline(always)]
+    pub(super) fn link_var(&self, s: usize, e: usize) -> lanes::Var<'_> {
+        match self.uniform_var {
+            Some(v) => lanes::Var::Uniform(v),
+            None => lanes::Var::PerLink(&self.in_var[s..e]),
+        }
+    }
+
+    /// The centre of the disagreement: the mean of the agents' states
+    /// (`sums / N`), or the leader's state.
+    pub(super) fn lane_centre(&self, x: &[lanes::V], sums: &[lanes::V], c: &mut [lanes::V]) {
+        let na = self.agents as f64;
+        for (s, cs) in c.iter_mut().enumerate() {
+            *cs = if self.leader_follower {
+                x[s]
+            } else {
+                sums[s].map(|v| v / na)
+            };
+        }
+    }
+
+    /// `N‖c‖²` of every lane, `c` the centre: with `D` it makes the size
+    /// `D + N‖c‖²` tested for divergence ([`Simulator::disagreement`]),
+    /// without a second sum over the agents.
+    pub(super) fn lane_size(&self, c: &[lanes::V]) -> lanes::V {
+        let mut q = [0.0; lanes::LANES];
+        for cs in c {
+            for l in 0..lanes::LANES {
+                q[l] += cs[l] * cs[l];
+            }
+        }
+        q.map(|v| self.agents as f64 * v)
+    }
+
+    /// `D` of every lane around the centre `c`, summed agent by agent
+    /// within each tile and then in tile order, as the passes do (the same
+    /// bits).
+    pub(super) fn lane_disagreement(&self, x: &[lanes::V], c: &[lanes::V]) -> lanes::V {
+        use lanes::LANES;
+        let n = self.n;
+        let shares: Vec<lanes::V> = x
+            .chunks(TILE * n)
+            .map(|xs| {
+                let mut d = [0.0; LANES];
+                for xi in xs.chunks_exact(n) {
+                    for (v, cs) in xi.iter().zip(c) {
+                        for l in 0..LANES {
+                            let e = v[l] - cs[l];
+                            d[l] = e.mul_add(e, d[l]);
+                        }
+                    }
+                }
+                d
+            })
+            .collect();
+        let mut d = [[0.0; LANES]];
+        in_tile_order(&shares, &mut d);
+        d[0]
+    }
+
+    /// One tile's pass ([`Simulator::lane_pass_impl`]) compiled for the
+    /// instruction set.
+    pub(super) fn lane_pass(&self, isa: Isa, p: Part<'_>) -> lanes::V {
+        match isa {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::Avx512` is only detected where the processor has it.
+            Isa::Avx512 => unsafe { self.lane_pass_avx512(p) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::Avx2` is only detected where the processor has it.
+            Isa::Avx2 => unsafe { self.lane_pass_avx2(p) },
+            Isa::Plain => self.lane_pass_dims::<false>(p),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn lane_pass_avx512(&self, p: Part<'_>) -> lanes::V {
+        self.lane_pass_dims::<true>(p)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn lane_pass_avx2(&self, p: Part<'_>) -> lanes::V {
+        self.lane_pass_dims::<false>(p)
+    }
+
+    /// The state dimension fixed at compile time for 1 to 4 (so the small
+    /// loops over it unroll).
+    #[inline(always)]
+    pub(super) fn lane_pass_dims<const WIDE: bool>(&self, p: Part<'_>) -> lanes::V {
+        match self.n {
+            1 => self.lane_pass_impl::<WIDE, 1>(p),
+            2 => self.lane_pass_impl::<WIDE, 2>(p),
+            3 => self.lane_pass_impl::<WIDE, 3>(p),
+            4 => self.lane_pass_impl::<WIDE, 4>(p),
+            _ => self.lane_pass_impl::<WIDE, 0>(p),
+        }
+    }
+
+    /// One step of every lane (single input) for the agents of one tile,
+    /// in place: returns the tile's share of `D(k)` of the state it reads,
+    /// overwrites it with `x(k + 1)`, writes `y = αK x(k + 1)` and leaves
+    /// the tile's column sums of `x(k + 1)` in `sums`. One pass over the
+    /// agents, in chunks of [`CHUNK`] whose normals are drawn together.
+    /// `NS` is the state dimension when known at compile time, or 0.
+    #[inline(always)]
+    pub(super) fn lane_pass_impl<const WIDE: bool, const NS: usize>(&self, p: Part<'_>) -> lanes::V {
+        use lanes::LANES;
+        let n = if NS > 0 { NS } else { self.n };
+        let (a_mat, b_col, ak) = (&self.a[..n * n], &self.b[..n], &self.ak[..n]);
+        let Part {
+            x,
+            first,
+            centre: c,
+            y,
+            y_next,
+            scratch,
+            sums: sums_next,
+            rng,
+        } = p;
+        let Scratch { z, zi, xi } = scratch;
+        sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
+        let mut d = [0.0; LANES];
+        let threshold = self.dropout_threshold;
+        let chunk = z.len().max(zi.len()).max(1);
+        let end = first + y_next.len();
+        for c0 in (first..end).step_by(chunk) {
+            let c1 = (c0 + chunk).min(end);
+            if self.kernel == Kernel::AggregatedGaussian {
+                rng.fill_normals(&mut z[..c1 - c0]);
+            }
+            if !self.input_sd.is_empty() {
+                rng.fill_normals(&mut zi[..c1 - c0]);
+            }
+            #[cfg(target_arch = "x86_64")]
+            if WIDE && NS > 0 && self.kernel == Kernel::AggregatedGaussian {
+                let chunk = GaussianChunk {
+                    x: &mut x[(c0 - first) * n..(c1 - first) * n],
+                    y,
+                    y_next: &mut y_next[c0 - first..c1 - first],
+                    z: &z[..c1 - c0],
+                    zi: &zi[..if zi.is_empty() { 0 } else { c1 - c0 }],
+                    first: c0,
+                    centre: c,
+                };
+                let band = if self.band > 0 && self.banded[c0 / CHUNK] {
+                    self.band
+                } else {
+                    0
+                };
+                // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
+                unsafe {
+                    match band {
+                        0 => self.gaussian_chunk_avx512::<NS, 0>(chunk, &mut d, sums_next),
+                        1 => self.gaussian_chunk_avx512::<NS, 1>(chunk, &mut d, sums_next),
+                        2 => self.gaussian_chunk_avx512::<NS, 2>(chunk, &mut d, sums_next),
+                        3 => self.gaussian_chunk_avx512::<NS, 3>(chunk, &mut d, sums_next),
+                        _ => self.gaussian_chunk_avx512::<NS, 4>(chunk, &mut d, sums_next),
+                    }
+                };
+                continue;
+            }
+            for i in c0..c1 {
+                let q = i - first;
+                let (s, e) = (self.in_start[i], self.in_start[i + 1]);
+                let yi = y[i];
+                let mut u = [0.0; LANES];
+                match self.kernel {
+                    Kernel::AggregatedGaussian => {
+                        let (from, var) = (&self.in_from[s..e], self.link_var(s, e));
+                        #[cfg(target_arch = "x86_64")]
+                        if WIDE {
+                            // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
+                            u = unsafe { aggregated_avx512(y, from, var, &z[i - c0], i) };
+                        } else {
+                            u = lanes::aggregated(y, from, var, &z[i - c0], i);
+                        }
+                        #[cfg(not(target_arch = "x86_64"))]
+                        {
+                            u = lanes::aggregated(y, from, var, &z[i - c0], i);
+                        }
+                    }
+                    Kernel::Dropout => {
+                        for &j in &self.in_from[s..e] {
+                            let yj = &y[j as usize];
+                            let r = rng.next_u32();
+                            for l in 0..LANES {
+                                let g = if r[l] < threshold { 1.0 } else { 0.0 };
+                                u[l] += g * (yi[l] - yj[l]);
+                            }
+                        }
+                    }
+                    _ => {
+                        for (&j, &mu) in self.in_from[s..e].iter().zip(&self.in_mean[s..e]) {
+                            let yj = &y[j as usize];
+                            for l in 0..LANES {
+                                u[l] += mu * (yi[l] - yj[l]);
+                            }
+                        }
+                    }
+                }
+                if !self.input_sd.is_empty() {
+                    let sd = self.input_sd[i];
+                    let zv = &zi[i - c0];
+                    for l in 0..LANES {
+                        u[l] *= sd.mul_add(zv[l], 1.0);
+                    }
+                }
+                let state = &mut x[q * n..(q + 1) * n];
+                let mut xi_small = [[0.0; LANES]; 4];
+                let xi: &mut [lanes::V] = if n <= 4 { &mut xi_small[..n] } else { &mut xi[..] };
+                xi.copy_from_slice(state);
+                for (v, cs) in xi.iter().zip(c.iter()) {
+                    for l in 0..LANES {
+                        let e = v[l] - cs[l];
+                        d[l] = e.mul_add(e, d[l]);
+                    }
+                }
+                for (r, out) in state.iter_mut().enumerate() {
+                    let mut v = gain(&a_mat[r * n..(r + 1) * n], xi);
+                    let b = b_col[r];
+                    let sr = &mut sums_next[r];
+                    for l in 0..LANES {
+                        v[l] = b.mul_add(u[l], v[l]);
+                        sr[l] += v[l];
+                    }
+                    *out = v;
+                }
+                y_next[q] = gain(ak, state);
+            }
+        }
+        d
+    }
+
+    /// The agents of one chunk under aggregated Gaussian links, in AVX-512
+    /// registers: what the generic loop of [`Simulator::lane_pass_impl`] does for
+    /// them, with the same operations in the same order (so the same bits;
+    /// the instruction-set test checks it), written out because the
+    /// compiler's register allocation of the generic loop proved fragile.
+    /// `NS` (1 to 4) is the state dimension; `BAND = K > 0` says that every
+    /// agent of the chunk has the band's links (`Simulator::banded`), read
+    /// at fixed distances ([`band_links_avx512`]).
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn gaussian_chunk_avx512<const NS: usize, const BAND: usize>(
+        &self,
+        p: GaussianChunk<'_>,
+        d: &mut lanes::V,
+        sums: &mut [lanes::V],
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY (every load and store below): a `V` is 8 contiguous f64,
+        // accessed unaligned.
+        let load = |v: &lanes::V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
+        let store = |v: &mut lanes::V, r: __m512d| unsafe { _mm512_storeu_pd(v.as_mut_ptr(), r) };
+        let a: [[__m512d; NS]; NS] =
+            std::array::from_fn(|r| std::array::from_fn(|t| _mm512_set1_pd(self.a[r * NS + t])));
+        let b: [__m512d; NS] = std::array::from_fn(|r| _mm512_set1_pd(self.b[r]));
+        let k: [__m512d; NS] = std::array::from_fn(|t| _mm512_set1_pd(self.ak[t]));
+        let c: [__m512d; NS] = std::array::from_fn(|t| load(&p.centre[t]));
+        let mut acc_sums: [__m512d; NS] = std::array::from_fn(|r| load(&sums[r]));
+        let mut acc_d = load(d);
+        let zero = _mm512_setzero_pd();
+        let one = _mm512_set1_pd(1.0);
+        // The band's one variance (`Simulator::band` requires one).
+        let band_var = _mm512_set1_pd(self.uniform_var.unwrap_or(0.0));
+        for (q, (xq, yq)) in p.x.chunks_exact_mut(NS).zip(p.y_next.iter_mut()).enumerate() {
+            let i = p.first + q;
+            let yi = load(&p.y[i]);
+            let (s1, s2) = if BAND > 0 {
+                // The same sums with the neighbours at fixed distances,
+                // and the same product by the one variance.
+                let (s1, s2) = band_links_avx512::<BAND>(p.y, yi, i);
+                (s1, _mm512_mul_pd(band_var, s2))
+            } else {
+                let (s, e) = (self.in_start[i], self.in_start[i + 1]);
+                scaled_links_avx512(p.y, yi, &self.in_from[s..e], self.link_var(s, e))
+            };
+            // `u[l] = fma(√s2[l], z[l], s1[l])`.
+            let mut u = _mm512_fmadd_pd(_mm512_sqrt_pd(s2), load(&p.z[q]), s1);
+            if !p.zi.is_empty() {
+                let sd = _mm512_set1_pd(self.input_sd[i]);
+                u = _mm512_mul_pd(u, _mm512_fmadd_pd(sd, load(&p.zi[q]), one));
+            }
+            let xi: [__m512d; NS] = std::array::from_fn(|t| load(&xq[t]));
+            for t in 0..NS {
+                let ev = _mm512_sub_pd(xi[t], c[t]);
+                acc_d = _mm512_fmadd_pd(ev, ev, acc_d);
+            }
+            let mut xn = [zero; NS];
+            for r in 0..NS {
+                let mut v = _mm512_mul_pd(a[r][0], xi[0]);
+                for t in 1..NS {
+                    v = _mm512_fmadd_pd(a[r][t], xi[t], v);
+                }
+                v = _mm512_fmadd_pd(b[r], u, v);
+                acc_sums[r] = _mm512_add_pd(acc_sums[r], v);
+                xn[r] = v;
+                store(&mut xq[r], v);
+            }
+            let mut g = _mm512_mul_pd(k[0], xn[0]);
+            for t in 1..NS {
+                g = _mm512_fmadd_pd(k[t], xn[t], g);
+            }
+            store(yq, g);
+        }
+        store(d, acc_d);
+        for r in 0..NS {
+            store(&mut sums[r], acc_sums[r]);
+        }
+    }
+}
+
+/// `Σₜ rowₜ xₜ` of every lane: `αK x` for the row `αK` (single input),
+/// or a row of `A x`. The exact operations, which every build repeats:
+/// `row₀ x₀`, then `fma(rowₜ, xₜ, ·)` for `t = 1, 2, …`.
+#[inline(always)]
+pub(super) fn gain(row: &[f64], x: &[lanes::V]) -> lanes::V {
+    let mut acc = x[0].map(|v| row[0] * v);
+    for (&k, xv) in row.iter().zip(x).skip(1) {
+        for l in 0..lanes::LANES {
+            acc[l] = k.mul_add(xv[l], acc[l]);
+        }
+    }
+    acc
+}
+
+/// One thread's buffers for a pass: a chunk's link and input normals, and
+/// one agent's state.
+pub(super) struct Scratch {
+    pub(super) z: Vec<lanes::V>,
+    pub(super) zi: Vec<lanes::V>,
+    pub(super) xi: Vec<lanes::V>,
+}
+
+/// One tile of a lane block for one pass: its agents' states (agent
+/// `first` on), the centre, `y` of every agent, its agents' next `y`, the
+/// thread's buffers, the tile's column sums and its generators.
+pub(super) struct Part<'a> {
+    pub(super) x: &'a mut [lanes::V],
+    pub(super) first: usize,
+    pub(super) centre: &'a [lanes::V],
+    pub(super) y: &'a [lanes::V],
+    pub(super) y_next: &'a mut [lanes::V],
+    pub(super) scratch: &'a mut Scratch,
+    pub(super) sums: &'a mut [lanes::V],
+    pub(super) rng: &'a mut lanes::LaneRng,
+}
+
+/// The relative states of a recorded step, still to be added in: where
+/// (`rel`, the step's `N × n` entries of the block's sums), agent 1's
+/// state at that step (`first`, `n` values), and the runs alive after its
+/// divergence test (`lanes[..count]`).
+#[derive(Clone, Copy)]
+pub(super) struct PendingRecord {
+    pub(super) rel: *mut f64,
+    pub(super) first: *const lanes::V,
+    pub(super) n: usize,
+    pub(super) lanes: [usize; lanes::LANES],
+    pub(super) count: usize,
+}
+
+impl PendingRecord {
+    /// Adds `Σₗ (xᵢ[l] − x₁[l])` over the record's runs `l`, in lane order
+    /// (the order of the scalar kernel and of any other block size), into
+    /// `rel` for the agents whose states `xs` holds (the same agents).
+    ///
+    /// # Safety
+    /// `first` must point to `n` values that nobody writes meanwhile.
+    pub(super) unsafe fn add(&self, rel: &mut [f64], xs: &[lanes::V]) {
+        // SAFETY: the contract.
+        let first = unsafe { std::slice::from_raw_parts(self.first, self.n) };
+        let lanes = &self.lanes[..self.count];
+        for (ri, xi) in rel.chunks_exact_mut(self.n).zip(xs.chunks_exact(self.n)) {
+            for ((r, v), v1) in ri.iter_mut().zip(xi).zip(first) {
+                let mut acc = *r;
+                for &l in lanes {
+                    acc += v[l] - v1[l];
+                }
+                *r = acc;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::{AnalyzeOptions, analyze_with};
+
+    /// The AVX-512, AVX2 and plain builds of the lane kernels give the same
+    /// bits (what makes results independent of the machine's vector unit).
+    #[test]
+    fn every_instruction_set_gives_the_same_bits() {
+        let scenarios = [
+            crate::scenario::PAPER_EXAMPLE.to_string(),
+            crate::scenario::PAPER_EXAMPLE.replace("variance = 1.5", "model = \"dropout\"\ndelivery = 0.7"),
+            // Band links in the middle chunks, input noise, a state of
+            // dimension 3.
+            "[agent]\nA = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.9]]\nB = [[0.0], [0.0], [1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 200\nfamily = \"ring-lattice\"\nneighbors = 2\n\
+             [channel]\nvariance = 0.3\ninput_variance = 0.05\n[protocol]\nalpha = 0.05\ndelta = 0.9\n"
+                .to_string(),
+            // Unequal link variances (the per-link sums), degrees 2 to 9.
+            "[agent]\nA = [[1.0, 0.2], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 150\nfamily = \"watts-strogatz\"\nneighbors = 4\nrewire = 0.4\nseed = 3\n\
+             [channel]\nvariance = 0.2\n[[channel.link]]\nfrom = 2\nto = 1\nvariance = 0.6\n\
+             [[channel.link]]\nfrom = 7\nto = 9\nvariance = 0.05\n[protocol]\nalpha = 0.02\ndelta = 0.9\n"
+                .to_string(),
+        ];
+        for text in &scenarios {
+            let s = Scenario::from_toml(text, std::path::Path::new(".")).unwrap();
+            let opts_a = AnalyzeOptions {
+                exact: false,
+                ..AnalyzeOptions::default()
+            };
+            let (_, design) = analyze_with(&s, opts_a).unwrap();
+            let sim = Simulator::new(&s, &design, NoiseSampling::Aggregated);
+            assert!(sim.vectorised());
+            if text.contains("agents = 200") {
+                // The middle chunks of the ring lattice run the band's
+                // loads, the first and the last (its ends) the general ones.
+                assert_eq!(sim.band, 2);
+                assert_eq!(sim.banded, [false, true, true, false]);
+            }
+            if text.contains("channel.link") {
+                assert!(sim.uniform_var.is_none());
+                // Both the unrolled degrees and the general loop.
+                let degree = |i: usize| sim.in_start[i + 1] - sim.in_start[i];
+                assert!((0..sim.agents).any(|i| degree(i) <= 8) && (0..sim.agents).any(|i| degree(i) > 8));
+            }
+            let mut opts = RunOptions::from_scenario(&s);
+            opts.steps = 60;
+            opts.x0 = InitialState::Random { scale: 1.0 };
+            let recorded: Vec<usize> = (0..=opts.steps).collect();
+            let (na, n) = (s.graph.agents(), s.agent.states());
+            let runs = 0..lanes::LANES - 1;
+            let mut rel_plain = vec![0.0; recorded.len() * na * n];
+            let plain = sim
+                .lane_block_with(Isa::Plain, runs.clone(), &opts, &recorded, &mut rel_plain, None)
+                .unwrap();
+            let bits = |r: &[RunRecord]| -> Vec<Vec<u64>> {
+                r.iter()
+                    .map(|x| x.disagreement.iter().map(|v| v.to_bits()).collect())
+                    .collect()
+            };
+            assert!(plain.iter().all(|r| r.disagreement.len() == opts.steps + 1));
+            #[cfg(target_arch = "x86_64")]
+            for (isa, present) in [
+                (
+                    Isa::Avx2,
+                    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma"),
+                ),
+                (Isa::Avx512, std::is_x86_feature_detected!("avx512f")),
+            ] {
+                if !present {
+                    continue;
+                }
+                let mut rel = vec![0.0; recorded.len() * na * n];
+                let out = sim
+                    .lane_block_with(isa, runs.clone(), &opts, &recorded, &mut rel, None)
+                    .unwrap();
+                assert_eq!(bits(&out), bits(&plain), "{isa:?}");
+                assert!(
+                    rel.iter()
+                        .zip(&rel_plain)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{isa:?}: relative states"
+                );
+            }
+        }
+    }
+}
