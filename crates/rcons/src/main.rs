@@ -9,6 +9,7 @@ mod plot;
 mod report;
 mod simulate;
 mod sweep;
+mod sweep_common;
 #[cfg(feature = "mpi")]
 mod sweep_mpi;
 mod sweep_plot;
@@ -374,13 +375,20 @@ fn run(cli: Cli) -> Result<(), Failure> {
             shard,
             threads,
             quiet,
-        } => sweep::run(sweep::Args {
-            file,
-            out,
-            shard,
-            threads,
-            quiet,
-        })?,
+        } => {
+            let args = sweep_common::Args {
+                file,
+                out,
+                shard,
+                threads,
+                quiet,
+            };
+            #[cfg(feature = "mpi")]
+            if sweep_mpi::launched() {
+                return sweep_mpi::run(args);
+            }
+            sweep::run(args)?
+        }
         Command::Merge { dirs, out, quiet } => sweep::merge(&dirs, &out, quiet)?,
         Command::Riccati { file, json } => {
             let text = read_text(&file)?;

@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use robust_consensus::sweep::store::{Shard, Store};
 
 use crate::Failure;
-use crate::sweep::{
+use crate::sweep_common::{
     Args, Progress, STOP, conclude, folder_failure, install_interrupt, load, pool, store_failure,
 };
 
