@@ -747,7 +747,7 @@ fn every_example_certificate_verifies() {
     let mut checked = 0;
     for f in &files {
         let name = f.file_stem().unwrap().to_string_lossy().into_owned();
-        if name.starts_with("bench-ring") || name.starts_with("grid-") {
+        if name.starts_with("bench-") || name.starts_with("grid-") {
             continue;
         }
         let cert = dir.join(format!("{name}.json"));

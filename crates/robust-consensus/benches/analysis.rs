@@ -40,6 +40,17 @@ fn spectra(c: &mut Criterion) {
     group.bench_function("random-regular-1000-dense", |b| {
         b.iter(|| ring.spectrum().unwrap())
     });
+    // The graph of examples/bench-regular.toml: the plain recurrence.
+    let expander = Graph::undirected(
+        10_000,
+        &Family::RandomRegular { degree: 6, seed: 1 }
+            .generate(10_000)
+            .unwrap(),
+    )
+    .unwrap();
+    group.bench_function("random-regular-10000-plain", |b| {
+        b.iter(|| expander.spectrum().unwrap())
+    });
     group.finish();
 }
 

@@ -87,7 +87,7 @@ pub struct GraphReport {
     pub lambda_max: Option<f64>,
     /// `λ_min/λ_max`.
     pub eigenratio: Option<f64>,
-    /// `"dense"`, `"circulant"` or `"lanczos"`.
+    /// `"dense"`, `"circulant"`, `"lanczos"` or `"lanczos-plain"` ([`Spectrum::method`](crate::graph::Spectrum::method)).
     pub spectrum_method: Option<&'static str>,
     /// Why the spectrum is missing.
     pub spectrum_error: Option<String>,

@@ -241,3 +241,49 @@ proptest! {
         prop_assert!(ev[0].abs() < 1e-9);
     }
 }
+
+/// An expander (random 6-regular, 2000 agents) goes the plain Lanczos
+/// way (its Cholesky factor fills in); both ends against the dense
+/// eigensolver.
+#[test]
+fn expander_spectrum_by_plain_lanczos_matches_dense() {
+    use robust_consensus::linalg::symmetric_eigenvalues;
+    let g = undirected(Family::RandomRegular { degree: 6, seed: 5 }, 2000);
+    let s = g.spectrum().unwrap();
+    let ev = symmetric_eigenvalues(g.theorem_matrix().to_dense().as_ref());
+    assert_eq!(s.method, "lanczos-plain");
+    assert!(rel(s.lambda_min, ev[1]) < 1e-9, "{} vs {}", s.lambda_min, ev[1]);
+    assert!(
+        rel(s.lambda_max, ev[1999]) < 1e-9,
+        "{} vs {}",
+        s.lambda_max,
+        ev[1999]
+    );
+}
+
+/// A leader-follower network whose followers form an expander, the leader
+/// heard by every tenth follower: `L₁` by the plain recurrence against the
+/// dense eigensolver.
+#[test]
+fn leader_follower_expander_by_plain_lanczos_matches_dense() {
+    use robust_consensus::linalg::symmetric_eigenvalues;
+    let f = 1800;
+    let edges: Vec<_> = Family::RandomRegular { degree: 6, seed: 9 }
+        .generate(f)
+        .unwrap()
+        .into_iter()
+        .map(|(a, b)| (a + 1, b + 1))
+        .collect();
+    let pinned: Vec<usize> = (1..=f).step_by(10).collect();
+    let g = Graph::leader_follower(f + 1, &edges, &pinned).unwrap();
+    let s = g.spectrum().unwrap();
+    assert_eq!(s.method, "lanczos-plain");
+    let ev = symmetric_eigenvalues(g.theorem_matrix().to_dense().as_ref());
+    assert!(rel(s.lambda_min, ev[0]) < 1e-9, "{} vs {}", s.lambda_min, ev[0]);
+    assert!(
+        rel(s.lambda_max, ev[f - 1]) < 1e-9,
+        "{} vs {}",
+        s.lambda_max,
+        ev[f - 1]
+    );
+}
