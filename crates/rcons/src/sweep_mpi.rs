@@ -19,7 +19,7 @@ use mpi::Count;
 use mpi::datatype::PartitionMut;
 use mpi::traits::*;
 use rayon::prelude::*;
-use robust_consensus::sweep::store::{Shard, Store};
+use robust_consensus::sweep::store::{self, Shard, Store};
 
 use crate::Failure;
 use crate::sweep_common::{
@@ -68,6 +68,10 @@ pub fn run(args: Args) -> Result<(), Failure> {
         _ => 0,
     };
     if is_root && status == 0 {
+        let files = [store::RESULTS_FILE, store::SWEEP_FILE];
+        if let Err(f) = crate::check_out(&args.out, &files) {
+            return finish_error(&root, f);
+        }
         match Store::open(&args.out, prepared.as_ref().expect("checked"), Shard::WHOLE) {
             Ok(s) => store = Some(s),
             Err(e) => return finish_error(&root, folder_failure(e)),
