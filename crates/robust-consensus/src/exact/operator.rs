@@ -281,41 +281,210 @@ fn kernel_factor(model: &MomentModel, lambda: &[f64], theta: f64, tol: f64) -> O
     Some(cols)
 }
 
-/// Accumulates `M[h, g] += w (vᵀ H u_g)²` for every term and group.
-fn accumulate(model: &MomentModel, h: &Matrix, red: &mut Reduced, scale: f64) {
-    let groups = model.groups.len();
-    let na = h.nrows();
-    let cols: Vec<(Vec<f64>, Vec<f64>)> = (0..groups)
-        .into_par_iter()
-        .map(|g| {
-            let mut c1 = vec![0.0; groups];
-            let mut c2 = vec![0.0; groups];
-            // y = H u_g, then q = vᵀ y for every term.
-            let mut y = vec![0.0; na];
-            for &(b, ub) in &model.groups[g] {
-                for (yi, hib) in y.iter_mut().zip(h.col(b).iter()) {
-                    *yi += ub * hib;
-                }
+/// `M[h, g] += w (vᵀ H u_g)²` for every term (row `h` its group) and group
+/// `g`, over the ranks `H = H_r` of the modal path, into row-major buffers
+/// added into `M` once at the end.
+///
+/// With `Z[a, g] = (H u_g)_a` (`H` symmetric, so its column `a` is read
+/// contiguously), a term's values are `q = Σ_a v_a Z[a, ·]`, a combination
+/// of a few rows, and `M[h, ·] += w q²`: vector operations over `g`. The
+/// groups are taken in blocks of [`GROUP_BLOCK`], `Z` stored block by block,
+/// so that the rows a block needs (`agents × GROUP_BLOCK` values, 1 MB for
+/// 1000 agents) stay in the L2 cache while every term passes over them.
+/// (A walk over every term's own small vector for every group took a third
+/// of the time of the regular6-1000 analysis, unblocked rows of `Z` were
+/// memory-bound.)
+struct Accumulator {
+    /// Terms of row `h`: `order[row_start[h]..row_start[h + 1]]`.
+    row_start: Vec<usize>,
+    order: Vec<usize>,
+    /// `u_g` of every group in flat arrays: `u_idx/u_coef[u_start[g]..u_start[g + 1]]`.
+    u_start: Vec<usize>,
+    u_idx: Vec<usize>,
+    u_coef: Vec<f64>,
+    z: Vec<f64>,
+    m1: Vec<f64>,
+    m2: Vec<f64>,
+}
+
+/// The terms of one row of `M` over one block of groups: `q = Σ_a v_a
+/// Z[a, ·]`, then `r += w q²` (`r2` for power-2 terms, when present).
+/// Element by element, so any vector width gives the same bits.
+#[inline(always)]
+fn row_terms(
+    model: &MomentModel,
+    terms: &[usize],
+    zb: &[f64],
+    len: usize,
+    r1: &mut [f64],
+    r2: &mut [f64],
+    q: &mut [f64],
+) {
+    for &ti in terms {
+        let t = &model.terms[ti];
+        q.iter_mut().for_each(|x| *x = 0.0);
+        for &(a, va) in &t.v {
+            for (qg, zg) in q.iter_mut().zip(&zb[a * len..(a + 1) * len]) {
+                *qg += va * zg;
             }
-            for t in &model.terms {
-                let q: f64 = t.v.iter().map(|&(a, va)| va * y[a]).sum();
-                let v = scale * t.w * q * q;
-                if t.power == 1 {
-                    c1[t.group] += v;
-                } else {
-                    c2[t.group] += v;
-                }
-            }
-            (c1, c2)
-        })
-        .collect();
-    for (g, (c1, c2)) in cols.into_iter().enumerate() {
-        for (hh, v) in c1.into_iter().enumerate() {
-            red.m1[(hh, g)] += v;
         }
-        if red.has_m2 {
-            for (hh, v) in c2.into_iter().enumerate() {
-                red.m2[(hh, g)] += v;
+        let target = if t.power == 1 {
+            &mut *r1
+        } else if !r2.is_empty() {
+            &mut *r2
+        } else {
+            continue;
+        };
+        for (mg, qg) in target.iter_mut().zip(q.iter()) {
+            *mg += t.w * qg * qg;
+        }
+    }
+}
+
+/// [`row_terms`] compiled for AVX-512F (8 groups per instruction).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn row_terms_avx512(
+    model: &MomentModel,
+    terms: &[usize],
+    zb: &[f64],
+    len: usize,
+    r1: &mut [f64],
+    r2: &mut [f64],
+    q: &mut [f64],
+) {
+    row_terms(model, terms, zb, len, r1, r2, q);
+}
+
+fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Groups per block of [`Accumulator`].
+const GROUP_BLOCK: usize = 128;
+
+impl Accumulator {
+    fn new(model: &MomentModel, has_m2: bool) -> Self {
+        let (g, na) = (model.groups.len(), model.agents);
+        let mut row_start = vec![0usize; g + 1];
+        for t in &model.terms {
+            row_start[t.group + 1] += 1;
+        }
+        for h in 0..g {
+            row_start[h + 1] += row_start[h];
+        }
+        let mut fill = row_start.clone();
+        let mut order = vec![0usize; model.terms.len()];
+        for (i, t) in model.terms.iter().enumerate() {
+            order[fill[t.group]] = i;
+            fill[t.group] += 1;
+        }
+        let mut u_start = vec![0];
+        let (mut u_idx, mut u_coef) = (Vec::new(), Vec::new());
+        for u in &model.groups {
+            for &(b, ub) in u {
+                u_idx.push(b);
+                u_coef.push(ub);
+            }
+            u_start.push(u_idx.len());
+        }
+        Accumulator {
+            row_start,
+            order,
+            u_start,
+            u_idx,
+            u_coef,
+            z: vec![0.0; na * g],
+            m1: vec![0.0; g * g],
+            m2: vec![0.0; if has_m2 { g * g } else { 0 }],
+        }
+    }
+
+    fn add(&mut self, model: &MomentModel, h: &Matrix) {
+        let groups = model.groups.len();
+        let na = model.agents;
+        let Accumulator {
+            row_start,
+            order,
+            u_start,
+            u_idx,
+            u_coef,
+            z,
+            m1,
+            m2,
+        } = self;
+        // Z block by block: block `k` holds `Z[a, kB..kB + len]` for every a.
+        z.par_chunks_mut(GROUP_BLOCK * na)
+            .enumerate()
+            .for_each(|(k, zb)| {
+                let g0 = k * GROUP_BLOCK;
+                let len = GROUP_BLOCK.min(groups - g0);
+                for a in 0..na {
+                    let col = h.col(a).try_as_col_major().expect("contiguous").as_slice();
+                    for (gi, zg) in zb[a * len..(a + 1) * len].iter_mut().enumerate() {
+                        let g = g0 + gi;
+                        let mut v = 0.0;
+                        for k in u_start[g]..u_start[g + 1] {
+                            v += u_coef[k] * col[u_idx[k]];
+                        }
+                        *zg = v;
+                    }
+                }
+            });
+        let z = &*z;
+        let has_m2 = !m2.is_empty();
+        for k in 0..groups.div_ceil(GROUP_BLOCK) {
+            let g0 = k * GROUP_BLOCK;
+            let len = GROUP_BLOCK.min(groups - g0);
+            let zb = &z[g0 * na..g0 * na + len * na];
+            let avx512 = has_avx512();
+            let row = |hh: usize, r1: &mut [f64], r2: &mut [f64], q: &mut [f64; GROUP_BLOCK]| {
+                let terms = &order[row_start[hh]..row_start[hh + 1]];
+                let (r1, r2) = (
+                    &mut r1[g0..g0 + len],
+                    if has_m2 { &mut r2[g0..g0 + len] } else { r2 },
+                );
+                #[cfg(target_arch = "x86_64")]
+                if avx512 {
+                    // SAFETY: the processor has AVX-512F (checked at run time).
+                    unsafe { row_terms_avx512(model, terms, zb, len, r1, r2, &mut q[..len]) };
+                    return;
+                }
+                let _ = avx512;
+                row_terms(model, terms, zb, len, r1, r2, &mut q[..len]);
+            };
+            if has_m2 {
+                m1.par_chunks_mut(groups)
+                    .zip(m2.par_chunks_mut(groups))
+                    .enumerate()
+                    .for_each_init(|| [0.0; GROUP_BLOCK], |q, (hh, (r1, r2))| row(hh, r1, r2, q));
+            } else {
+                m1.par_chunks_mut(groups)
+                    .enumerate()
+                    .for_each_init(|| [0.0; GROUP_BLOCK], |q, (hh, r1)| row(hh, r1, &mut [], q));
+            }
+        }
+    }
+
+    fn finish(self, red: &mut Reduced) {
+        let g = red.m1.nrows();
+        for hh in 0..g {
+            for gg in 0..g {
+                red.m1[(hh, gg)] += self.m1[hh * g + gg];
+            }
+        }
+        if red.has_m2 && !self.m2.is_empty() {
+            for hh in 0..g {
+                for gg in 0..g {
+                    red.m2[(hh, gg)] += self.m2[hh * g + gg];
+                }
             }
         }
     }
@@ -335,6 +504,7 @@ pub fn reduced(model: &MomentModel, structure: &Structure, theta: f64) -> Option
             let factor = kernel_factor(model, lambda, theta, 1e-15)?;
             let na = model.agents;
             let mut h = Matrix::zeros(na, na);
+            let mut acc = Accumulator::new(model, red.has_m2);
             for gcol in &factor {
                 let ug = Matrix::from_fn(na, lambda.len(), |i, k| u[(i, k)] * gcol[k]);
                 // H_r = U diag(g_r) Uᵀ is symmetric: the lower triangle by
@@ -355,8 +525,9 @@ pub fn reduced(model: &MomentModel, structure: &Structure, theta: f64) -> Option
                         h[(i, j)] = h[(j, i)];
                     }
                 }
-                accumulate(model, &h, &mut red, 1.0);
+                acc.add(model, &h);
             }
+            acc.finish(&mut red);
         }
         Structure::Markov => {
             // The time-domain sums cost O(steps · nnz) and keep every exact
