@@ -47,7 +47,7 @@
 //! # Verified verdicts
 //!
 //! Every bracket and verdict the analysis returns follows from checked
-//! inequalities ([`perron`]: Collatz–Wielandt bounds with the rounding of
+//! inequalities ([`perron`](mod@perron): Collatz–Wielandt bounds with the rounding of
 //! `Mx` bounded; reducible `M` by the blocks of its Frobenius normal form,
 //! [`frobenius`]). A θ is classified *above* (`ρ(M(θ)) ≥ 1`, so `ρ(T) ≥ θ`)
 //! or *below* (`ρ(M(θ)) < 1`, so `ρ(T) < θ`) only when the verified Perron
@@ -77,7 +77,7 @@
 //! `M(θ)[h, g] = Σ_{c ∈ h} w_c (v_c ⊗ k)ᵀ (θ − T₀)⁻¹[Π(u_g u_gᵀ ⊗ bbᵀ)Π] (v_c ⊗ k)`.
 //! `T`, `T₀`, `T₁` preserve the PSD cone, so (Krein–Rutman)
 //! `ρ(T) > θ ⟺ ρ(M(θ)) > 1` for `θ > ρ(T₀)`; `M(θ)` is a nonnegative
-//! matrix whose Perron root has Collatz–Wielandt bounds ([`perron`]). Hence:
+//! matrix whose Perron root has Collatz–Wielandt bounds ([`perron`](mod@perron)). Hence:
 //!
 //! * **ρ(T)** is the root of `ρ(M(θ)) = 1` (regula falsi on `ln ρ(M)`
 //!   against `ln θ`), or `ρ(T₀)` when the noise does not reach the slowest

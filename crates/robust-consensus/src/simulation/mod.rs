@@ -140,7 +140,7 @@ use tiles::*;
 /// (one lane group of the vectorised kernels).
 pub const RUNS_PER_BLOCK: usize = lanes::LANES;
 
-/// A state whose size `D + N‖c‖²` ([`Simulator::disagreement`]; `‖x‖²`
+/// A state whose size `D + N‖c‖²` (the scalar kernel's `disagreement`; `‖x‖²`
 /// for the mean centre) exceeds this (norm 1e100), or is not finite, has
 /// diverged.
 pub const DIVERGENCE_NORM2: f64 = 1e200;
