@@ -586,12 +586,11 @@ pub fn apply_abar(model: &MomentModel, x: &Matrix, project_out: bool) -> Matrix 
 
 /// Applies Π to column `c` of `m` in place.
 pub fn project(m: &mut Matrix, c: usize, na: usize, n: usize) {
-    for r in 0..n {
-        let mean = (0..na).map(|i| m[(i * n + r, c)]).sum::<f64>() / na as f64;
-        for i in 0..na {
-            m[(i * n + r, c)] -= mean;
-        }
-    }
+    let col = m
+        .col_mut(c)
+        .try_as_col_major_mut()
+        .expect("a column of a Mat is contiguous");
+    project_slice(col.as_slice_mut(), na, n);
 }
 
 /// The Stein equations `X_g − ÂX_gÂᵀ/θ = q_g q_gᵀ/θ` (`Â = ΠĀ`,

@@ -170,6 +170,36 @@ fn positive_vector(m: &Matrix, top: f64) -> Vec<f64> {
 }
 
 /// Power iteration, then inverse iteration where it stalls.
+/// The best verified bounds seen so far and the vectors that gave them.
+struct Best {
+    lo: f64,
+    hi: f64,
+    lo_vec: Vec<f64>,
+    hi_vec: Vec<f64>,
+}
+
+impl Best {
+    /// Keeps `lo` and `hi` (bounds verified for `x`) where they improve.
+    fn offer(&mut self, lo: f64, hi: f64, x: &[f64]) {
+        if lo > self.lo {
+            self.lo = lo;
+            self.lo_vec.clear();
+            self.lo_vec.extend_from_slice(x);
+        }
+        if hi < self.hi {
+            self.hi = hi;
+            self.hi_vec.clear();
+            self.hi_vec.extend_from_slice(x);
+        }
+    }
+
+    /// Whether the bracket is within the tolerance (with the rounding of
+    /// the bounds, `3γ`).
+    fn tight(&self, tol: f64, g: f64) -> bool {
+        self.hi - self.lo <= (tol + 3.0 * g) * self.hi
+    }
+}
+
 fn irreducible(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perron {
     let d = m.nrows();
     if d == 0 {
@@ -200,9 +230,12 @@ fn irreducible(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Per
         Some(v) if v.len() == d && v.iter().all(|&a| a > 0.0 && a.is_finite()) => v.to_vec(),
         _ => vec![1.0; d],
     };
-    let mut best = (0.0f64, f64::INFINITY);
-    let mut best_lo = x.clone();
-    let mut best_hi = x.clone();
+    let mut best = Best {
+        lo: 0.0,
+        hi: f64::INFINITY,
+        lo_vec: x.clone(),
+        hi_vec: x.clone(),
+    };
     let mut it = 0;
     let g = gamma(d);
     // Power iteration: stop at the tolerance, or after the cap when the
@@ -217,15 +250,8 @@ fn irreducible(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Per
             lo = lo.min(r * (1.0 - g));
             hi = hi.max(r * (1.0 + g));
         }
-        if lo > best.0 {
-            best.0 = lo;
-            best_lo.clone_from(&x);
-        }
-        if hi < best.1 {
-            best.1 = hi;
-            best_hi.clone_from(&x);
-        }
-        if best.1 - best.0 <= (tol + 3.0 * g) * best.1 {
+        best.offer(lo, hi, &x);
+        if best.tight(tol, g) {
             break;
         }
         let mut norm = 0.0f64;
@@ -239,14 +265,14 @@ fn irreducible(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Per
         // Keep every entry positive (underflow in nearly decoupled parts).
         x.iter_mut().for_each(|v| *v = (*v / norm).max(1e-300));
     }
-    if best.1 - best.0 > (tol + 3.0 * g) * best.1 {
+    if !best.tight(tol, g) {
         // Inverse iteration with σ above the upper bound: (σI − M)⁻¹ > 0.
         for _ in 0..4 {
-            let sigma = best.1 * (1.0 + 1e-10);
+            let sigma = best.hi * (1.0 + 1e-10);
             let shifted = Matrix::from_fn(d, d, |i, j| if i == j { sigma } else { 0.0 } - m[(i, j)]);
             let lu = shifted.partial_piv_lu();
-            let mut v = best_hi.clone();
-            let before = best;
+            let mut v = best.hi_vec.clone();
+            let before = (best.lo, best.hi);
             for _ in 0..6 {
                 it += 1;
                 let rhs = Matrix::from_fn(d, 1, |i, _| v[i]);
@@ -256,30 +282,21 @@ fn irreducible(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Per
                     break;
                 }
                 v = (0..d).map(|i| (sol[(i, 0)] / norm).max(1e-300)).collect();
-                let lo = lower_bound(m, &v);
-                let hi = upper_bound(m, &v);
-                if lo > best.0 {
-                    best.0 = lo;
-                    best_lo.clone_from(&v);
-                }
-                if hi < best.1 {
-                    best.1 = hi;
-                    best_hi.clone_from(&v);
-                }
-                if best.1 - best.0 <= (tol + 3.0 * g) * best.1 {
+                best.offer(lower_bound(m, &v), upper_bound(m, &v), &v);
+                if best.tight(tol, g) {
                     break;
                 }
             }
-            if best.1 - best.0 <= (tol + 3.0 * g) * best.1 || best == before {
+            if best.tight(tol, g) || (best.lo, best.hi) == before {
                 break;
             }
         }
     }
     Perron {
-        lower: best.0.min(best.1),
-        upper: best.1,
-        vector: best_hi,
-        lower_vector: best_lo,
+        lower: best.lo.min(best.hi),
+        upper: best.hi,
+        vector: best.hi_vec,
+        lower_vector: best.lo_vec,
         blocks: 1,
         iterations: it,
     }
