@@ -10,19 +10,19 @@ use std::sync::atomic::Ordering;
 use std::time::Instant;
 
 use rayon::prelude::*;
-use robust_consensus::sweep::store::{self, RESULTS_FILE, Shard, Store};
+use robust_consensus::sweep::store::{self, Shard, Store};
 
 use crate::Failure;
 use crate::sweep_common::{
-    Args, Progress, STOP, conclude, finish, folder_failure, install_interrupt, load, pool, shard_of,
-    store_failure,
+    Args, Progress, STOP, check_sweep_out, conclude, finish, folder_failure, install_interrupt, load, pool,
+    shard_of, store_failure,
 };
 
 pub fn run(args: Args) -> Result<(), Failure> {
     let sweep = load(&args.file)?;
     let shard = shard_of(args.shard.as_deref())?;
     let pool = pool(args.threads)?;
-    crate::check_out(&args.out, &[RESULTS_FILE, store::SWEEP_FILE])?;
+    check_sweep_out(&args.out)?;
     let store = Store::open(&args.out, &sweep, shard).map_err(folder_failure)?;
     if store.dropped_partial() && !args.quiet {
         eprintln!("note: dropped an incomplete last row left by an interrupted run");
@@ -72,7 +72,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
 /// `rcons merge DIR… --out DIR`.
 pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<(), Failure> {
     let started = Instant::now();
-    crate::check_out(out, &[RESULTS_FILE, store::SWEEP_FILE])?;
+    check_sweep_out(out)?;
     let merged = store::merge(dirs, out).map_err(folder_failure)?;
     finish(
         &merged.header,

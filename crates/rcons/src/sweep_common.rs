@@ -15,6 +15,12 @@ use robust_consensus::sweep::store::{self, Layout, RESULTS_FILE, Shard, Store};
 
 use crate::{Failure, bad_input};
 
+/// Refuses a sweep folder `out` that cannot take `results.csv` and
+/// `sweep.json` ([`crate::check_out`]), before any work.
+pub(crate) fn check_sweep_out(out: &Path) -> Result<(), Failure> {
+    crate::check_out(out, &[RESULTS_FILE, store::SWEEP_FILE])
+}
+
 /// Set by Ctrl-C: finish the points in progress, start no new one.
 pub(crate) static STOP: AtomicBool = AtomicBool::new(false);
 

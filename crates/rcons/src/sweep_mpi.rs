@@ -19,11 +19,12 @@ use mpi::Count;
 use mpi::datatype::PartitionMut;
 use mpi::traits::*;
 use rayon::prelude::*;
-use robust_consensus::sweep::store::{self, Shard, Store};
+use robust_consensus::sweep::store::{Shard, Store};
 
 use crate::Failure;
 use crate::sweep_common::{
-    Args, Progress, STOP, conclude, folder_failure, install_interrupt, load, pool, store_failure,
+    Args, Progress, STOP, check_sweep_out, conclude, folder_failure, install_interrupt, load, pool,
+    store_failure,
 };
 
 /// Whether the process was started by an MPI launcher.
@@ -68,8 +69,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
         _ => 0,
     };
     if is_root && status == 0 {
-        let files = [store::RESULTS_FILE, store::SWEEP_FILE];
-        if let Err(f) = crate::check_out(&args.out, &files) {
+        if let Err(f) = check_sweep_out(&args.out) {
             return finish_error(&root, f);
         }
         match Store::open(&args.out, prepared.as_ref().expect("checked"), Shard::WHOLE) {

@@ -362,25 +362,28 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
     };
     let (a, d) = (design.effective_alpha, design.delta);
     let sufficient = match (&condition, &theorem) {
-        (Some(c), _) => SufficientReport {
-            theorem: Some(c.theorem.number()),
-            reason: None,
-            lhs: Some(c.lhs(a)),
-            rhs: Some(c.rhs()),
-            holds: Some(c.holds(a)),
-            certified: Some(c.certifies(a, d)),
-            delta_interval: Some({
-                let (lo, hi) = c.delta_interval(a);
-                [lo, hi]
-            }),
-            max_sigma2_max: Some(c.max_sigma2(a)),
-            max_sigma2_max_optimal_alpha: c.max_sigma2_any_alpha(),
-            max_sigma2_max_remark2: c.remark2_bound(),
-            margins_note: margins_note(c),
-            certified_sigma2_max: Some(c.certified_sigma2(a, d)),
-            optimal_alpha: Some(c.optimal_alpha()),
-            remark2_alpha: Some(c.remark2_alpha()),
-        },
+        (Some(c), _) => {
+            let (any_alpha, remark2) = (c.max_sigma2_any_alpha(), c.remark2_bound());
+            SufficientReport {
+                theorem: Some(c.theorem.number()),
+                reason: None,
+                lhs: Some(c.lhs(a)),
+                rhs: Some(c.rhs()),
+                holds: Some(c.holds(a)),
+                certified: Some(c.certifies(a, d)),
+                delta_interval: Some({
+                    let (lo, hi) = c.delta_interval(a);
+                    [lo, hi]
+                }),
+                max_sigma2_max: Some(c.max_sigma2(a)),
+                max_sigma2_max_optimal_alpha: any_alpha,
+                max_sigma2_max_remark2: remark2,
+                margins_note: margins_note(c.theorem, any_alpha, remark2),
+                certified_sigma2_max: Some(c.certified_sigma2(a, d)),
+                optimal_alpha: Some(c.optimal_alpha()),
+                remark2_alpha: Some(c.remark2_alpha()),
+            }
+        }
         (None, Err(reason)) => SufficientReport {
             reason: Some(reason.clone()),
             ..Default::default()
@@ -457,14 +460,15 @@ fn shown(r: f64) -> String {
     }
 }
 
-/// Why a margin of [`SufficientReport`] is null.
-fn margins_note(c: &Condition) -> Option<String> {
+/// Why a margin of [`SufficientReport`] is null, from the margins
+/// computed for it.
+fn margins_note(theorem: Theorem, any_alpha: Option<f64>, remark2: Option<f64>) -> Option<String> {
     let mut why = Vec::new();
-    if c.max_sigma2_any_alpha().is_none() {
+    if any_alpha.is_none() {
         why.push("max_sigma2_max_optimal_alpha is unbounded (M(A) = 1: a small enough α tolerates any σ²_max, Remark 4)");
     }
-    if c.remark2_bound().is_none() {
-        why.push(if matches!(c.theorem, Theorem::Three) {
+    if remark2.is_none() {
+        why.push(if matches!(theorem, Theorem::Three) {
             "max_sigma2_max_remark2 does not exist for Theorem 3 (concons1n is for Theorems 1–2)"
         } else {
             "max_sigma2_max_remark2 is unbounded (M(A) = 1)"

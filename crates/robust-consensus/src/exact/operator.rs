@@ -431,8 +431,8 @@ impl Accumulator {
                     for (gi, zg) in zb[a * len..(a + 1) * len].iter_mut().enumerate() {
                         let g = g0 + gi;
                         let mut v = 0.0;
-                        for k in u_start[g]..u_start[g + 1] {
-                            v += u_coef[k] * col[u_idx[k]];
+                        for e in u_start[g]..u_start[g + 1] {
+                            v += u_coef[e] * col[u_idx[e]];
                         }
                         *zg = v;
                     }
@@ -440,11 +440,11 @@ impl Accumulator {
             });
         let z = &*z;
         let has_m2 = !m2.is_empty();
+        let avx512 = has_avx512();
         for k in 0..groups.div_ceil(GROUP_BLOCK) {
             let g0 = k * GROUP_BLOCK;
             let len = GROUP_BLOCK.min(groups - g0);
             let zb = &z[g0 * na..g0 * na + len * na];
-            let avx512 = has_avx512();
             let row = |hh: usize, r1: &mut [f64], r2: &mut [f64], q: &mut [f64; GROUP_BLOCK]| {
                 let terms = &order[row_start[hh]..row_start[hh + 1]];
                 let (r1, r2) = (
@@ -474,19 +474,20 @@ impl Accumulator {
     }
 
     fn finish(self, red: &mut Reduced) {
-        let g = red.m1.nrows();
-        for hh in 0..g {
-            for gg in 0..g {
-                red.m1[(hh, gg)] += self.m1[hh * g + gg];
+        let add = |m: &mut Matrix, rows: &[f64]| {
+            let g = m.nrows();
+            if g == 0 {
+                return;
             }
-        }
-        if red.has_m2 && !self.m2.is_empty() {
-            for hh in 0..g {
-                for gg in 0..g {
-                    red.m2[(hh, gg)] += self.m2[hh * g + gg];
+            for (hh, row) in rows.chunks_exact(g).enumerate() {
+                for (gg, v) in row.iter().enumerate() {
+                    m[(hh, gg)] += v;
                 }
             }
-        }
+        };
+        add(&mut red.m1, &self.m1);
+        // `m2` is allocated exactly when `red.has_m2` (`Accumulator::new`).
+        add(&mut red.m2, &self.m2);
     }
 }
 

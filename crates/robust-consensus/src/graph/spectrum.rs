@@ -269,10 +269,7 @@ fn plain_when_fill_in(m: &SparseMatrix, keep: usize, consensus: bool) -> Option<
     // fails: the recurrence regrows the rounding-level component of the
     // extreme eigenvalue 0 until a Ritz value 0 appears.)
     let c = if consensus {
-        (0..n)
-            .map(|i| m.row(i).filter(|&(j, _)| j == i).map(|(_, v)| v).sum::<f64>())
-            .sum::<f64>()
-            / n as f64
+        (0..n).map(|i| m.get(i, i)).sum::<f64>() / n as f64
     } else {
         0.0
     };
@@ -284,7 +281,7 @@ fn plain_when_fill_in(m: &SparseMatrix, keep: usize, consensus: bool) -> Option<
         }
     };
     let [(lo, lo_bound), (hi, hi_bound)] =
-        lanczos_extremes(n, &mut op, false, PLAIN_MAX_STEPS.min(10 * n), LANCZOS_TOLERANCE);
+        lanczos_extremes(n, &mut op, PLAIN_MAX_STEPS.min(10 * n), LANCZOS_TOLERANCE);
     let clear_of_c = !consensus || ((lo - c).abs() > 1e-6 * c && (hi - c).abs() > 1e-6 * c);
     (lo_bound <= LANCZOS_TOLERANCE && hi_bound <= LANCZOS_TOLERANCE && lo > 0.0 && clear_of_c)
         .then(|| Spectrum::new(lo, hi, "lanczos-plain"))
@@ -444,8 +441,7 @@ fn tridiagonal_largest(alpha: &[f64], beta: &[f64]) -> (f64, f64) {
 
 /// Extreme eigenvalues of a symmetric operator by the plain three-term
 /// Lanczos recurrence (no reorthogonalisation, `O(n)` memory, one product
-/// per step), with the consensus direction projected out at every step
-/// when `deflate_ones`. Loss of orthogonality only duplicates converged
+/// per step). Loss of orthogonality only duplicates converged
 /// Ritz values (Paige), so the extreme ones stay valid, and their residual
 /// bounds `β_k |s_k|` still bound their errors. Returns
 /// `[(θ_min, bound), (θ_max, bound)]` (bounds relative to `|θ|`) once both
@@ -453,19 +449,11 @@ fn tridiagonal_largest(alpha: &[f64], beta: &[f64]) -> (f64, f64) {
 fn lanczos_extremes(
     n: usize,
     op: &mut dyn FnMut(&[f64], &mut [f64]),
-    deflate_ones: bool,
     max_steps: usize,
     tol: f64,
 ) -> [(f64, f64); 2] {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5eed);
-    let deflate = |w: &mut [f64]| {
-        if deflate_ones {
-            let mean = w.iter().sum::<f64>() / n as f64;
-            w.iter_mut().for_each(|x| *x -= mean);
-        }
-    };
     let mut v: Vec<f64> = (0..n).map(|_| rng.random::<f64>() - 0.5).collect();
-    deflate(&mut v);
     normalize(&mut v);
     let mut v_prev = vec![0.0; n];
     let mut w = vec![0.0; n];
@@ -474,7 +462,6 @@ fn lanczos_extremes(
     let mut b_prev = 0.0;
     for j in 0..max_steps.max(1) {
         op(&v, &mut w);
-        deflate(&mut w);
         let a = dot(&w, &v);
         w.iter_mut()
             .zip(&v)
@@ -556,7 +543,7 @@ fn tridiagonal_extreme(alpha: &[f64], beta: &[f64], high: bool) -> f64 {
 }
 
 /// The last component of the unit eigenvector of the tridiagonal matrix
-/// for the eigenvalue `theta`, by two steps of inverse iteration.
+/// for the eigenvalue `theta`, by three steps of inverse iteration.
 fn tridiagonal_last_component(alpha: &[f64], beta: &[f64], theta: f64, scale: f64) -> f64 {
     let k = alpha.len();
     if k == 1 {
@@ -566,8 +553,9 @@ fn tridiagonal_last_component(alpha: &[f64], beta: &[f64], theta: f64, scale: f6
     let mut x = vec![1.0; k];
     for _ in 0..3 {
         // Solve (T − shift I) y = x by Gaussian elimination with partial
-        // pivoting for tridiagonals (LAPACK's dgtsv).
-        let mut dl: Vec<f64> = beta.to_vec();
+        // pivoting for tridiagonals (LAPACK's dgtsv, with the fill of the
+        // second superdiagonal in `du2` rather than in `dl`).
+        let dl = beta;
         let mut d: Vec<f64> = alpha.iter().map(|a| a - shift).collect();
         let mut du: Vec<f64> = beta.to_vec();
         let mut du2 = vec![0.0; k];
@@ -580,7 +568,6 @@ fn tridiagonal_last_component(alpha: &[f64], beta: &[f64], theta: f64, scale: f6
                 let f = dl[i] / d[i];
                 d[i + 1] -= f * du[i];
                 b[i + 1] -= f * b[i];
-                dl[i] = 0.0;
             } else {
                 let f = d[i] / dl[i];
                 d[i] = dl[i];
