@@ -8,7 +8,7 @@ use faer::Mat;
 use robust_consensus::analysis::{AnalyzeOptions, analyze_with};
 use robust_consensus::channel::Coupling;
 use robust_consensus::design::Design;
-use robust_consensus::exact::{Exact, initial_covariance, model_of};
+use robust_consensus::exact::{BestAlphaPolicy, Exact, ExactOptions, initial_covariance, model_of};
 use robust_consensus::graph::Topology;
 use robust_consensus::linalg::{Matrix, spectral_radius};
 use robust_consensus::scenario::Scenario;
@@ -165,7 +165,7 @@ impl Dense {
             lo = hi;
             hi *= 2.0;
         }
-        for _ in 0..64 {
+        while hi - lo > 1e-11 * hi {
             let mid = 0.5 * (lo + hi);
             if self.stable(mid) {
                 lo = mid;
@@ -476,12 +476,17 @@ fn exact_mean_square_trajectory_matches_the_dense_recursion() {
         "topology = \"directed\"\nagents = 4\nfamily = \"cycle\"",
         "variance = 0.3\ninput_variance = 0.1",
     );
-    let d = design(&s);
-    let m = model_of(&s, &s.channels, &d).unwrap();
-    let x0 = initial_covariance(&s, &m);
+    check_trajectory(&s);
+}
+
+/// The exact `D(k)` against the dense recursion
+/// `vec X(k+1) = (T₀ + T₁ + T₂) vec X(k)` on the basis, `D = tr X`.
+fn check_trajectory(s: &Scenario) {
+    let d = design(s);
+    let m = model_of(s, &s.channels, &d).unwrap();
+    let x0 = initial_covariance(s, &m);
     let traj = Exact::new(m).mean_square_trajectory(&x0, 30);
-    // Dense: vec X(k+1) = (T₀ + T₁ + T₂) vec X(k) on the basis; D = tr X.
-    let r = dense(&s, &d);
+    let r = dense(s, &d);
     let t = &(&r.t0 + &r.t1) + &r.t2;
     let dim = (t.nrows() as f64).sqrt() as usize;
     // X(0) = Π(σ²I)Π for random initial states with scale 1: I on the basis.
@@ -532,18 +537,22 @@ fn critical_delivery_is_the_stability_boundary() {
 /// wrong.
 fn tree_closed_form(a: &Matrix, b: &Matrix, k: &Matrix, alpha: f64, sigma2: f64) -> (f64, f64, f64) {
     let n = a.nrows();
-    let f = Matrix::from_fn(n, n, |r, c| a[(r, c)] + alpha * b[(r, 0)] * k[(0, c)]);
+    let bk = b * k;
+    let f = Matrix::from_fn(n, n, |r, c| a[(r, c)] + alpha * bk[(r, c)]);
     let ff = kron(&f, &f);
-    let bb = kron(b, b);
-    let kk = kron(&k.transpose().to_owned(), &k.transpose().to_owned());
-    let op = &ff + &crate_scale(&(&bb * kk.transpose()), alpha * alpha * sigma2);
+    let op = &ff + &crate_scale(&kron(&bk, &bk), alpha * alpha * sigma2);
     let rho = spectral_radius(op.as_ref());
     let r0 = spectral_radius(f.as_ref()).powi(2);
-    // vec Z = (I − F ⊗ F)⁻¹ vec(bbᵀ).
+    // s* = 1/ρ(α²σ² (K ⊗ K)(I − F ⊗ F)⁻¹(B ⊗ B)) (for m = 1: 1/(α²σ² kᵀZk),
+    // Z − FZFᵀ = bbᵀ).
     let lhs = &Matrix::identity(n * n, n * n) - &ff;
-    let z = robust_consensus::linalg::solve(lhs.as_ref(), bb.as_ref()).unwrap();
-    let kzk: f64 = (0..n * n).map(|i| kk[(i, 0)] * z[(i, 0)]).sum();
-    (rho, r0, 1.0 / (alpha * alpha * sigma2 * kzk))
+    let z = robust_consensus::linalg::solve(lhs.as_ref(), kron(b, b).as_ref()).unwrap();
+    let kzk = &kron(k, k) * &z;
+    (
+        rho,
+        r0,
+        1.0 / (alpha * alpha * sigma2 * spectral_radius(kzk.as_ref())),
+    )
 }
 
 fn tree_edges(parents: &[usize]) -> String {
@@ -770,4 +779,123 @@ fn leader_follower_chains_match_the_dense_reference() {
         );
         check_against_dense(&format!("leader-follower path, pinned {pinned}, {channel}"), &s);
     }
+}
+
+/// Multi-input agents (`m = 2, 3`, `n` up to 6): every topology, both
+/// couplings, input channels and dropout against the dense reference, and
+/// the full certificate checked in the state space.
+#[test]
+fn multi_input_agents_match_the_dense_reference() {
+    let agents = [
+        // n = 3, m = 2, coupled.
+        (
+            "coupled n = 3, m = 2",
+            "A = [[1.0, 0.5, 0.0], [0.0, 1.0, 0.3], [0.1, 0.0, 1.0]]\nB = [[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]",
+            "alpha = 0.2\ndelta = 0.5",
+        ),
+        // n = 4, m = 3, coupled and unstable.
+        (
+            "coupled n = 4, m = 3",
+            "A = [[1.05, 0.2, 0.0, 0.0], [0.0, 1.0, 0.4, 0.0], [0.0, 0.0, 0.98, 0.3], [0.2, 0.0, 0.0, 1.0]]\n\
+             B = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0]]",
+            "alpha = 0.15\ndelta = 0.5",
+        ),
+        // 3-D double integrators: n = 6, m = 3 (the drones' dynamics).
+        (
+            "3-D double integrators",
+            "A = [[1,0,0,1,0,0],[0,1,0,0,1,0],[0,0,1,0,0,1],[0,0,0,1,0,0],[0,0,0,0,1,0],[0,0,0,0,0,1]]\n\
+             B = [[0,0,0],[0,0,0],[0,0,0],[1,0,0],[0,1,0],[0,0,1]]",
+            "alpha = 0.2\ndelta = 0.6\nQ = [[2,0,0,0.5,0,0],[0,1,0,0,0.3,0],[0,0,1,0,0,0],[0.5,0,0,1,0,0],[0,0.3,0,0,1,0],[0,0,0,0,0,1]]",
+        ),
+    ];
+    let graphs = [
+        (
+            "cycle",
+            "topology = \"undirected\"\nagents = 5\nfamily = \"cycle\"",
+            "variance = 0.3",
+        ),
+        (
+            "reciprocal",
+            "topology = \"undirected\"\nagents = 5\nedges = [[1,2],[2,3],[3,4],[4,5],[1,3]]",
+            "variance = 0.2\ncoupling = \"reciprocal\"\ninput_variance = 0.1",
+        ),
+        (
+            "inputs",
+            "topology = \"undirected\"\nagents = 4\nfamily = \"complete\"",
+            "variance = 0.1\ninput_variance = 0.2",
+        ),
+        (
+            "leader-follower",
+            "topology = \"leader-follower\"\nagents = 5\nfamily = \"path\"\npinned = [2]",
+            "variance = 0.4",
+        ),
+        (
+            "directed",
+            "topology = \"directed\"\nagents = 5\nedges = [[1,2],[2,3],[3,4],[4,5],[5,1],[1,3]]",
+            "variance = 0.3\ninput_variance = 0.1",
+        ),
+        (
+            "directed path",
+            "topology = \"directed\"\nagents = 4\nfamily = \"path\"",
+            "variance = 0.5",
+        ),
+        (
+            "dropout",
+            "topology = \"undirected\"\nagents = 5\nfamily = \"cycle\"",
+            "model = \"dropout\"\ndelivery = 0.7",
+        ),
+        (
+            "unequal means",
+            "topology = \"undirected\"\nagents = 4\nfamily = \"cycle\"",
+            "model = \"dropout\"\ndelivery = 0.8\n[[channel.link]]\nfrom = 1\nto = 2\ndelivery = 0.5",
+        ),
+    ];
+    let mut verdicts = [0usize; 2];
+    for (aname, agent, protocol) in agents {
+        for (gname, graph, channel) in graphs {
+            let name = format!("{aname}, {gname}");
+            let s = scenario(&format!(
+                "[agent]\n{agent}\n[graph]\n{graph}\n[channel]\n{channel}\n[protocol]\n{protocol}\n"
+            ));
+            if gname == "directed path" {
+                // A Jordan block of size N − 1: the dense eigenvalues are
+                // good to ε^(1/(N−1)) only; the closed form of the docs.
+                let d = design(&s);
+                let (rho, r0, sstar) = tree_closed_form(&s.agent.a, &s.agent.b, &d.k, d.alpha, 0.5);
+                check_tree(&name, &s, rho, r0, sstar);
+            } else {
+                check_against_dense(&name, &s);
+            }
+            // best_alpha runs the same analysis at other α (tested above).
+            let opts = AnalyzeOptions {
+                exact: true,
+                exact_options: ExactOptions {
+                    best_alpha: BestAlphaPolicy::Never,
+                    ..Default::default()
+                },
+            };
+            let (an, _) = analyze_with(&s, opts).unwrap();
+            let ex = an.exact.as_ref().expect("exact analysis");
+            assert!(!ex.skipped, "{name}: skipped: {:?}", ex.reason);
+            let stable = ex.mean_square_stable.expect("decided");
+            verdicts[usize::from(stable)] += 1;
+            let cert = ex.certificate.as_ref().unwrap();
+            if cert.kind != "mean-unstable" {
+                let full = cert.full_check.as_ref().expect("full certificate formed");
+                assert!(full.holds, "{name}: full certificate: {}", full.statement);
+            }
+        }
+    }
+    // Both verdicts occur among the cases.
+    assert!(verdicts[0] >= 3 && verdicts[1] >= 3, "verdicts {verdicts:?}");
+}
+
+#[test]
+fn multi_input_trajectory_matches_the_dense_recursion() {
+    let s = scenario(
+        "[agent]\nA = [[1.0, 0.5, 0.0], [0.0, 1.0, 0.3], [0.1, 0.0, 1.0]]\nB = [[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]\n\
+         [graph]\ntopology = \"directed\"\nagents = 4\nfamily = \"cycle\"\n[channel]\nvariance = 0.3\ninput_variance = 0.1\n\
+         [protocol]\nalpha = 0.2\ndelta = 0.5\n",
+    );
+    check_trajectory(&s);
 }

@@ -246,10 +246,17 @@ fn batch_means_interval_covers_the_exact_mean_square() {
              [simulation]\nruns = 1000\nsteps = 50\nx0 = \"random\"\nx0_scale = 2.0\n",
         ),
     ];
+    coverage(&cases, 6);
+}
+
+/// Over `seeds` seeds of every case, the 95 % interval must cover the
+/// exact `D(k)` at nearly every fifth step; `D(0)` is exact for given
+/// initial states, close for random ones.
+fn coverage(cases: &[Scenario], seeds: u64) {
     let (mut covered, mut total) = (0, 0);
-    for s in &cases {
+    for s in cases {
         let exact = exact_d(s, s.simulation.steps);
-        for seed in 0..6u64 {
+        for seed in 0..seeds {
             let r = simulate(s, 2, NoiseSampling::Aggregated, |o| o.seed = seed);
             for k in (5..=r.steps).step_by(5) {
                 let [lo, hi] = r.interval[k];
@@ -258,12 +265,31 @@ fn batch_means_interval_covers_the_exact_mean_square() {
                     covered += 1;
                 }
             }
-            // D(0) is exact for given initial states, close for random ones.
             assert!((r.mean_square[0] - exact[0]).abs() <= 0.1 * exact[0]);
         }
     }
     let rate = covered as f64 / total as f64;
     assert!(rate >= 0.85, "coverage {covered}/{total}");
+}
+
+#[test]
+fn multi_input_simulation_matches_the_exact_mean_square() {
+    // m = 2 (a coupled 3-state agent, input channels too) and m = 3 (3-D
+    // double integrators), fixed seeds: the interval covers the exact D(k).
+    let cases = [
+        scenario(
+            "[agent]\nA = [[1.0, 0.5, 0.0], [0.0, 1.0, 0.3], [0.1, 0.0, 1.0]]\nB = [[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 6\nfamily = \"cycle\"\n[channel]\nvariance = 0.3\ninput_variance = 0.05\n\
+             [protocol]\nalpha = 0.2\ndelta = 0.5\n[simulation]\nruns = 1000\nsteps = 60\n",
+        ),
+        scenario(
+            "[agent]\nA = [[1,0,0,1,0,0],[0,1,0,0,1,0],[0,0,1,0,0,1],[0,0,0,1,0,0],[0,0,0,0,1,0],[0,0,0,0,0,1]]\n\
+             B = [[0,0,0],[0,0,0],[0,0,0],[1,0,0],[0,1,0],[0,0,1]]\n\
+             [graph]\ntopology = \"directed\"\nagents = 5\nfamily = \"cycle\"\n[channel]\nvariance = 0.4\n\
+             [protocol]\nalpha = 0.2\ndelta = 0.6\n[simulation]\nruns = 1000\nsteps = 60\nx0 = \"random\"\n",
+        ),
+    ];
+    coverage(&cases, 4);
 }
 
 #[test]

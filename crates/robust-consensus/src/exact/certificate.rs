@@ -108,8 +108,13 @@ pub struct OperatorLink {
 pub struct Weight {
     /// `(reduced agent, coefficient)` pairs.
     pub u: Vec<(usize, f64)>,
-    /// `w ≥ 0`.
-    pub w: f64,
+    /// Single-input agents: the weight `w ≥ 0`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub w: Option<f64>,
+    /// Multi-input agents: the weight, a symmetric `m × m` matrix `W`,
+    /// zero or positive definite.
+    #[serde(default, skip_serializing_if = "Option::is_none", rename = "W")]
+    pub matrix: Option<Vec<Vec<f64>>>,
 }
 
 /// A certificate file (`rcons analyze --certificate FILE`, checked by
@@ -504,6 +509,60 @@ fn verified_min_eigenvalue(s: &Matrix, err: &Matrix) -> Option<f64> {
     None
 }
 
+/// The rows of `x` that are not exactly zero.
+fn nonzero_rows(x: &Matrix) -> Vec<usize> {
+    (0..x.nrows())
+        .filter(|&i| (0..x.ncols()).any(|j| x[(i, j)] != 0.0))
+        .collect()
+}
+
+/// The principal submatrix of `x` on `idx`.
+fn sub(x: &Matrix, idx: &[usize]) -> Matrix {
+    Matrix::from_fn(idx.len(), idx.len(), |i, j| x[(idx[i], idx[j])])
+}
+
+/// A verified lower bound `β > 0` with `s − βw ⪰ 0`, for `w ⪰ 0` positive
+/// definite on its nonzero rows: `λ_min` of the pencil there, then
+/// `s − βw` proved positive definite (by [`verified_min_eigenvalue`], with
+/// the rounding of forming it) on its rows that are not exactly zero.
+/// None when no positive `β` is proved.
+fn pencil_min(s: &Matrix, w: &Matrix) -> Option<f64> {
+    let on = nonzero_rows(w);
+    let (sj, wj) = (sub(s, &on), sub(w, &on));
+    let m = on.len();
+    let e = crate::linalg::symmetrize(wj.as_ref())
+        .self_adjoint_eigen(faer::Side::Lower)
+        .ok()?;
+    let (vals, vecs) = (e.S().column_vector(), e.U());
+    if m == 0 || (0..m).any(|i| vals[i].partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)) {
+        return None;
+    }
+    let half = Matrix::from_fn(m, m, |i, j| {
+        (0..m).map(|k| vecs[(i, k)] * vecs[(j, k)] / vals[k].sqrt()).sum()
+    });
+    let c = &half * (&sj * &half);
+    let est = crate::linalg::symmetric_eigenvalues(crate::linalg::symmetrize(c.as_ref()).as_ref())
+        .first()
+        .copied()?;
+    let mut beta = est * (1.0 - 1e-12);
+    for _ in 0..4 {
+        if beta.is_nan() || beta <= 0.0 {
+            return None;
+        }
+        let diff = Matrix::from_fn(s.nrows(), s.nrows(), |i, j| s[(i, j)] - beta * w[(i, j)]);
+        let rows = nonzero_rows(&diff);
+        let err = Matrix::from_fn(rows.len(), rows.len(), |i, j| {
+            let (a, b) = (rows[i], rows[j]);
+            2.0 * f64::EPSILON * (s[(a, b)].abs() + (beta * w[(a, b)]).abs())
+        });
+        if rows.is_empty() || verified_min_eigenvalue(&sub(&diff, &rows), &err).is_some() {
+            return Some(beta);
+        }
+        beta *= 1.0 - 1e-10;
+    }
+    None
+}
+
 /// Checks a certificate file, independently of how it was found.
 pub fn verify(file: &CertificateFile) -> Result<Verification, CertificateError> {
     if file.format != FORMAT {
@@ -551,74 +610,145 @@ pub fn verify(file: &CertificateFile) -> Result<Verification, CertificateError> 
             })
         }
         "perron" => {
-            if dense.m != 1 {
-                return Err(field(
-                    "operator.B",
-                    "a perron certificate is checked for single-input agents (m = 1)",
-                ));
-            }
             let weights = file
                 .weights
                 .as_ref()
                 .ok_or_else(|| field("weights", "missing (a perron certificate states w)"))?;
+            let (n, mi) = (dense.n, dense.m);
             let na1 = file.operator.agents - 1;
+            // The weights as m × m matrices (m = 1: w).
+            let mut wm: Vec<Matrix> = Vec::with_capacity(weights.len());
             for (i, wt) in weights.iter().enumerate() {
-                if !(wt.w.is_finite() && wt.w >= 0.0) {
-                    return Err(field(format!("weights[{}].w", i + 1), "must be finite and ≥ 0"));
-                }
+                let name = |f: &str| format!("weights[{}].{f}", i + 1);
                 if wt
                     .u
                     .iter()
                     .any(|&(a, c)| !(1..=na1).contains(&a) || !c.is_finite())
                 {
                     return Err(field(
-                        format!("weights[{}].u", i + 1),
+                        name("u"),
                         format!("agents are 1 to {na1}, coefficients finite"),
                     ));
                 }
-            }
-            if weights.iter().all(|w| w.w == 0.0) {
-                return Err(field("weights", "are all zero"));
-            }
-            // Y(w) = Σ_g w_g (u_g ⊗ b)(u_g ⊗ b)ᵀ.
-            let n = dense.n;
-            let b: Vec<f64> = file.operator.b.iter().map(|r| r[0]).collect();
-            let mut y = Matrix::zeros(d, d);
-            for wt in weights {
-                let mut q = vec![0.0; d];
-                for &(a, c) in &wt.u {
-                    for s in 0..n {
-                        q[(a - 1) * n + s] += c * b[s];
+                match (mi, wt.w, &wt.matrix) {
+                    (1, Some(w), None) => {
+                        if !(w.is_finite() && w >= 0.0) {
+                            return Err(field(name("w"), "must be finite and ≥ 0"));
+                        }
+                        wm.push(Matrix::from_fn(1, 1, |_, _| w));
+                    }
+                    (1, _, _) => {
+                        return Err(field(name("w"), "single-input agents: give w (a number), not W"));
+                    }
+                    (_, None, Some(rows)) => {
+                        let x = matrix(rows, &format!("weights[{}].W", i + 1), mi, mi)
+                            .map_err(|_| field(name("W"), format!("must be {mi} × {mi} and finite")))?;
+                        if (0..mi).any(|r| (0..r).any(|c| x[(r, c)] != x[(c, r)])) {
+                            return Err(field(name("W"), "is not symmetric"));
+                        }
+                        // PSD: positive definite on its rows that are not
+                        // exactly zero (a face of the cone).
+                        let on = nonzero_rows(&x);
+                        if !on.is_empty()
+                            && verified_min_eigenvalue(&sub(&x, &on), &Matrix::zeros(on.len(), on.len()))
+                                .is_none()
+                        {
+                            return Err(field(
+                                name("W"),
+                                "is not shown positive semidefinite (positive definite on its nonzero rows)",
+                            ));
+                        }
+                        wm.push(x);
+                    }
+                    _ => {
+                        return Err(field(
+                            name("W"),
+                            format!("agents with m = {mi} inputs: give W ({mi} × {mi}), not w"),
+                        ));
                     }
                 }
-                for i in 0..d {
-                    for j in 0..d {
-                        y[(i, j)] += wt.w * q[i] * q[j];
+            }
+            let support: Vec<bool> = wm
+                .iter()
+                .map(|x| (0..mi).any(|r| (0..mi).any(|c| x[(r, c)] != 0.0)))
+                .collect();
+            if !support.iter().any(|&s| s) {
+                return Err(field("weights", "are all zero"));
+            }
+            // Y(W) = Σ_g (u_g ⊗ B) W_g (u_g ⊗ B)ᵀ.
+            let b = &dense.b;
+            let mut y = Matrix::zeros(d, d);
+            for (wt, x) in weights.iter().zip(&wm) {
+                let qs: Vec<Vec<f64>> = (0..mi)
+                    .map(|p| {
+                        let mut q = vec![0.0; d];
+                        for &(a, c) in &wt.u {
+                            for s in 0..n {
+                                q[(a - 1) * n + s] += c * b[(s, p)];
+                            }
+                        }
+                        q
+                    })
+                    .collect();
+                for p in 0..mi {
+                    for pp in 0..mi {
+                        let wv = x[(p, pp)];
+                        if wv == 0.0 && mi > 1 {
+                            continue;
+                        }
+                        for i in 0..d {
+                            for j in 0..d {
+                                y[(i, j)] += wv * qs[p][i] * qs[pp][j];
+                            }
+                        }
                     }
                 }
             }
             let (z, doublings) = dense.partial_stein(&y);
-            // (M w)_h = Σ_{c ∈ h} w_c V_cᵀ Z V_c, h matched by u.
-            let mut mw = vec![0.0; weights.len()];
+            // (M W)_h = Σ_{c ∈ h} w_c (v_c ⊗ K) Z (v_c ⊗ K)ᵀ, h matched by u,
+            // with the bound of its rounding from |Z|.
+            let mut mw = vec![Matrix::zeros(mi, mi); weights.len()];
+            let mut mabs = vec![Matrix::zeros(mi, mi); weights.len()];
             for (c, (_, v, w)) in dense.terms.iter().enumerate() {
                 let u = dense.term_u(c);
                 if let Some(h) = weights.iter().position(|wt| same(&wt.u, &u)) {
-                    mw[h] += w * dense.core(&z, v, false)[(0, 0)];
+                    mw[h] += crate::linalg::scale(dense.core(&z, v, false).as_ref(), *w);
+                    if mi > 1 {
+                        mabs[h] += crate::linalg::scale(dense.core(&z, v, true).as_ref(), *w);
+                    }
                 }
             }
             let g = gamma(4 * (d + 4) * doublings.max(1));
-            let ratio = weights
-                .iter()
-                .zip(&mw)
-                .filter(|(wt, _)| wt.w > 0.0)
-                .map(|(wt, &m)| m * (1.0 - g) / wt.w)
-                .fold(f64::INFINITY, f64::min);
+            let ratio = if mi == 1 {
+                wm.iter()
+                    .zip(&mw)
+                    .filter(|(x, _)| x[(0, 0)] > 0.0)
+                    .map(|(x, m)| m[(0, 0)] * (1.0 - g) / x[(0, 0)])
+                    .fold(f64::INFINITY, f64::min)
+            } else {
+                let mut ratio = f64::INFINITY;
+                for h in (0..wm.len()).filter(|&h| support[h]) {
+                    // True (M W)_h ⪰ computed − diag(g·rowsum|…|) (Gershgorin;
+                    // exact zeros of decoupled inputs stay zero).
+                    let shifted = Matrix::from_fn(mi, mi, |r, c| {
+                        mw[h][(r, c)]
+                            - if r == c {
+                                g * (0..mi).map(|j| mabs[h][(r, j)]).sum::<f64>()
+                            } else {
+                                0.0
+                            }
+                    });
+                    ratio = ratio.min(pencil_min(&shifted, &wm[h]).unwrap_or(0.0));
+                }
+                ratio
+            };
             let holds = ratio >= 1.0;
             Ok(Verification {
                 holds,
                 kind: "perron".into(),
                 statement: format!(
-                    "Z = Σ_{{t<2^{doublings}}} T₀ᵗ(Y(w)) ⪰ 0 has (M w)_h ≥ {ratio:.9}·w_h on the support of w{}",
+                    "Z = Σ_{{t<2^{doublings}}} T₀ᵗ(Y(w)) ⪰ 0 has (M w)_h {} {ratio:.9}·w_h on the support of w{}",
+                    if mi == 1 { "≥" } else { "⪰" },
                     if holds {
                         ": T(Z) ⪰ Z, so ρ(T) ≥ 1 and the network does not reach mean-square consensus"
                     } else {
@@ -704,7 +834,7 @@ pub fn full_certificate(
     stable: bool,
     unit_lower_vector: Option<&[f64]>,
 ) -> Option<(CertificateFile, Verification)> {
-    let kmat = Matrix::from_fn(1, model.n, |_, c| model.k[c]);
+    let kmat = model.k_matrix();
     let em = if matches!(model.coordinates, Coordinates::Projected) {
         MomentModel::new_in_reference(&s.graph, &s.channels, &s.agent.a, &s.agent.b, &kmat, model.alpha)
             .ok()?
@@ -715,49 +845,72 @@ pub fn full_certificate(
     let dense = Dense::of(&op).ok()?;
     let d = dense.d;
     let n = em.n;
-    let q_of = |u: &[(usize, f64)]| -> Vec<f64> {
+    let mi = em.m;
+    let pairs = operator::pairs(mi);
+    let qd = pairs.len();
+    // Q_p = u ⊗ b_p.
+    let q_of = |u: &[(usize, f64)], p: usize| -> Vec<f64> {
         let mut q = vec![0.0; d];
         for &(a, c) in u {
             for r in 0..n {
-                q[a * n + r] += c * em.b[r];
+                q[a * n + r] += c * em.b[p * n + r];
             }
         }
         q
     };
+    // W(X)_g = Σ_{c∈g} w_c (v_c ⊗ K) X (v_c ⊗ K)ᵀ, upper triangles.
     let weights_of = |x: &Matrix| -> Vec<f64> {
-        let mut w = vec![0.0; em.groups.len()];
+        let mut w = vec![0.0; em.groups.len() * qd];
         for t in &em.terms {
-            let mut v = vec![0.0; d];
-            for &(a, c) in &t.v {
-                for r in 0..n {
-                    v[a * n + r] += c * em.k[r];
-                }
-            }
-            let mut s2 = 0.0;
-            for i in 0..d {
-                if v[i] != 0.0 {
-                    for j in 0..d {
-                        s2 += v[i] * x[(i, j)] * v[j];
+            let vs: Vec<Vec<f64>> = (0..mi)
+                .map(|p| {
+                    let mut v = vec![0.0; d];
+                    for &(a, c) in &t.v {
+                        for r in 0..n {
+                            v[a * n + r] += c * em.k[p * n + r];
+                        }
+                    }
+                    v
+                })
+                .collect();
+            for (i, &(p, pp)) in pairs.iter().enumerate() {
+                let (v, v2) = (&vs[p], &vs[pp]);
+                let mut s2 = 0.0;
+                for i2 in 0..d {
+                    if v[i2] != 0.0 {
+                        for j in 0..d {
+                            s2 += v[i2] * x[(i2, j)] * v2[j];
+                        }
                     }
                 }
+                w[t.group * qd + i] += t.w * s2;
             }
-            w[t.group] += t.w * s2;
         }
         w
     };
+    // Y(W) = Σ_g (u_g ⊗ B) W_g (u_g ⊗ B)ᵀ.
     let y_of = |w: &[f64]| -> Matrix {
         let mut y = Matrix::zeros(d, d);
         for (g, u) in em.groups.iter().enumerate() {
-            let q = q_of(u);
-            for i in 0..d {
-                for j in 0..d {
-                    y[(i, j)] += w[g] * q[i] * q[j];
+            let qs: Vec<Vec<f64>> = (0..mi).map(|p| q_of(u, p)).collect();
+            for (k, &(p, pp)) in pairs.iter().enumerate() {
+                let wv = w[g * qd + k];
+                if wv == 0.0 && mi > 1 {
+                    continue;
+                }
+                for i in 0..d {
+                    for j in 0..d {
+                        y[(i, j)] += wv * qs[p][i] * qs[pp][j];
+                        if p != pp {
+                            y[(i, j)] += wv * qs[pp][i] * qs[p][j];
+                        }
+                    }
                 }
             }
         }
         y
     };
-    if em.groups.len() != red.m1.nrows() {
+    if em.groups.len() * qd != red.m1.nrows() {
         return None;
     }
     let (file, verification) = if stable {
@@ -804,17 +957,21 @@ pub fn full_certificate(
             let cmat = Matrix::from_fn(d, d, |i, j| if i == j { cdiag[i] } else { 0.0 });
             let z = dense.partial_stein(&cmat).0;
             let w0 = weights_of(&z);
-            let g = em.groups.len();
+            let g = em.groups.len() * qd;
             let lhs = Matrix::from_fn(
                 g,
                 g,
-                |i, j| if i == j { 1.0 } else { 0.0 } - red.m1[(i, j)] - red.m2[(i, j)],
+                |i, j| if i == j { 1.0 } else { 0.0 } - red.m1[(i, j)] - if red.has_m2 { red.m2[(i, j)] } else { 0.0 },
             );
             let rhs = Matrix::from_fn(g, 1, |i, _| w0[i]);
             let Some(w) = crate::linalg::solve(lhs.as_ref(), rhs.as_ref()) else {
                 continue;
             };
-            let w: Vec<f64> = (0..g).map(|i| w[(i, 0)].max(0.0)).collect();
+            // m = 1: clamped at 0 (rounding); m > 1: as solved (the checker
+            // decides).
+            let w: Vec<f64> = (0..g)
+                .map(|i| if mi == 1 { w[(i, 0)].max(0.0) } else { w[(i, 0)] })
+                .collect();
             let mut c = y_of(&w);
             for i in 0..d {
                 c[(i, i)] += cdiag[i];
@@ -843,10 +1000,26 @@ pub fn full_certificate(
         let weights: Vec<Weight> = em
             .groups
             .iter()
-            .zip(w)
-            .map(|(u, &w)| Weight {
-                u: u.iter().map(|&(a, c)| (a + 1, c)).collect(),
-                w,
+            .enumerate()
+            .map(|(g, u)| {
+                let u = u.iter().map(|&(a, c)| (a + 1, c)).collect();
+                if mi == 1 {
+                    return Weight {
+                        u,
+                        w: Some(w[g]),
+                        matrix: None,
+                    };
+                }
+                let mut x = vec![vec![0.0; mi]; mi];
+                for (k, &(p, pp)) in pairs.iter().enumerate() {
+                    x[p][pp] = w[g * qd + k];
+                    x[pp][p] = w[g * qd + k];
+                }
+                Weight {
+                    u,
+                    w: None,
+                    matrix: Some(x),
+                }
             })
             .collect();
         let mut file = CertificateFile {

@@ -4,13 +4,12 @@
 //!
 //! # The operator
 //!
-//! With single-input agents (`B = b`, `K = kᵀ`) and white channels, the
-//! closed loop is `x(k+1) = (Ā + Σ_c w_c(k) A_c) x(k)` with
-//! `Ā = I ⊗ A + α L_μ ⊗ b kᵀ` (`L_μ` the Laplacian weighted by the mean
-//! gains `μ_ij`; leader-follower: `L₁`, in the coordinates
-//! `e = x_followers − 1 ⊗ x_leader`) and zero-mean, unit-variance,
-//! uncorrelated `w_c`. Every noise term has the form
-//! `A_c = √w_c · u_c v_cᵀ ⊗ b kᵀ`:
+//! With white channels the closed loop is
+//! `x(k+1) = (Ā + Σ_c w_c(k) A_c) x(k)` with `Ā = I ⊗ A + α L_μ ⊗ BK`
+//! (`L_μ` the Laplacian weighted by the mean gains `μ_ij`; leader-follower:
+//! `L₁`, in the coordinates `e = x_followers − 1 ⊗ x_leader`) and
+//! zero-mean, unit-variance, uncorrelated `w_c`. Every noise term has the
+//! form `A_c = √w_c · u_c v_cᵀ ⊗ BK`:
 //!
 //! | noise | `u` | `v` | `w` |
 //! |---|---|---|---|
@@ -18,6 +17,14 @@
 //! | edge `{i, j}`, reciprocal | `e_i − e_j` | `e_i − e_j` | `α²μ²σ²` |
 //! | input channel of agent i | `e_i` | row i of `L_μ` | `α²σ̃_i²` |
 //! | input × link (NOTES.md §8) | `e_i` | `e_i − e_j` | `α²μ_ij²σ_ij²σ̃_i²` |
+//!
+//! **Channels of multi-input agents** (`B ∈ ℝⁿˣᵐ`, `m > 1`): as in the
+//! paper's model, a link's channel is one scalar `1 + Δ_ij` multiplying the
+//! whole relayed vector `K(x_i − x_j)`, and an agent's input channel one
+//! scalar `1 + Δ̃_i` multiplying its whole input `u_i` (one radio link
+//! carries the message, one actuator bus the command). Independent
+//! channels per actuator are not modelled; they would turn each `w_c` into
+//! `m` terms with `BK` split by rows of `K`.
 //!
 //! The second moment `X = E ξξᵀ` of the disagreement obeys
 //! `X(k+1) = T(X(k))` with the quotient operator
@@ -70,14 +77,18 @@
 //!
 //! # Reduction to the noise coordinates
 //!
-//! `T₁` maps into `{Σ_g W_g Π(u_g u_gᵀ ⊗ bbᵀ)Π}` with one scalar `W_g` per
-//! group (per agent, plus per edge under reciprocal coupling): about `N`
-//! numbers instead of `(Nn)²`. For `θ > ρ(T₀)` define
-//! `M(θ) = T₁(θ − T₀)⁻¹` on these coordinates:
-//! `M(θ)[h, g] = Σ_{c ∈ h} w_c (v_c ⊗ k)ᵀ (θ − T₀)⁻¹[Π(u_g u_gᵀ ⊗ bbᵀ)Π] (v_c ⊗ k)`.
+//! `T₁` maps into `{Σ_g Π(u_g u_gᵀ ⊗ B W_g Bᵀ)Π}` with one symmetric
+//! `m × m` matrix `W_g` per group (per agent, plus per edge under
+//! reciprocal coupling): about `N·m(m+1)/2` numbers instead of `(Nn)²`
+//! (`N` for single-input agents, where `W_g` is a number). For
+//! `θ > ρ(T₀)` define `M(θ) = T₁(θ − T₀)⁻¹` on these coordinates:
+//! `M(θ)(W)_h = Σ_{c ∈ h} w_c (v_c ⊗ K) (θ − T₀)⁻¹[Σ_g Π(u_g u_gᵀ ⊗ B W_g Bᵀ)Π] (v_c ⊗ K)ᵀ`
+//! (for `m = 1`, `M(θ)[h, g] = Σ_{c ∈ h} w_c (v_c ⊗ k)ᵀ (θ − T₀)⁻¹[Π(u_g u_gᵀ ⊗ bbᵀ)Π] (v_c ⊗ k)`).
 //! `T`, `T₀`, `T₁` preserve the PSD cone, so (Krein–Rutman)
-//! `ρ(T) > θ ⟺ ρ(M(θ)) > 1` for `θ > ρ(T₀)`; `M(θ)` is a nonnegative
-//! matrix whose Perron root has Collatz–Wielandt bounds ([`perron`](mod@perron)). Hence:
+//! `ρ(T) > θ ⟺ ρ(M(θ)) > 1` for `θ > ρ(T₀)`; for `m = 1` `M(θ)` is a
+//! nonnegative matrix whose Perron root has Collatz–Wielandt bounds
+//! ([`perron`](mod@perron)), for `m > 1` a map preserving the cone of PSD
+//! blocks, with the same bounds in the cone order ([`cone`]). Hence:
 //!
 //! * **ρ(T)** is the root of `ρ(M(θ)) = 1` (regula falsi on `ln ρ(M)`
 //!   against `ln θ`), or `ρ(T₀)` when the noise does not reach the slowest
@@ -106,7 +117,10 @@
 //!   benchmark graphs), so a pivoted Cholesky factor `z ≈ Σ_r g_r g_rᵀ`
 //!   gives `M(θ)[h, g] = Σ_{c∈h} w_c Σ_r (v_cᵀ H_r u_g)²`,
 //!   `H_r = U diag(g_r) Uᵀ`: one dense product per rank. Cost
-//!   `O(r N³)` per θ, memory `O(N²)`.
+//!   `O(r N³)` per θ, memory `O(N²)`. Multi-input agents: the same
+//!   kernel on the index `(mode, r, p)` with `m²` right-hand sides per
+//!   Stein equation, compressed to a few functions of the mode
+//!   ([`multi_input`]).
 //! * **Markov path** (directed graphs, unequal means). The time-domain
 //!   sums first (they keep every exact zero of a block-triangular closed
 //!   loop, and each partial sum is a lower bound of `M`), within a work
@@ -115,7 +129,8 @@
 //!   Stein equations `X_g − ĀX_gĀᵀ/θ = q_g q_gᵀ/θ` by Smith doubling (exact
 //!   at any θ above ρ(T₀)). The sums:
 //!   `(θ − T₀)⁻¹Y = Σ_t θ^{−(t+1)} (ΠĀ)ᵗ Y ((ΠĀ)ᵗ)ᵀ`, so
-//!   `M(θ)[h, g] = Σ_{c∈h} w_c Σ_t θ^{−(t+1)} ((v_c ⊗ k)ᵀ(ΠĀ)ᵗΠ(u_g ⊗ b))²`,
+//!   `M(θ)[h, g] = Σ_{c∈h} w_c Σ_t θ^{−(t+1)} ((v_c ⊗ k)ᵀ(ΠĀ)ᵗΠ(u_g ⊗ b))²`
+//!   (multi-input: `a W_g aᵀ` with the `m × m` matrix `a = (v_c ⊗ K)(ΠĀ)ᵗΠ(u_g ⊗ B)`),
 //!   summed until the terms are below 1e-18 of the total for 30 steps. Cost
 //!   `O(steps · N · nnz(Ā))` per θ: fine to a few hundred agents when the
 //!   mean dynamics converge reasonably fast (it slows as `ρ(T₀)/θ → 1`).
@@ -158,8 +173,10 @@
 //! defective Perron root: these are the tests' hard cases.
 
 pub mod certificate;
+pub mod cone;
 pub mod frobenius;
 pub mod model;
+pub mod multi_input;
 pub mod operator;
 pub mod perron;
 
@@ -171,7 +188,7 @@ use crate::linalg::Matrix;
 use crate::scenario::{InitialState, Scenario};
 pub use model::{MomentModel, NotCovered};
 use operator::{Reduced, Structure};
-use perron::{Perron, perron};
+use perron::{Perron, perron_of};
 
 /// Relative width of Perron brackets.
 const PERRON_TOL: f64 = 1e-14;
@@ -255,7 +272,7 @@ impl Exact {
     pub fn phi(&self, theta: f64, warm: Option<&[f64]>) -> Option<(Reduced, Perron)> {
         let red = operator::reduced(&self.model, &self.structure, theta)?;
         let m = red.combined(1.0);
-        let p = perron(&m, warm, PERRON_TOL, PERRON_ITER);
+        let p = perron_of(self.model.m, &m, warm, PERRON_TOL, PERRON_ITER);
         Some((red, p))
     }
 
@@ -311,7 +328,10 @@ impl Exact {
             match eval(theta, &mut warm, &mut ver) {
                 Some((g, l, u)) => {
                     seen.push((x, g));
-                    if (l <= 1.0 && 1.0 <= u) || g.abs() <= 1e-14 {
+                    // A bracket containing 1 ends the search only when it
+                    // is tight (a multi-input Perron bracket near the pole
+                    // of M can be open: [0, ∞]).
+                    if (l <= 1.0 && 1.0 <= u && u - l <= 1e-9 * u) || g.abs() <= 1e-14 {
                         estimate = Some(theta);
                         break;
                     }
@@ -453,7 +473,7 @@ impl Exact {
     /// bracket of `M₁` widened by [`MODEL_ACCURACY`]; with them, bisection
     /// on `ρ(s M₁ + s² M₂) = 1`.
     pub fn critical_scale_bracket(&self, red: &Reduced) -> Option<(f64, [f64; 2])> {
-        let p1 = perron(&red.m1, None, PERRON_TOL, PERRON_ITER);
+        let p1 = perron_of(self.model.m, &red.m1, None, PERRON_TOL, PERRON_ITER);
         if !red.has_m2 {
             if p1.upper <= 0.0 {
                 return None;
@@ -466,7 +486,25 @@ impl Exact {
             };
             return Some(((1.0 / p1.value()).clamp(lo, hi), [lo, hi]));
         }
-        let at = |s: f64| perron(&red.combined(s), None, PERRON_TOL, PERRON_ITER);
+        // Multi-input: each evaluation starts from the last Perron vector
+        // (single-input: from ones, as before).
+        let warm: std::cell::RefCell<Option<Vec<f64>>> = std::cell::RefCell::new(None);
+        let at = |s: f64| {
+            let start = if self.model.m > 1 {
+                warm.borrow().clone()
+            } else {
+                None
+            };
+            let p = perron_of(
+                self.model.m,
+                &red.combined(s),
+                start.as_deref(),
+                PERRON_TOL,
+                PERRON_ITER,
+            );
+            *warm.borrow_mut() = Some(p.vector.clone());
+            p
+        };
         if at(1.0).upper == 0.0 {
             return None;
         }
@@ -568,37 +606,56 @@ impl Exact {
         let mut out = Vec::with_capacity(steps + 1);
         out.push(trace(&x));
         for _ in 0..steps {
-            // Noise: W_g = Σ_{c∈g} w_c (v ⊗ k)ᵀ X (v ⊗ k).
-            let mut wg = vec![0.0; m.groups.len()];
+            // Noise: W_g = Σ_{c∈g} w_c (v ⊗ K) X (v ⊗ K)ᵀ (m × m, row-major).
+            let mi = m.m;
+            let mut wg = vec![0.0; m.groups.len() * mi * mi];
             for t in &m.terms {
-                let mut s = 0.0;
-                for &(a, va) in &t.v {
-                    for &(b2, vb) in &t.v {
-                        let mut q = 0.0;
-                        for r in 0..n {
-                            for c in 0..n {
-                                q += m.k[r] * x[(a * n + r, b2 * n + c)] * m.k[c];
+                for p in 0..mi {
+                    for pp in 0..mi {
+                        let mut s = 0.0;
+                        for &(a, va) in &t.v {
+                            for &(b2, vb) in &t.v {
+                                let mut q = 0.0;
+                                for r in 0..n {
+                                    for c in 0..n {
+                                        q += m.k[p * n + r] * x[(a * n + r, b2 * n + c)] * m.k[pp * n + c];
+                                    }
+                                }
+                                s += va * vb * q;
                             }
                         }
-                        s += va * vb * q;
+                        wg[(t.group * mi + p) * mi + pp] += t.w * s;
                     }
                 }
-                wg[t.group] += t.w * s;
             }
-            // Π(Ā X Āᵀ + Σ_g W_g u_g u_gᵀ ⊗ bbᵀ)Π.
+            // Π(Ā X Āᵀ + Σ_g (u_g u_gᵀ ⊗ B W_g Bᵀ))Π.
             let y = operator::apply_abar(m, &x, false);
             let yt = y.transpose().to_owned();
             let mut next = operator::apply_abar(m, &yt, false);
-            for (g, &w) in wg.iter().enumerate() {
-                if w == 0.0 {
+            for (g, wblock) in wg.chunks_exact(mi * mi).enumerate() {
+                if wblock.iter().all(|&w| w == 0.0) {
                     continue;
                 }
+                // B W_g Bᵀ (for m = 1 applied as w·b_r·b_c below).
+                let bwb = Matrix::from_fn(n, n, |r, c| {
+                    let mut v = 0.0;
+                    for p in 0..mi {
+                        for pp in 0..mi {
+                            v += m.b[p * n + r] * wblock[p * mi + pp] * m.b[pp * n + c];
+                        }
+                    }
+                    v
+                });
                 let u = &m.groups[g];
                 for &(a, ua) in u {
                     for &(b2, ub) in u {
                         for r in 0..n {
                             for c in 0..n {
-                                next[(a * n + r, b2 * n + c)] += w * ua * ub * m.b[r] * m.b[c];
+                                next[(a * n + r, b2 * n + c)] += if mi == 1 {
+                                    wblock[0] * ua * ub * m.b[r] * m.b[c]
+                                } else {
+                                    ua * ub * bwb[(r, c)]
+                                };
                             }
                         }
                     }
@@ -832,6 +889,14 @@ pub fn memory_estimate(s: &Scenario) -> f64 {
         } else {
             0.0
         };
+    // Multi-input: M(θ) on groups·m(m+1)/2 coordinates (M₁, M₂, a
+    // row-major copy and an LU of the cone Perron fallback), and the modal
+    // path's inputs β (agents × groups × about 64 mode functions).
+    let m = s.agent.inputs() as f64;
+    if m > 1.0 {
+        let gq = groups * m * (m + 1.0) / 2.0;
+        return 8.0 * (4.0 * na * na + 4.0 * gq * gq + 3.0 * na * n * groups * m + 64.0 * na * groups);
+    }
     8.0 * (4.0 * na * na + 2.0 * groups * groups + 3.0 * na * n * groups)
 }
 
@@ -898,7 +963,7 @@ pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions)
             full_check: None,
         });
         if opts.certificate || ex.model.agents * ex.model.n <= certificate::FULL_CHECK_DIMENSION {
-            let kmat = Matrix::from_fn(1, ex.model.n, |_, c| ex.model.k[c]);
+            let kmat = ex.model.k_matrix();
             let mut file = certificate::CertificateFile {
                 format: certificate::FORMAT.into(),
                 kind: "mean-unstable".into(),
@@ -935,17 +1000,40 @@ pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions)
         });
         rep.critical_scale_note = Some("no channel has a variance to scale".into());
     } else if let Some((red, p)) = unit.or_else(|| ex.phi(1.0, None)) {
-        let support = p.lower_vector.iter().filter(|&&v| v > 0.0).count();
+        // Noise coordinates: one number per group (m = 1) or a symmetric
+        // m × m block W_g (m > 1; the cone of PSD blocks, [`cone`]).
+        let q = ex.model.block();
+        let support = p
+            .lower_vector
+            .chunks(q.max(1))
+            .filter(|b| b.iter().any(|&v| v != 0.0))
+            .count();
+        let coords = p.vector.len() / q.max(1);
+        let (pos, neg, le, ge, what) = if ex.model.m == 1 {
+            (
+                "a positive w",
+                "a nonnegative w ≠ 0",
+                "≤",
+                "≥",
+                "noise coordinates",
+            )
+        } else {
+            (
+                "positive definite blocks W_g",
+                "PSD blocks W_g, not all 0,",
+                "⪯",
+                "⪰",
+                "groups (symmetric m × m blocks)",
+            )
+        };
         let decided = classify(&p);
         rep.mean_square_stable = decided.map(|above| !above);
         rep.certificate = Some(match decided {
             Some(false) => Certificate {
                 kind: "lyapunov",
                 statement: format!(
-                    "ρ(T₀) = {:.6} < 1 and a positive w on the {} noise coordinates with M(1)w ≤ {:.9}·w (Collatz–Wielandt, rounding bounded), so X = (I − T₀)⁻¹(Y(w) + εI) ≻ 0 has T(X) ≺ X",
-                    ex.mean_radius,
-                    p.vector.len(),
-                    p.upper
+                    "ρ(T₀) = {:.6} < 1 and {pos} on the {coords} {what} with M(1)w {le} {:.9}·w (Collatz–Wielandt, rounding bounded), so X = (I − T₀)⁻¹(Y(w) + εI) ≻ 0 has T(X) ≺ X",
+                    ex.mean_radius, p.upper
                 ),
                 margin: Some(1.0 - p.upper),
                 full_check: None,
@@ -953,8 +1041,7 @@ pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions)
             Some(true) => Certificate {
                 kind: "perron",
                 statement: format!(
-                    "a nonnegative w ≠ 0 (on {support} of the {} noise coordinates) with M(1)w ≥ {:.9}·w ≥ w (Collatz–Wielandt, rounding bounded): ρ(M(1)) ≥ 1, so no PD X with T(X) ≺ X exists",
-                    p.lower_vector.len(),
+                    "{neg} (on {support} of the {coords} {what}) with M(1)w {ge} {:.9}·w {ge} w (Collatz–Wielandt, rounding bounded): ρ(M(1)) ≥ 1, so no PD X with T(X) ≺ X exists",
                     p.lower
                 ),
                 margin: Some(p.lower - 1.0),

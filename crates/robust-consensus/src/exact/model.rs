@@ -33,9 +33,11 @@ pub struct MomentModel {
     pub n: usize,
     /// `A`.
     pub a: Matrix,
-    /// `B` (single input: a column).
+    /// Agent inputs `m`.
+    pub m: usize,
+    /// `B` by columns: `b[p·n + r] = B[r, p]` (single input: the column `b`).
     pub b: Vec<f64>,
-    /// `K` (a row).
+    /// `K` by rows: `k[p·n + c] = K[p, c]` (single input: the row `kᵀ`).
     pub k: Vec<f64>,
     /// α.
     pub alpha: f64,
@@ -90,9 +92,6 @@ impl MomentModel {
 /// Why the exact analysis does not apply.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum NotCovered {
-    /// Multi-input agents.
-    #[error("the exact analysis covers single-input agents (m = 1); this scenario has m = {0}")]
-    MultiInput(usize),
     /// Bursty channels.
     #[error(
         "Gilbert–Elliott (bursty) channels are correlated in time: the second-moment recursion of white noise does not describe them"
@@ -147,9 +146,6 @@ impl MomentModel {
         alpha: f64,
         force_reference: bool,
     ) -> Result<Self, NotCovered> {
-        if b.ncols() != 1 {
-            return Err(NotCovered::MultiInput(b.ncols()));
-        }
         if !channels.is_white() {
             return Err(NotCovered::NotWhite);
         }
@@ -312,8 +308,9 @@ impl MomentModel {
             agents,
             n,
             a: a.clone(),
-            b: (0..n).map(|r| b[(r, 0)]).collect(),
-            k: (0..n).map(|c| k[(0, c)]).collect(),
+            m: b.ncols(),
+            b: (0..b.ncols() * n).map(|i| b[(i % n, i / n)]).collect(),
+            k: (0..b.ncols() * n).map(|i| k[(i / n, i % n)]).collect(),
             alpha,
             laplacian,
             projected: coordinates == Coordinates::Projected,
@@ -335,12 +332,32 @@ impl MomentModel {
         m
     }
 
-    /// `F(λ) = A + αλ b kᵀ` (real λ).
+    /// `F(λ) = A + αλ BK` (real λ).
     pub fn closed_loop(&self, lambda: f64) -> Matrix {
         let n = self.n;
-        Matrix::from_fn(n, n, |r, c| {
-            self.a[(r, c)] + self.alpha * lambda * self.b[r] * self.k[c]
-        })
+        if self.m == 1 {
+            return Matrix::from_fn(n, n, |r, c| {
+                self.a[(r, c)] + self.alpha * lambda * self.b[r] * self.k[c]
+            });
+        }
+        Matrix::from_fn(n, n, |r, c| self.a[(r, c)] + self.alpha * lambda * self.bk(r, c))
+    }
+
+    /// `(BK)[r, c] = Σ_p B[r, p] K[p, c]`.
+    pub fn bk(&self, r: usize, c: usize) -> f64 {
+        let n = self.n;
+        (0..self.m).map(|p| self.b[p * n + r] * self.k[p * n + c]).sum()
+    }
+
+    /// `K` as an `m × n` matrix.
+    pub fn k_matrix(&self) -> Matrix {
+        Matrix::from_fn(self.m, self.n, |p, c| self.k[p * self.n + c])
+    }
+
+    /// The size `q = m(m + 1)/2` of one group's block of noise
+    /// coordinates (the upper triangle of a symmetric `m × m` matrix).
+    pub fn block(&self) -> usize {
+        self.m * (self.m + 1) / 2
     }
 
     /// Noise terms with `w` scaled by `s^power` (every variance times `s`).

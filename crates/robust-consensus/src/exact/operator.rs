@@ -15,7 +15,7 @@ use crate::linalg::Matrix;
 pub struct Reduced {
     /// Terms of power 1.
     pub m1: Matrix,
-    /// Terms of power 2.
+    /// Terms of power 2 (`0 × 0` when there are none).
     pub m2: Matrix,
     /// Whether any power-2 term is present.
     pub has_m2: bool,
@@ -131,7 +131,7 @@ fn get(row: &[(usize, f64)], j: usize) -> f64 {
     row.iter().find(|&&(c, _)| c == j).map_or(0.0, |&(_, v)| v)
 }
 
-/// `ρ(T₀) = max_k ρ(A + αλ_k b kᵀ)²` over the disagreement modes, and the
+/// `ρ(T₀) = max_k ρ(A + αλ_k BK)²` over the disagreement modes, and the
 /// mode attaining it.
 pub fn mean_radius(model: &MomentModel, modes: &[(f64, f64)]) -> (f64, usize) {
     let n = model.n;
@@ -140,7 +140,11 @@ pub fn mean_radius(model: &MomentModel, modes: &[(f64, f64)]) -> (f64, usize) {
         // [[Re F, −Im F], [Im F, Re F]] has the eigenvalues of F and F̄.
         let m = Matrix::from_fn(2 * n, 2 * n, |r, c| {
             let (rr, cc) = (r % n, c % n);
-            let bk = model.alpha * model.b[rr] * model.k[cc];
+            let bk = if model.m == 1 {
+                model.alpha * model.b[rr] * model.k[cc]
+            } else {
+                model.alpha * model.bk(rr, cc)
+            };
             let re_f = model.a[(rr, cc)] + re * bk;
             let im_f = im * bk;
             match (r < n, c < n) {
@@ -160,11 +164,39 @@ pub fn mean_radius(model: &MomentModel, modes: &[(f64, f64)]) -> (f64, usize) {
 /// Solves `Z − F_k Z F_lᵀ/θ = bbᵀ/θ` and returns `kᵀ Z k`.
 fn kernel_entry(fk: &[f64], fl: &[f64], b: &[f64], k: &[f64], theta: f64, work: &mut Vec<f64>) -> f64 {
     let n = b.len();
+    let rhs: Vec<f64> = (0..n * n).map(|i| b[i % n] * b[i / n]).collect();
+    let Some(z) = stein_pair(fk, fl, &rhs, theta, work) else {
+        return f64::INFINITY;
+    };
+    let mut out = 0.0;
+    for c in 0..n {
+        for r in 0..n {
+            out += k[r] * z[c * n + r] * k[c];
+        }
+    }
+    out
+}
+
+/// Solves `Z_j − F_k Z_j F_lᵀ/θ = C_j/θ` for the right-hand sides `C_j`
+/// (`rhs` holds `vec(C_j)` column-major, `n²` numbers each, one after the
+/// other) by Gaussian elimination with partial pivoting on the `n² × n²`
+/// Kronecker system (`n ≤ 8`: at most 64 unknowns, where a general solver's
+/// set-up would cost more than the elimination). `F_k`, `F_l` row-major.
+/// None: singular (θ not above the pair's mean dynamics).
+pub(super) fn stein_pair(
+    fk: &[f64],
+    fl: &[f64],
+    rhs: &[f64],
+    theta: f64,
+    work: &mut Vec<f64>,
+) -> Option<Vec<f64>> {
+    let n = (fk.len() as f64).sqrt().round() as usize;
     let d = n * n;
+    let nrhs = rhs.len() / d;
     // Unknown vec(Z) column-major: Z[r, c] at c·n + r. (F_l ⊗ F_k)[(c,r),(c',r')] = F_l[c,c'] F_k[r,r'].
     work.clear();
-    work.resize(d * (d + 1), 0.0);
-    let w = d + 1;
+    work.resize(d * (d + nrhs), 0.0);
+    let w = d + nrhs;
     for c in 0..n {
         for r in 0..n {
             let row = c * n + r;
@@ -175,10 +207,11 @@ fn kernel_entry(fk: &[f64], fl: &[f64], b: &[f64], k: &[f64], theta: f64, work: 
                     work[row * w + col] = v + if row == col { 1.0 } else { 0.0 };
                 }
             }
-            work[row * w + d] = b[r] * b[c] / theta;
+            for j in 0..nrhs {
+                work[row * w + d + j] = rhs[j * d + row] / theta;
+            }
         }
     }
-    // Gaussian elimination with partial pivoting.
     for p in 0..d {
         let (mut piv, mut big) = (p, work[p * w + p].abs());
         for r in p + 1..d {
@@ -188,7 +221,7 @@ fn kernel_entry(fk: &[f64], fl: &[f64], b: &[f64], k: &[f64], theta: f64, work: 
             }
         }
         if big == 0.0 {
-            return f64::INFINITY;
+            return None;
         }
         if piv != p {
             for c in 0..w {
@@ -205,21 +238,18 @@ fn kernel_entry(fk: &[f64], fl: &[f64], b: &[f64], k: &[f64], theta: f64, work: 
             }
         }
     }
-    let mut z = vec![0.0; d];
-    for p in (0..d).rev() {
-        let mut v = work[p * w + d];
-        for c in p + 1..d {
-            v -= work[p * w + c] * z[c];
-        }
-        z[p] = v / work[p * w + p];
-    }
-    let mut out = 0.0;
-    for c in 0..n {
-        for r in 0..n {
-            out += k[r] * z[c * n + r] * k[c];
+    let mut z = vec![0.0; d * nrhs];
+    for j in 0..nrhs {
+        let zj = &mut z[j * d..(j + 1) * d];
+        for p in (0..d).rev() {
+            let mut v = work[p * w + d + j];
+            for c in p + 1..d {
+                v -= work[p * w + c] * zj[c];
+            }
+            zj[p] = v / work[p * w + p];
         }
     }
-    out
+    Some(z)
 }
 
 /// The pivoted-Cholesky factor `G` (modes × rank) of the kernel matrix
@@ -491,41 +521,52 @@ impl Accumulator {
     }
 }
 
+/// `h = U diag(g) Uᵀ` (`U` agents × modes). Symmetric: the lower triangle
+/// by a triangular product (half the work), then mirrored.
+pub(super) fn modal_product(u: &Matrix, g: impl Fn(usize) -> f64, h: &mut Matrix) {
+    let na = u.nrows();
+    let ug = Matrix::from_fn(na, u.ncols(), |i, k| u[(i, k)] * g(k));
+    faer::linalg::matmul::triangular::matmul(
+        h.as_mut(),
+        BlockStructure::TriangularLower,
+        Accum::Replace,
+        ug.as_ref(),
+        BlockStructure::Rectangular,
+        u.transpose(),
+        BlockStructure::Rectangular,
+        1.0,
+        Par::rayon(0),
+    );
+    for j in 1..na {
+        for i in 0..j {
+            h[(i, j)] = h[(j, i)];
+        }
+    }
+}
+
 /// `M(θ)` for `θ > ρ(T₀)`; `None` when θ is not above the mean dynamics'
 /// radius (a Stein equation is singular or the sums do not converge).
 pub fn reduced(model: &MomentModel, structure: &Structure, theta: f64) -> Option<Reduced> {
-    let g = model.groups.len();
+    let g = model.groups.len() * model.block();
+    let has_m2 = model.terms.iter().any(|t| t.power == 2 && t.w > 0.0);
+    // M₂ is allocated only when some term has power 2 (then 0 × 0).
+    let g2 = if has_m2 { g } else { 0 };
     let mut red = Reduced {
         m1: Matrix::zeros(g, g),
-        m2: Matrix::zeros(g, g),
-        has_m2: model.terms.iter().any(|t| t.power == 2 && t.w > 0.0),
+        m2: Matrix::zeros(g2, g2),
+        has_m2,
     };
     match structure {
+        Structure::Modal { lambda, u } if model.m > 1 => {
+            super::multi_input::modal(model, lambda, u, theta, &mut red)?;
+        }
         Structure::Modal { lambda, u } => {
             let factor = kernel_factor(model, lambda, theta, 1e-15)?;
             let na = model.agents;
             let mut h = Matrix::zeros(na, na);
             let mut acc = Accumulator::new(model, red.has_m2);
             for gcol in &factor {
-                let ug = Matrix::from_fn(na, lambda.len(), |i, k| u[(i, k)] * gcol[k]);
-                // H_r = U diag(g_r) Uᵀ is symmetric: the lower triangle by
-                // a triangular product (half the work), then mirrored.
-                faer::linalg::matmul::triangular::matmul(
-                    h.as_mut(),
-                    BlockStructure::TriangularLower,
-                    Accum::Replace,
-                    ug.as_ref(),
-                    BlockStructure::Rectangular,
-                    u.transpose(),
-                    BlockStructure::Rectangular,
-                    1.0,
-                    Par::rayon(0),
-                );
-                for j in 1..na {
-                    for i in 0..j {
-                        h[(i, j)] = h[(j, i)];
-                    }
-                }
+                modal_product(u, |k| gcol[k], &mut h);
                 acc.add(model, &h);
             }
             acc.finish(&mut red);
@@ -536,7 +577,7 @@ pub fn reduced(model: &MomentModel, structure: &Structure, theta: f64) -> Option
             // O((N·n)³) per group but only log₂(steps) products, so it takes
             // over when the sums converge slowly (θ near ρ(T₀)).
             let d = (model.agents * model.n) as f64;
-            let doubling_cost = d * d * d * model.groups.len() as f64 * 60.0;
+            let doubling_cost = d * d * d * (model.groups.len() * model.block()) as f64 * 60.0;
             let affordable = doubling_cost <= 3e9;
             let budget = if affordable { doubling_cost.min(4e8) } else { 4e8 };
             if markov(model, theta, &mut red, budget).is_none() {
@@ -544,7 +585,7 @@ pub fn reduced(model: &MomentModel, structure: &Structure, theta: f64) -> Option
                     return None;
                 }
                 red.m1 = Matrix::zeros(g, g);
-                red.m2 = Matrix::zeros(g, g);
+                red.m2 = Matrix::zeros(g2, g2);
                 doubling(model, theta, &mut red)?
             }
         }
@@ -559,19 +600,29 @@ pub fn apply_closed_loop(model: &MomentModel, x: &Matrix) -> Matrix {
 
 /// `Ā X`, projected by Π when `project`.
 pub fn apply_abar(model: &MomentModel, x: &Matrix, project_out: bool) -> Matrix {
-    let (na, n) = (model.agents, model.n);
+    let (na, n, m) = (model.agents, model.n, model.m);
     let cols = x.ncols();
     let mut out = Matrix::zeros(na * n, cols);
+    let mut lk = vec![0.0; m];
     for c in 0..cols {
         let xc = x.col(c);
-        // kᵀ x_j per agent.
-        let kx: Vec<f64> = (0..na)
-            .map(|j| (0..n).map(|s| model.k[s] * xc[j * n + s]).sum())
+        // K x_j per agent (agent-major, m per agent).
+        let kx: Vec<f64> = (0..na * m)
+            .map(|jp| {
+                let (j, p) = (jp / m, jp % m);
+                (0..n).map(|s| model.k[p * n + s] * xc[j * n + s]).sum()
+            })
             .collect();
         for i in 0..na {
-            let lk: f64 = model.laplacian[i].iter().map(|&(j, v)| v * kx[j]).sum();
+            for (p, lp) in lk.iter_mut().enumerate() {
+                *lp = model.laplacian[i].iter().map(|&(j, v)| v * kx[j * m + p]).sum();
+            }
             for r in 0..n {
-                let mut v = model.alpha * model.b[r] * lk;
+                let mut v = if m == 1 {
+                    model.alpha * model.b[r] * lk[0]
+                } else {
+                    model.alpha * (0..m).map(|p| model.b[p * n + r] * lk[p]).sum::<f64>()
+                };
                 for s in 0..n {
                     v += model.a[(r, s)] * xc[i * n + s];
                 }
@@ -594,100 +645,169 @@ pub fn project(m: &mut Matrix, c: usize, na: usize, n: usize) {
     project_slice(col.as_slice_mut(), na, n);
 }
 
-/// The Stein equations `X_g − ÂX_gÂᵀ/θ = q_g q_gᵀ/θ` (`Â = ΠĀ`,
-/// `q_g = Π(u_g ⊗ b)`) solved by Smith doubling
-/// (`X ← X + PXPᵀ`, `P ← P²`, `P₀ = Â/√θ`), one per group; exact for any
-/// θ above ρ(T₀) in `log₂` of the number of steps the sums would need.
+/// The Stein equations `X − ÂXÂᵀ/θ = Y/θ` (`Â = ΠĀ`) solved by Smith
+/// doubling (`X ← X + PXPᵀ`, `P ← P²`, `P₀ = Â/√θ`), one per noise
+/// coordinate: `Y = q_g q_gᵀ` with `q_g = Π(u_g ⊗ b)` for `m = 1`;
+/// `Y = Q_p Q_qᵀ + Q_q Q_pᵀ` (`Q_p Q_pᵀ` for `p = q`, `Q_p = Π(u_g ⊗ b_p)`)
+/// for the coordinate `(p, q)` of group `g` otherwise. Exact for any θ
+/// above ρ(T₀) in `log₂` of the number of steps the sums would need.
 fn doubling(model: &MomentModel, theta: f64, red: &mut Reduced) -> Option<()> {
-    let (na, n) = (model.agents, model.n);
+    let (na, n, m) = (model.agents, model.n, model.m);
     let d = na * n;
+    let pairs = pairs(m);
+    let qd = pairs.len();
     let a_hat = crate::linalg::scale(
         apply_closed_loop(model, &Matrix::identity(d, d)).as_ref(),
         theta.sqrt().recip(),
     );
     // Powers P_k = Â^{2^k}/θ^{2^{k−1}}, shared by every group.
     let mut powers = vec![a_hat];
+    let mut core = vec![0.0; m * m];
     for (gi, u) in model.groups.iter().enumerate() {
-        let mut q = Matrix::zeros(d, 1);
-        for &(a, ua) in u {
-            for r in 0..n {
-                q[(a * n + r, 0)] += ua * model.b[r];
+        let qs: Vec<Matrix> = (0..m)
+            .map(|p| {
+                let mut q = Matrix::zeros(d, 1);
+                for &(a, ua) in u {
+                    for r in 0..n {
+                        q[(a * n + r, 0)] += ua * model.b[p * n + r];
+                    }
+                }
+                if model.projected {
+                    project(&mut q, 0, na, n);
+                }
+                q
+            })
+            .collect();
+        for (j, &(p, pp)) in pairs.iter().enumerate() {
+            let mut y = &qs[p] * qs[pp].transpose();
+            if p != pp {
+                y += &qs[pp] * qs[p].transpose();
             }
-        }
-        if model.projected {
-            project(&mut q, 0, na, n);
-        }
-        let mut x = crate::linalg::scale((&q * q.transpose()).as_ref(), 1.0 / theta);
-        let mut k = 0;
-        loop {
-            if k == powers.len() {
-                let last = &powers[k - 1];
-                let next = last * last;
-                if !crate::linalg::max_abs(next.as_ref()).is_finite() {
+            let mut x = crate::linalg::scale(y.as_ref(), 1.0 / theta);
+            let mut k = 0;
+            loop {
+                if k == powers.len() {
+                    let last = &powers[k - 1];
+                    let next = last * last;
+                    if !crate::linalg::max_abs(next.as_ref()).is_finite() {
+                        return None;
+                    }
+                    powers.push(next);
+                }
+                let p = &powers[k];
+                let inc = p * (&x * p.transpose());
+                let big = crate::linalg::max_abs(inc.as_ref());
+                x += &inc;
+                let size = crate::linalg::max_abs(x.as_ref());
+                if !size.is_finite() || k > 64 {
                     return None;
                 }
-                powers.push(next);
-            }
-            let p = &powers[k];
-            let inc = p * (&x * p.transpose());
-            let big = crate::linalg::max_abs(inc.as_ref());
-            x += &inc;
-            let size = crate::linalg::max_abs(x.as_ref());
-            if !size.is_finite() || k > 64 {
-                return None;
-            }
-            k += 1;
-            if big <= 1e-17 * size {
-                break;
-            }
-        }
-        for t in &model.terms {
-            let mut s = 0.0;
-            for &(a, va) in &t.v {
-                for &(b2, vb) in &t.v {
-                    let mut q2 = 0.0;
-                    for r in 0..n {
-                        for c in 0..n {
-                            q2 += model.k[r] * x[(a * n + r, b2 * n + c)] * model.k[c];
-                        }
-                    }
-                    s += va * vb * q2;
+                k += 1;
+                if big <= 1e-17 * size {
+                    break;
                 }
             }
-            let v = t.w * s;
-            if t.power == 1 {
-                red.m1[(t.group, gi)] += v;
-            } else {
-                red.m2[(t.group, gi)] += v;
+            for t in &model.terms {
+                // (v ⊗ K) X (v ⊗ K)ᵀ, m × m.
+                for r in 0..m {
+                    for rr in 0..m {
+                        let mut s = 0.0;
+                        for &(a, va) in &t.v {
+                            for &(b2, vb) in &t.v {
+                                let mut q2 = 0.0;
+                                for c1 in 0..n {
+                                    for c2 in 0..n {
+                                        q2 += model.k[r * n + c1]
+                                            * x[(a * n + c1, b2 * n + c2)]
+                                            * model.k[rr * n + c2];
+                                    }
+                                }
+                                s += va * vb * q2;
+                            }
+                        }
+                        core[r * m + rr] = s;
+                    }
+                }
+                let mat = if t.power == 1 { &mut red.m1 } else { &mut red.m2 };
+                for (i, &(r, rr)) in pairs.iter().enumerate() {
+                    mat[(t.group * qd + i, gi * qd + j)] += t.w * core[r * m + rr];
+                }
             }
         }
     }
     Some(())
 }
 
-/// The time-domain sums `M[h, g] = Σ_c∈h w_c Σ_t θ^{−(t+1)} ((v_c ⊗ k)ᵀ (ΠĀ)ᵗ Π(u_g ⊗ b))²`.
-/// Every term is nonnegative, so a partial sum is a lower bound of `M`
-/// entry by entry; the sums stop when the last 30 steps each added less
-/// than 1e-18 of the largest entry.
-fn markov(model: &MomentModel, theta: f64, red: &mut Reduced, budget: f64) -> Option<()> {
-    let (na, n) = (model.agents, model.n);
-    let g = model.groups.len();
-    let dim = na * n;
-    // Column gi of q at gi·dim: the state (ΠĀ/√θ)ᵗ Π(u_g ⊗ b).
-    let mut q = vec![0.0; dim * g];
-    for (gi, u) in model.groups.iter().enumerate() {
-        let col = &mut q[gi * dim..(gi + 1) * dim];
-        for &(a, ua) in u {
-            for r in 0..n {
-                col[a * n + r] += ua * model.b[r];
+/// The pairs `(p, q)`, `p ≤ q`, of the upper triangle of an `m × m`
+/// symmetric matrix in the order of the noise coordinates: a group's block
+/// of `M` is indexed `g·q + pair`.
+pub fn pairs(m: usize) -> Vec<(usize, usize)> {
+    (0..m).flat_map(|p| (p..m).map(move |q| (p, q))).collect()
+}
+
+/// Adds `scale · (W ↦ a W aᵀ)` in the coordinates of [`pairs`] to the block
+/// `(h, g)` of `mat` (`a` is `m × m`, row-major): the coefficient of
+/// `W[p, q]` (and `W[q, p]`) in `(a W aᵀ)[r, s]` is
+/// `a[r, p] a[s, q] + a[r, q] a[s, p]` for `p ≠ q`, `a[r, p] a[s, p]` for
+/// `p = q`. For `m = 1`: `scale · a²`. Returns the largest added magnitude.
+pub fn add_congruence(
+    mat: &mut Matrix,
+    pairs: &[(usize, usize)],
+    m: usize,
+    h: usize,
+    g: usize,
+    a: &[f64],
+    scale: f64,
+) -> f64 {
+    let q = pairs.len();
+    let mut big = 0.0f64;
+    for (j, &(p, pp)) in pairs.iter().enumerate() {
+        let col = g * q + j;
+        for (i, &(r, rr)) in pairs.iter().enumerate() {
+            let mut c = scale * a[r * m + p] * a[rr * m + pp];
+            if p != pp {
+                c += scale * a[r * m + pp] * a[rr * m + p];
             }
-        }
-        if model.projected {
-            project_slice(col, na, n);
+            big = big.max(c.abs());
+            mat[(h * q + i, col)] += c;
         }
     }
-    let mut next = vec![0.0; dim * g];
-    let mut kq = vec![0.0; na];
+    big
+}
+
+/// The time-domain sums `M[h, g] = Σ_c∈h w_c Σ_t θ^{−(t+1)} a_t W_g a_tᵀ`
+/// with `a_t = (v_c ⊗ K)(ΠĀ)ᵗΠ(u_g ⊗ B)` (`m × m`; for `m = 1` the square
+/// of a number). Every term maps the PSD cone into itself, so a partial sum
+/// is a lower bound of `M` in the cone order (entrywise for `m = 1`); the
+/// sums stop when the last 30 steps each added less than 1e-18 of the
+/// largest entry.
+fn markov(model: &MomentModel, theta: f64, red: &mut Reduced, budget: f64) -> Option<()> {
+    let (na, n, m) = (model.agents, model.n, model.m);
+    let g = model.groups.len();
+    let dim = na * n;
+    let cols = g * m;
+    let pairs = pairs(m);
+    // Column gi·m + p of q at (gi·m + p)·dim: the state
+    // (ΠĀ/√θ)ᵗ Π(u_g ⊗ b_p).
+    let mut q = vec![0.0; dim * cols];
+    for (gi, u) in model.groups.iter().enumerate() {
+        for p in 0..m {
+            let col = &mut q[(gi * m + p) * dim..(gi * m + p + 1) * dim];
+            for &(a, ua) in u {
+                for r in 0..n {
+                    col[a * n + r] += ua * model.b[p * n + r];
+                }
+            }
+            if model.projected {
+                project_slice(col, na, n);
+            }
+        }
+    }
+    let mut next = vec![0.0; dim * cols];
+    // K x_j of the m columns of a group: kq[p·na·m + j·m + r].
+    let mut kq = vec![0.0; na * m * m];
+    let mut a = vec![0.0; m * m];
+    let mut lk = vec![0.0; m];
     let weight = 1.0 / theta;
     let scale = theta.sqrt().recip();
     let mut quiet = 0;
@@ -697,38 +817,60 @@ fn markov(model: &MomentModel, theta: f64, red: &mut Reduced, budget: f64) -> Op
     // ρ(T₀) is out of reach (doubling, or an open bracket).
     let nnz: usize = model.laplacian.iter().map(Vec::len).sum::<usize>() + na;
     let vlen: usize = model.terms.iter().map(|t| t.v.len()).sum();
-    let per_step = g * (vlen * 2 + model.terms.len() * 3 + nnz * 2 + dim * (n + 2)) + 1;
+    let per_step = g * m * m * (vlen * 2 + model.terms.len() * 3 * m + nnz * 2 + dim * (n + 2)) + 1;
     let max_steps = ((budget / per_step as f64) as usize).max(2_000);
     for _ in 0..max_steps {
         let mut step_max = 0.0f64;
         for gi in 0..g {
-            let col = &q[gi * dim..(gi + 1) * dim];
-            for (j, kqj) in kq.iter_mut().enumerate() {
-                *kqj = (0..n).map(|s| model.k[s] * col[j * n + s]).sum();
-            }
-            for t in &model.terms {
-                let r: f64 = t.v.iter().map(|&(a, va)| va * kq[a]).sum();
-                let v = weight * t.w * r * r;
-                step_max = step_max.max(v);
-                let m = if t.power == 1 { &mut red.m1 } else { &mut red.m2 };
-                let e = &mut m[(t.group, gi)];
-                *e += v;
-                total = total.max(*e);
-            }
-            // q ← ΠĀq/√θ keeps the weight θ^{−(t+1)} inside q (no overflow).
-            let out = &mut next[gi * dim..(gi + 1) * dim];
-            for i in 0..na {
-                let lk: f64 = model.laplacian[i].iter().map(|&(j, v)| v * kq[j]).sum();
-                for r in 0..n {
-                    let mut v = model.alpha * model.b[r] * lk;
-                    for c in 0..n {
-                        v += model.a[(r, c)] * col[i * n + c];
+            for p in 0..m {
+                let col = &q[(gi * m + p) * dim..(gi * m + p + 1) * dim];
+                for j in 0..na {
+                    for r in 0..m {
+                        kq[p * na * m + j * m + r] =
+                            (0..n).map(|s| model.k[r * n + s] * col[j * n + s]).sum();
                     }
-                    out[i * n + r] = v * scale;
                 }
             }
-            if model.projected {
-                project_slice(out, na, n);
+            for t in &model.terms {
+                for r in 0..m {
+                    for p in 0..m {
+                        a[r * m + p] = t.v.iter().map(|&(ag, va)| va * kq[p * na * m + ag * m + r]).sum();
+                    }
+                }
+                let mat = if t.power == 1 { &mut red.m1 } else { &mut red.m2 };
+                let v = add_congruence(mat, &pairs, m, t.group, gi, &a, weight * t.w);
+                step_max = step_max.max(v);
+                let qd = pairs.len();
+                for (i, &(r, rr)) in pairs.iter().enumerate() {
+                    if r == rr {
+                        total = total.max(mat[(t.group * qd + i, gi * qd + i)].abs());
+                    }
+                }
+            }
+            // q ← ΠĀq/√θ keeps the weight θ^{−(t+1)} inside q (no overflow).
+            for p in 0..m {
+                let col = &q[(gi * m + p) * dim..(gi * m + p + 1) * dim];
+                let kp = &kq[p * na * m..(p + 1) * na * m];
+                let out = &mut next[(gi * m + p) * dim..(gi * m + p + 1) * dim];
+                for i in 0..na {
+                    for (r, l) in lk.iter_mut().enumerate() {
+                        *l = model.laplacian[i].iter().map(|&(j, v)| v * kp[j * m + r]).sum();
+                    }
+                    for r in 0..n {
+                        let mut v = if m == 1 {
+                            model.alpha * model.b[r] * lk[0]
+                        } else {
+                            model.alpha * (0..m).map(|c| model.b[c * n + r] * lk[c]).sum::<f64>()
+                        };
+                        for c in 0..n {
+                            v += model.a[(r, c)] * col[i * n + c];
+                        }
+                        out[i * n + r] = v * scale;
+                    }
+                }
+                if model.projected {
+                    project_slice(out, na, n);
+                }
             }
         }
         if !total.is_finite() {

@@ -104,6 +104,17 @@ pub fn lower_bound(m: &Matrix, w: &[f64]) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// The Perron root of `M(θ)` on the noise coordinates of agents with
+/// `inputs` inputs: [`perron`] (nonnegative matrix) for one input, the
+/// PSD-cone version [`super::cone::perron`] for more.
+pub fn perron_of(inputs: usize, m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perron {
+    if inputs == 1 {
+        perron(m, x0, tol, max_iter)
+    } else {
+        super::cone::perron(m, inputs, x0, tol, max_iter)
+    }
+}
+
 /// Perron root of `m` (square, nonnegative), from the start vector `x0`
 /// (positive; `None`: all ones), to relative width `tol` where the
 /// iteration gets there; the bracket is verified in any case.

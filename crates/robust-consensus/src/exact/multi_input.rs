@@ -1,0 +1,384 @@
+//! The modal path of `M(θ)` for multi-input agents (`m > 1`).
+//!
+//! # The kernel
+//!
+//! With `L_μ = U Λ Uᵀ` on the disagreement space the mean closed loop is
+//! block diagonal with `F_k = A + αλ_k BK`. A noise coordinate `W_g`
+//! (symmetric `m × m`) enters as `Y = Π(u_g u_gᵀ ⊗ B W_g Bᵀ)Π`, and the
+//! Stein equation `(θ − T₀)X = Y` splits per pair of modes into
+//! `X_kl = û_gk û_gl Z_kl(W_g)`, `Z − F_k Z F_lᵀ/θ = B W Bᵀ/θ`. A term `c`
+//! of group `h` reads `(v_c ⊗ K) X (v_c ⊗ K)ᵀ`, so
+//!
+//! `M(W)_h[r, s] = Σ_{c∈h} w_c Σ_g Σ_{k,l} v̂_ck v̂_cl û_gk û_gl Σ_{p,q} κ[(k,r,p),(l,s,q)] W_g[p, q]`
+//!
+//! with the kernel `κ[(k,r,p),(l,s,q)] = k_rᵀ Z_kl^{pq} k_s`
+//! (`Z^{pq}` for `W = e_p e_qᵀ`) `= Σ_t θ^{−(t+1)} (K F_kᵗ B)[r,p] (K F_lᵗ B)[s,q]`:
+//! a Gram matrix on the index `(mode, r, p)`, positive semidefinite, which
+//! [`kernel_factor`] factors by pivoted Cholesky, `κ ≈ Σ_σ g_σ g_σᵀ`, to
+//! 1e-15 of its largest diagonal entry (each pivot column comes from one
+//! `n² × n²` elimination per mode with `m` right-hand sides; the `m²`
+//! columns of a mode are computed together and kept).
+//!
+//! # Few products of size `N`
+//!
+//! The single-input path forms one `N × N` product `U diag(g_σ) Uᵀ` per
+//! rank. Here a rank carries `m²` functions of the mode, `k ↦ g_σ(k,r,p)`;
+//! but they are all smooth functions of `λ_k`, so together they span a
+//! space of small dimension `R'` (about the single-input rank). A thin SVD
+//! of the `modes × (rank·m²)` matrix of them, cut at 1e-15 of its largest
+//! singular value, gives `g_σ(k,r,p) = Σ_ρ C[k,ρ] Γ_f[ρ,(σ,r,p)]` with `C`
+//! orthonormal, and then
+//!
+//! `M(W)_h = Σ_{c∈h} w_c Σ_g Σ_{ρ,ρ'} β_{cgρ} β_{cgρ'} Γ_{ρρ'}(W_g)`,
+//! `β_{cgρ} = v_cᵀ H_ρ u_g`, `H_ρ = U diag(C_ρ) Uᵀ`,
+//! `Γ_{ρρ'}(W)[r, s] = Σ_σ Σ_{p,q} Γ_f[ρ,(σ,r,p)] Γ_f[ρ',(σ,s,q)] W[p, q]`:
+//! `R'` products of size `N` (as for `m = 1`), then per block `(h, g)` the
+//! symmetric `R' × R'` matrix `B_hg = Σ_{c∈h} w_c β_cg β_cgᵀ` contracted with
+//! the fixed `Γ` — for all blocks at once one matrix product of
+//! `(blocks × R'(R'+1)/2)` by `(R'(R'+1)/2 × q²)`, `q = m(m + 1)/2`.
+//!
+//! Cost per θ: `O(R' N³)` for the products, `O(G·terms·R'²)` for the
+//! `B_hg` and `O(G² R'² q²)` for the contraction; memory `N·G·R'` for the
+//! `β` inputs and `(G q)²` for `M`.
+
+use rayon::prelude::*;
+
+use super::model::MomentModel;
+use super::operator::{Reduced, modal_product, pairs, stein_pair};
+use crate::linalg::Matrix;
+
+/// `κ(k, l)` as an `m² × m²` block, entry `(r·m + p)·m² + s·m + q`
+/// (None: a Stein equation is singular).
+fn kernel_block(
+    model: &MomentModel,
+    fk: &[f64],
+    fl: &[f64],
+    theta: f64,
+    work: &mut Vec<f64>,
+) -> Option<Vec<f64>> {
+    let (n, m) = (model.n, model.m);
+    let d = n * n;
+    let m2 = m * m;
+    // Right-hand sides b_p b_qᵀ, (p, q) in row-major order, vec column-major.
+    let mut rhs = vec![0.0; d * m2];
+    for p in 0..m {
+        for q in 0..m {
+            let col = &mut rhs[(p * m + q) * d..(p * m + q + 1) * d];
+            for c in 0..n {
+                for r in 0..n {
+                    col[c * n + r] = model.b[p * n + r] * model.b[q * n + c];
+                }
+            }
+        }
+    }
+    let z = stein_pair(fk, fl, &rhs, theta, work)?;
+    let mut out = vec![0.0; m2 * m2];
+    for p in 0..m {
+        for q in 0..m {
+            let zpq = &z[(p * m + q) * d..(p * m + q + 1) * d];
+            // K Z Kᵀ.
+            for r in 0..m {
+                for s in 0..m {
+                    let mut v = 0.0;
+                    for c in 0..n {
+                        let mut kz = 0.0;
+                        for a in 0..n {
+                            kz += model.k[r * n + a] * zpq[c * n + a];
+                        }
+                        v += kz * model.k[s * n + c];
+                    }
+                    out[(r * m + p) * m2 + s * m + q] = v;
+                }
+            }
+        }
+    }
+    if out.iter().all(|v| v.is_finite()) {
+        Some(out)
+    } else {
+        None
+    }
+}
+
+/// The pivoted-Cholesky factor of `κ` on the index `(mode, r, p)`: columns
+/// of length `modes·m²`, to relative accuracy `tol` on its diagonal; and
+/// which `(r, p)` (index `r·m + p`) are not identically zero.
+fn kernel_factor(
+    model: &MomentModel,
+    lambda: &[f64],
+    theta: f64,
+    tol: f64,
+) -> Option<(Vec<Vec<f64>>, Vec<bool>)> {
+    let (n, m) = (model.n, model.m);
+    let m2 = m * m;
+    let f: Vec<Vec<f64>> = lambda
+        .iter()
+        .map(|&l| {
+            let c = model.closed_loop(l);
+            (0..n * n).map(|i| c[(i / n, i % n)]).collect()
+        })
+        .collect();
+    let modes = lambda.len();
+    let dim = modes * m2;
+    let diag_blocks: Vec<Option<Vec<f64>>> = (0..modes)
+        .into_par_iter()
+        .map_init(Vec::new, |w, k| kernel_block(model, &f[k], &f[k], theta, w))
+        .collect();
+    let mut diag = vec![0.0; dim];
+    for (k, b) in diag_blocks.iter().enumerate() {
+        let b = b.as_ref()?;
+        for i in 0..m2 {
+            diag[k * m2 + i] = b[i * m2 + i].max(0.0);
+        }
+    }
+    // (r, p) pairs whose Markov parameters (K F_kᵗ B)[r, p] vanish for
+    // every mode and time: exactly zero diagonal of κ.
+    let related: Vec<bool> = (0..m2)
+        .map(|i| {
+            diag_blocks
+                .iter()
+                .any(|b| b.as_ref().is_some_and(|b| b[i * m2 + i] != 0.0))
+        })
+        .collect();
+    let top = diag.iter().copied().fold(0.0, f64::max);
+    let mut res = diag;
+    let mut cols: Vec<Vec<f64>> = Vec::new();
+    // The m² columns of mode l, for every k: block κ(k, l) at k·m⁴.
+    let mut cache: std::collections::HashMap<usize, Vec<f64>> = std::collections::HashMap::new();
+    while cols.len() < dim {
+        let (p, rp) = res
+            .iter()
+            .copied()
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+        if rp <= tol * top || rp <= 0.0 {
+            break;
+        }
+        let (l, sq) = (p / m2, p % m2);
+        if let std::collections::hash_map::Entry::Vacant(e) = cache.entry(l) {
+            let blocks: Vec<Option<Vec<f64>>> = (0..modes)
+                .into_par_iter()
+                .map_init(Vec::new, |w, k| kernel_block(model, &f[k], &f[l], theta, w))
+                .collect();
+            let mut all = Vec::with_capacity(modes * m2 * m2);
+            for b in blocks {
+                all.extend_from_slice(&b?);
+            }
+            e.insert(all);
+        }
+        let block = &cache[&l];
+        let s = rp.sqrt();
+        let g: Vec<f64> = (0..dim)
+            .map(|j| {
+                let (k, rpi) = (j / m2, j % m2);
+                let mut v = block[k * m2 * m2 + rpi * m2 + sq];
+                for c in &cols {
+                    v -= c[j] * c[p];
+                }
+                v / s
+            })
+            .collect();
+        for j in 0..dim {
+            res[j] -= g[j] * g[j];
+        }
+        res[p] = 0.0;
+        cols.push(g);
+    }
+    Some((cols, related))
+}
+
+/// Rows of `(h, g)` blocks per chunk of the contraction (bounded memory).
+const CHUNK_ENTRIES: usize = 1 << 22;
+
+/// `M(θ)` by the modal path for `m > 1` (module docs), into `red`.
+pub(super) fn modal(
+    model: &MomentModel,
+    lambda: &[f64],
+    u: &Matrix,
+    theta: f64,
+    red: &mut Reduced,
+) -> Option<()> {
+    let m = model.m;
+    let m2 = m * m;
+    let na = model.agents;
+    let groups = model.groups.len();
+    let pairs = pairs(m);
+    let q = pairs.len();
+    let modes = lambda.len();
+    let (factor, related) = kernel_factor(model, lambda, theta, 1e-15)?;
+    if factor.is_empty() || modes == 0 {
+        return Some(());
+    }
+    // The functions of the mode: modes × (rank·m²).
+    let rank = factor.len();
+    let gm = Matrix::from_fn(modes, rank * m2, |k, j| factor[j / m2][k * m2 + j % m2]);
+    let svd = gm.thin_svd().ok()?;
+    let sv = svd.S().column_vector();
+    let smax = (0..sv.nrows()).map(|i| sv[i]).fold(0.0, f64::max);
+    let rr = (0..sv.nrows()).filter(|&i| sv[i] > 1e-15 * smax).count();
+    if rr == 0 {
+        return Some(());
+    }
+    let c = svd.U();
+    let v = svd.V();
+    // Γ_f[ρ, j] = s_ρ V[j, ρ].
+    let gf = Matrix::from_fn(rr, rank * m2, |r, j| sv[r] * v[(j, r)]);
+    // Γ[(ρ, rp), (ρ', sq)] = Σ_σ Γ_f[ρ, σm² + rp] Γ_f[ρ', σm² + sq].
+    let gamma = |a: usize, rp: usize, b: usize, sq: usize| -> f64 {
+        (0..rank)
+            .map(|sg| gf[(a, sg * m2 + rp)] * gf[(b, sg * m2 + sq)])
+            .sum()
+    };
+    // Γ̂[(ρ ≤ ρ'), i·q + j]: the coefficient of W[p, q] (pair j) in
+    // out[r, s] (pair i), both orders of (ρ, ρ') folded.
+    let np = rr * (rr + 1) / 2;
+    let t_of = |a: usize, b: usize, i: usize, j: usize| -> f64 {
+        let ((r, s), (p, qq)) = (pairs[i], pairs[j]);
+        let mut v = gamma(a, r * m + p, b, s * m + qq);
+        if p != qq {
+            v += gamma(a, r * m + qq, b, s * m + p);
+        }
+        v
+    };
+    let mut ghat = Matrix::zeros(np, q * q);
+    {
+        let mut row = 0;
+        for a in 0..rr {
+            for b in a..rr {
+                for i in 0..q {
+                    for j in 0..q {
+                        let mut v = t_of(a, b, i, j);
+                        if a != b {
+                            v += t_of(b, a, i, j);
+                        }
+                        ghat[(row, i * q + j)] = v;
+                    }
+                }
+                row += 1;
+            }
+        }
+    }
+    // β inputs: zz[(a·G + g)·R' + ρ] = (H_ρ u_g)_a.
+    let mut zz = crate::limits::filled(na * groups * rr, 0.0, "the modal inputs of M(θ)").ok()?;
+    let mut h = Matrix::zeros(na, na);
+    for rho in 0..rr {
+        modal_product(u, |k| c[(k, rho)], &mut h);
+        let h = &h;
+        zz.par_chunks_mut(groups * rr).enumerate().for_each(|(a, za)| {
+            for (g, ug) in model.groups.iter().enumerate() {
+                za[g * rr + rho] = ug.iter().map(|&(b, cb)| cb * h[(a, b)]).sum();
+            }
+        });
+    }
+    // Terms by row group.
+    let mut by_row: Vec<Vec<usize>> = vec![Vec::new(); groups];
+    for (i, t) in model.terms.iter().enumerate() {
+        by_row[t.group].push(i);
+    }
+    let has_m2 = red.has_m2;
+    let gq = groups * q;
+    // Row-major M₁, M₂ (row h·q + i, column g·q + j).
+    let mut rows1 = crate::limits::filled(gq * gq, 0.0, "M(θ)").ok()?;
+    let mut rows2 = crate::limits::filled(if has_m2 { gq * gq } else { 0 }, 0.0, "M(θ)").ok()?;
+    let chunk_rows = (CHUNK_ENTRIES / (groups * np).max(1)).max(1);
+    let zz = &zz;
+    let work = |bufs: &mut (Vec<f64>, Vec<f64>), h0: usize, out1: &mut [f64], out2: &mut [f64]| {
+        let hs = out1.len() / (q * gq);
+        let nb = hs * groups;
+        // B_hg row by row (row-major: each row's R'(R'+1)/2 entries are
+        // contiguous, and so is the column of Bᵀ the product reads); the
+        // buffers are kept per thread.
+        let (b1, b2) = bufs;
+        b1.clear();
+        b1.resize(nb * np, 0.0);
+        b2.clear();
+        b2.resize(if has_m2 { nb * np } else { 0 }, 0.0);
+        let mut beta = vec![0.0; rr];
+        for hh in 0..hs {
+            for g in 0..groups {
+                let row = hh * groups + g;
+                for &ti in &by_row[h0 + hh] {
+                    let t = &model.terms[ti];
+                    beta.iter_mut().for_each(|x| *x = 0.0);
+                    for &(a, va) in &t.v {
+                        let za = &zz[(a * groups + g) * rr..(a * groups + g + 1) * rr];
+                        for (bx, z) in beta.iter_mut().zip(za) {
+                            *bx += va * z;
+                        }
+                    }
+                    let target = if t.power == 1 {
+                        &mut b1[row * np..(row + 1) * np]
+                    } else if has_m2 {
+                        &mut b2[row * np..(row + 1) * np]
+                    } else {
+                        continue;
+                    };
+                    let mut idx = 0;
+                    for a in 0..rr {
+                        let wa = t.w * beta[a];
+                        let len = rr - a;
+                        for (tv, bb) in target[idx..idx + len].iter_mut().zip(&beta[a..]) {
+                            *tv += wa * bb;
+                        }
+                        idx += len;
+                    }
+                }
+            }
+        }
+        // Cᵀ = Γ̂ᵀ Bᵀ (q² × blocks, column-major): block (h, g)'s q × q
+        // coefficients are one contiguous column.
+        let place = |bm: &[f64], out: &mut [f64]| {
+            let bt = faer::MatRef::from_column_major_slice(bm, np, nb);
+            let ct = ghat.transpose() * bt;
+            for hh in 0..hs {
+                for g in 0..groups {
+                    let col = ct
+                        .col(hh * groups + g)
+                        .try_as_col_major()
+                        .expect("contiguous")
+                        .as_slice();
+                    for i in 0..q {
+                        let start = (hh * q + i) * gq + g * q;
+                        out[start..start + q].copy_from_slice(&col[i * q..(i + 1) * q]);
+                    }
+                }
+            }
+        };
+        place(b1, out1);
+        if has_m2 {
+            place(b2, out2);
+        }
+    };
+    let stride = chunk_rows * q * gq;
+    if has_m2 {
+        rows1
+            .par_chunks_mut(stride)
+            .zip(rows2.par_chunks_mut(stride))
+            .enumerate()
+            .for_each_init(
+                || (Vec::new(), Vec::new()),
+                |bufs, (ci, (o1, o2))| work(bufs, ci * chunk_rows, o1, o2),
+            );
+    } else {
+        rows1.par_chunks_mut(stride).enumerate().for_each_init(
+            || (Vec::new(), Vec::new()),
+            |bufs, (ci, o1)| work(bufs, ci * chunk_rows, o1, &mut []),
+        );
+    }
+    // Structural zeros: a[r, p] ≡ 0 where (r, p) is unrelated, so the
+    // coefficient of W[p, q] in out[r, s] vanishes unless r~p and s~q, or
+    // r~q and s~p. Set exactly (the compression leaves rounding there, and
+    // a face of the cone, e.g. decoupled axes, is then exactly invariant).
+    let rel = |r: usize, p: usize| related[r * m + p];
+    let live: Vec<bool> = (0..q * q)
+        .map(|ij| {
+            let ((r, s), (p, qq)) = (pairs[ij / q], pairs[ij % q]);
+            (rel(r, p) && rel(s, qq)) || (rel(r, qq) && rel(s, p))
+        })
+        .collect();
+    let keep = |i: usize, j: usize| live[(i % q) * q + j % q];
+    red.m1 = Matrix::from_fn(gq, gq, |i, j| if keep(i, j) { rows1[i * gq + j] } else { 0.0 });
+    if has_m2 {
+        red.m2 = Matrix::from_fn(gq, gq, |i, j| if keep(i, j) { rows2[i * gq + j] } else { 0.0 });
+    }
+    Some(())
+}
