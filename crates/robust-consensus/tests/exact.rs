@@ -899,3 +899,50 @@ fn multi_input_trajectory_matches_the_dense_recursion() {
     );
     check_trajectory(&s);
 }
+
+/// The modal path for `m > 1` (kernel factor compressed to a few mode
+/// functions) against the time-domain sums of the Markov path, entry by
+/// entry, on undirected graphs with and without input × link terms.
+#[test]
+fn modal_and_markov_paths_agree_for_multi_input_agents() {
+    use robust_consensus::exact::operator::{Structure, reduced};
+    let agents = [
+        "A = [[1.0, 0.5, 0.0], [0.0, 1.0, 0.3], [0.1, 0.0, 1.0]]\nB = [[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]",
+        "A = [[1,0,0,1,0,0],[0,1,0,0,1,0],[0,0,1,0,0,1],[0,0,0,1,0,0],[0,0,0,0,1,0],[0,0,0,0,0,1]]\n\
+         B = [[0,0,0],[0,0,0],[0,0,0],[1,0,0],[0,1,0],[0,0,1]]",
+    ];
+    let graphs = [
+        (
+            "agents = 12\nfamily = \"random-regular\"\ndegree = 3\nseed = 4",
+            "variance = 0.3",
+        ),
+        (
+            "agents = 8\nfamily = \"ring-lattice\"\nneighbors = 2",
+            "variance = 0.2\ninput_variance = 0.1\ncoupling = \"reciprocal\"",
+        ),
+    ];
+    for agent in agents {
+        for (graph, channel) in graphs {
+            let s = scenario(&format!(
+                "[agent]\n{agent}\n[graph]\ntopology = \"undirected\"\n{graph}\n[channel]\n{channel}\n[protocol]\nalpha = 0.2\ndelta = 0.5\n"
+            ));
+            let d = design(&s);
+            let model = model_of(&s, &s.channels, &d).unwrap();
+            let ex = Exact::new(model.clone());
+            assert!(matches!(ex.structure, Structure::Modal { .. }));
+            let r0 = ex.mean_radius;
+            for theta in [r0 * 1.01, r0 * 1.1, r0 * 1.5] {
+                let a = reduced(&model, &ex.structure, theta).unwrap();
+                let b = reduced(&model, &Structure::Markov, theta).unwrap();
+                for (x, y) in [(&a.m1, &b.m1), (&a.m2, &b.m2)] {
+                    let big = robust_consensus::linalg::max_abs(y.as_ref());
+                    let diff = robust_consensus::linalg::max_abs((x - y).as_ref());
+                    assert!(
+                        diff <= 1e-12 * big.max(1e-300),
+                        "{agent}, {graph}, θ = {theta}: {diff} of {big}"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -218,35 +218,56 @@ fn proved_definite(s: &[f64], m: usize, err: f64) -> bool {
     cholesky(&shifted, m).is_some()
 }
 
-/// `y = M x`.
+/// Rows of `y` per task of [`apply`].
+const APPLY_ROWS: usize = 256;
+
+/// `y = M x`, by blocks of rows in parallel (every `y_i` summed over `j`
+/// in order, so the bits do not depend on the threads).
 fn apply(mat: &Matrix, x: &[f64]) -> Vec<f64> {
+    use rayon::prelude::*;
     let d = mat.nrows();
     let mut y = vec![0.0; d];
-    for (j, &xj) in x.iter().enumerate() {
-        if xj == 0.0 {
-            continue;
+    y.par_chunks_mut(APPLY_ROWS).enumerate().for_each(|(b, yb)| {
+        let r0 = b * APPLY_ROWS;
+        for (j, &xj) in x.iter().enumerate() {
+            if xj == 0.0 {
+                continue;
+            }
+            let col = mat.col(j).try_as_col_major().expect("contiguous").as_slice();
+            let len = yb.len();
+            for (yi, mij) in yb.iter_mut().zip(&col[r0..r0 + len]) {
+                *yi += mij * xj;
+            }
         }
-        for (yi, mij) in y.iter_mut().zip(mat.col(j).iter()) {
-            *yi += mij * xj;
-        }
-    }
+    });
     y
 }
 
-/// `M x` and the bound `γ_d |M||x|` of its rounding.
+/// `M x` and the bound `γ_d |M||x|` of its rounding (one pass over `M`).
 fn apply_bounded(mat: &Matrix, x: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    use rayon::prelude::*;
     let d = mat.nrows();
-    let y = apply(mat, x);
     let g = gamma(d + 2);
+    let mut y = vec![0.0; d];
     let mut e = vec![0.0; d];
-    for (j, &xj) in x.iter().enumerate() {
-        if xj == 0.0 {
-            continue;
-        }
-        for (ei, mij) in e.iter_mut().zip(mat.col(j).iter()) {
-            *ei += (mij * xj).abs();
-        }
-    }
+    y.par_chunks_mut(APPLY_ROWS)
+        .zip(e.par_chunks_mut(APPLY_ROWS))
+        .enumerate()
+        .for_each(|(b, (yb, eb))| {
+            let r0 = b * APPLY_ROWS;
+            for (j, &xj) in x.iter().enumerate() {
+                if xj == 0.0 {
+                    continue;
+                }
+                let col = mat.col(j).try_as_col_major().expect("contiguous").as_slice();
+                let len = yb.len();
+                for ((yi, ei), mij) in yb.iter_mut().zip(eb.iter_mut()).zip(&col[r0..r0 + len]) {
+                    let t = mij * xj;
+                    *yi += t;
+                    *ei += t.abs();
+                }
+            }
+        });
     e.iter_mut().for_each(|v| *v *= g * (1.0 + 4.0 * U));
     (y, e)
 }
@@ -527,9 +548,11 @@ fn irreducible(mat: &Matrix, lay: &Layout, x0: Option<&[f64]>, tol: f64, max_ite
         _ => lay.identity(groups),
     };
     let mut it = 0;
-    // Power iteration costs d² a step, the resolvent's factorisation d³/3:
-    // past d/3 steps the resolvent is the cheaper way to a tight bracket.
-    let cap = max_iter.min(1000).min((d / 3).max(60));
+    // A power step streams the d² matrix from memory (about 1.5e9 entries
+    // a second), the resolvent's factorisation is compute-bound (2d³/3
+    // operations at about 3e10 a second): past about d/30 steps the
+    // resolvent is the cheaper way to a tight bracket.
+    let cap = max_iter.min(1000).min((d / 30).max(60));
     let mut est = (0.0, f64::INFINITY);
     while it < cap {
         it += 1;

@@ -25,7 +25,7 @@
 //! rank. Here a rank carries `m²` functions of the mode, `k ↦ g_σ(k,r,p)`;
 //! but they are all smooth functions of `λ_k`, so together they span a
 //! space of small dimension `R'` (about the single-input rank). A thin SVD
-//! of the `modes × (rank·m²)` matrix of them, cut at 1e-15 of its largest
+//! of the `modes × (rank·m²)` matrix of them, cut at 1e-13 of its largest
 //! singular value, gives `g_σ(k,r,p) = Σ_ρ C[k,ρ] Γ_f[ρ,(σ,r,p)]` with `C`
 //! orthonormal, and then
 //!
@@ -35,7 +35,18 @@
 //! `R'` products of size `N` (as for `m = 1`), then per block `(h, g)` the
 //! symmetric `R' × R'` matrix `B_hg = Σ_{c∈h} w_c β_cg β_cgᵀ` contracted with
 //! the fixed `Γ` — for all blocks at once one matrix product of
-//! `(blocks × R'(R'+1)/2)` by `(R'(R'+1)/2 × q²)`, `q = m(m + 1)/2`.
+//! `(blocks × R'(R'+1)/2)` by `(R'(R'+1)/2 × q²)`, `q = m(m + 1)/2` (only
+//! the coefficients not structurally zero: 6 of the 36 for three decoupled
+//! axes).
+//!
+//! The cut: the last pivot columns of the factor carry rounding noise of
+//! about 1e-9 of the largest (they are divided by the square root of a
+//! residual of 1e-15), which a cut at 1e-15 keeps as extra dimensions
+//! (`R'` about 60 instead of 40 on the drone benchmark) although their
+//! weight in `κ` is at the rounding level: `ρ` and `s*` agree to 1e-15
+//! between cuts at 1e-15 and 1e-11 there, and the test
+//! `modal_and_markov_paths_agree_for_multi_input_agents` holds the modal
+//! `M(θ)` to 1e-12 of the time-domain sums (an independent algorithm).
 //!
 //! Cost per θ: `O(R' N³)` for the products, `O(G·terms·R'²)` for the
 //! `B_hg` and `O(G² R'² q²)` for the contraction; memory `N·G·R'` for the
@@ -214,7 +225,7 @@ pub(super) fn modal(
     let svd = gm.thin_svd().ok()?;
     let sv = svd.S().column_vector();
     let smax = (0..sv.nrows()).map(|i| sv[i]).fold(0.0, f64::max);
-    let rr = (0..sv.nrows()).filter(|&i| sv[i] > 1e-15 * smax).count();
+    let rr = (0..sv.nrows()).filter(|&i| sv[i] > 1e-13 * smax).count();
     if rr == 0 {
         return Some(());
     }
@@ -239,19 +250,33 @@ pub(super) fn modal(
         }
         v
     };
-    let mut ghat = Matrix::zeros(np, q * q);
+    // Structural zeros: a[r, p] ≡ 0 where (r, p) is unrelated, so the
+    // coefficient of W[p, q] in out[r, s] vanishes unless r~p and s~q, or
+    // r~q and s~p. Those entries are exactly zero (the compression would leave rounding
+    // there; a face of the cone, e.g. decoupled axes, is then exactly
+    // invariant), and the contraction computes only the live ones: 6 of 36
+    // for three decoupled axes.
+    let rel = |r: usize, p: usize| related[r * m + p];
+    let live: Vec<bool> = (0..q * q)
+        .map(|ij| {
+            let ((r, s), (p, qq)) = (pairs[ij / q], pairs[ij % q]);
+            (rel(r, p) && rel(s, qq)) || (rel(r, qq) && rel(s, p))
+        })
+        .collect();
+    let live_cols: Vec<usize> = (0..q * q).filter(|&ij| live[ij]).collect();
+    let nl = live_cols.len();
+    let mut ghat = Matrix::zeros(np, nl);
     {
         let mut row = 0;
         for a in 0..rr {
             for b in a..rr {
-                for i in 0..q {
-                    for j in 0..q {
-                        let mut v = t_of(a, b, i, j);
-                        if a != b {
-                            v += t_of(b, a, i, j);
-                        }
-                        ghat[(row, i * q + j)] = v;
+                for (col, &ij) in live_cols.iter().enumerate() {
+                    let (i, j) = (ij / q, ij % q);
+                    let mut v = t_of(a, b, i, j);
+                    if a != b {
+                        v += t_of(b, a, i, j);
                     }
+                    ghat[(row, col)] = v;
                 }
                 row += 1;
             }
@@ -336,9 +361,8 @@ pub(super) fn modal(
                         .try_as_col_major()
                         .expect("contiguous")
                         .as_slice();
-                    for i in 0..q {
-                        let start = (hh * q + i) * gq + g * q;
-                        out[start..start + q].copy_from_slice(&col[i * q..(i + 1) * q]);
+                    for (&ij, &v) in live_cols.iter().zip(col) {
+                        out[(hh * q + ij / q) * gq + g * q + ij % q] = v;
                     }
                 }
             }
@@ -364,21 +388,9 @@ pub(super) fn modal(
             |bufs, (ci, o1)| work(bufs, ci * chunk_rows, o1, &mut []),
         );
     }
-    // Structural zeros: a[r, p] ≡ 0 where (r, p) is unrelated, so the
-    // coefficient of W[p, q] in out[r, s] vanishes unless r~p and s~q, or
-    // r~q and s~p. Set exactly (the compression leaves rounding there, and
-    // a face of the cone, e.g. decoupled axes, is then exactly invariant).
-    let rel = |r: usize, p: usize| related[r * m + p];
-    let live: Vec<bool> = (0..q * q)
-        .map(|ij| {
-            let ((r, s), (p, qq)) = (pairs[ij / q], pairs[ij % q]);
-            (rel(r, p) && rel(s, qq)) || (rel(r, qq) && rel(s, p))
-        })
-        .collect();
-    let keep = |i: usize, j: usize| live[(i % q) * q + j % q];
-    red.m1 = Matrix::from_fn(gq, gq, |i, j| if keep(i, j) { rows1[i * gq + j] } else { 0.0 });
+    red.m1 = Matrix::from_fn(gq, gq, |i, j| rows1[i * gq + j]);
     if has_m2 {
-        red.m2 = Matrix::from_fn(gq, gq, |i, j| if keep(i, j) { rows2[i * gq + j] } else { 0.0 });
+        red.m2 = Matrix::from_fn(gq, gq, |i, j| rows2[i * gq + j]);
     }
     Some(())
 }
