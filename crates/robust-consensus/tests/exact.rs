@@ -946,3 +946,150 @@ fn modal_and_markov_paths_agree_for_multi_input_agents() {
         }
     }
 }
+
+/// Random multi-input agents (n = 2..5, m = 2..3, sparse couplings), graphs
+/// and channel models, fixed seed: ρ to 1e-9 of the dense reference with
+/// the bracket containing it, and the full analysis without a panic.
+#[test]
+fn random_multi_input_agents_match_the_dense_reference() {
+    let mut state: u64 = 3;
+    let mut rnd = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let cases = 40;
+    let mut fails = 0;
+    for case in 0..cases {
+        let n = 2 + (rnd() * 4.0) as usize;
+        let m = 2 + (rnd() * 2.0) as usize;
+        let m = m.min(n);
+        let a: Vec<String> = (0..n)
+            .map(|i| {
+                format!(
+                    "[{}]",
+                    (0..n)
+                        .map(|j| format!(
+                            "{:.3}",
+                            if i == j {
+                                0.9 + 0.2 * rnd()
+                            } else if rnd() < 0.4 {
+                                rnd() - 0.5
+                            } else {
+                                0.0
+                            }
+                        ))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })
+            .collect();
+        let b: Vec<String> = (0..n)
+            .map(|i| {
+                format!(
+                    "[{}]",
+                    (0..m)
+                        .map(|j| format!(
+                            "{:.3}",
+                            if i == j {
+                                1.0
+                            } else if rnd() < 0.3 {
+                                rnd() - 0.5
+                            } else {
+                                0.0
+                            }
+                        ))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })
+            .collect();
+        let na = 3 + (rnd() * 4.0) as usize;
+        let graphs = [
+            format!("topology = \"undirected\"\nagents = {na}\nfamily = \"cycle\""),
+            format!("topology = \"undirected\"\nagents = {na}\nfamily = \"complete\""),
+            format!("topology = \"directed\"\nagents = {na}\nfamily = \"cycle\""),
+            format!("topology = \"leader-follower\"\nagents = {na}\nfamily = \"path\"\npinned = [2]"),
+            format!("topology = \"undirected\"\nagents = {na}\nfamily = \"path\""),
+        ];
+        let g = &graphs[(rnd() * graphs.len() as f64) as usize];
+        let channels = [
+            format!("variance = {:.3}", 0.5 * rnd()),
+            format!("variance = {:.3}\ncoupling = \"reciprocal\"", 0.5 * rnd()),
+            format!(
+                "variance = {:.3}\ninput_variance = {:.3}",
+                0.3 * rnd(),
+                0.3 * rnd()
+            ),
+            format!("model = \"dropout\"\ndelivery = {:.3}", 0.5 + 0.5 * rnd()),
+            "model = \"rice\"\nk_factor = 2.0\nomega = 1.0".to_string(),
+            format!("model = \"uniform\"\nhalf_width = {:.3}", 0.9 * rnd()),
+        ];
+        let ch = &channels[(rnd() * channels.len() as f64) as usize];
+        if g.contains("leader") && ch.contains("input") {
+            continue;
+        }
+        let alpha = 0.05 + 0.3 * rnd();
+        let text = format!(
+            "[agent]\nA = [{}]\nB = [{}]\n[graph]\n{g}\n[channel]\n{ch}\n[protocol]\nalpha = {alpha:.3}\ndelta = 0.3\n",
+            a.join(", "),
+            b.join(", ")
+        );
+        let Ok(s) = Scenario::from_toml(&text, Path::new(".")) else {
+            continue;
+        };
+        let Ok((_, d)) = analyze_with(
+            &s,
+            AnalyzeOptions {
+                exact: false,
+                ..Default::default()
+            },
+        ) else {
+            continue;
+        };
+        let result = std::panic::catch_unwind(|| {
+            let reference = dense(&s, &d);
+            let ex = Exact::new(model_of(&s, &s.channels, &d).expect("covered"));
+            let rho = ex.spectral_radius();
+            let want = reference.radius(1.0);
+            let ok_rho = (rho.value - want).abs() <= 1e-9 * want
+                && rho.bracket[0] <= want * (1.0 + 1e-9)
+                && want <= rho.bracket[1] * (1.0 + 1e-9);
+            let opts = AnalyzeOptions {
+                exact: true,
+                exact_options: ExactOptions {
+                    best_alpha: BestAlphaPolicy::Never,
+                    ..Default::default()
+                },
+            };
+            let (an, _) = analyze_with(&s, opts).unwrap();
+            let e = an.exact.unwrap();
+            (
+                ok_rho,
+                rho,
+                want,
+                e.mean_square_stable,
+                e.certificate.map(|c| (c.kind, c.full_check.map(|f| f.holds))),
+            )
+        });
+        match result {
+            Ok((ok, rho, want, stable, cert)) => {
+                if !ok {
+                    fails += 1;
+                    eprintln!("case {case} MISMATCH ρ {:?} dense {want}\n{text}", rho);
+                } else if stable.is_some()
+                    && let Some((kind, Some(false))) = cert
+                {
+                    fails += 1;
+                    eprintln!("case {case} full cert {kind} failed, ρ {}\n{text}", rho.value);
+                }
+            }
+            Err(_) => {
+                fails += 1;
+                eprintln!("case {case} PANIC\n{text}");
+            }
+        }
+    }
+    assert_eq!(fails, 0);
+}

@@ -91,7 +91,7 @@ impl Layout {
 /// Eigenvalues (and, when `vecs` is given, orthonormal eigenvectors by
 /// columns, row-major) of a symmetric `m × m` matrix by cyclic Jacobi
 /// rotations, in place: `a` ends diagonal. Sweeps until the off-diagonal
-/// part is below 1e-17 of the norm (quadratic convergence: a handful of
+/// part is below 1e-15 of the norm (quadratic convergence: a handful of
 /// sweeps for `m ≤ 8`).
 fn jacobi(a: &mut [f64], m: usize, mut vecs: Option<&mut [f64]>) -> Vec<f64> {
     if let Some(v) = vecs.as_deref_mut() {
@@ -107,7 +107,7 @@ fn jacobi(a: &mut [f64], m: usize, mut vecs: Option<&mut [f64]>) -> Vec<f64> {
             .map(|(i, j)| a[i * m + j] * a[i * m + j])
             .sum::<f64>()
             .sqrt();
-        if off.is_nan() || off <= 1e-17 * norm {
+        if off.is_nan() || off <= 1e-15 * norm {
             break;
         }
         for p in 0..m {
@@ -426,6 +426,21 @@ fn lower_with_faces(mat: &Matrix, lay: &Layout, x: &[f64]) -> (f64, Vec<f64>) {
     best
 }
 
+/// `tr M(x) / tr x` over all blocks: the growth of the iterate, which
+/// tends to ρ as `x` tends to the Perron vector (also on a face of the
+/// cone, where the block pencils' extremes do not meet).
+fn trace_ratio(y: &[f64], x: &[f64], lay: &Layout) -> f64 {
+    let q = lay.q();
+    let diag = |v: &[f64]| -> f64 {
+        v.iter()
+            .enumerate()
+            .filter(|(i, _)| lay.pairs[i % q].0 == lay.pairs[i % q].1)
+            .map(|(_, a)| a)
+            .sum()
+    };
+    diag(y) / diag(x)
+}
+
 /// Unverified extremes of the block pencils `(M x)_h` against `x_h`.
 fn estimates(y: &[f64], x: &[f64], lay: &Layout) -> Option<(f64, f64)> {
     let blocks = x.len() / lay.q();
@@ -479,6 +494,53 @@ fn into_cone(x: &mut [f64], lay: &Layout, floor: f64) -> bool {
 /// bracketed as in the module docs; the start `x0` when its blocks are
 /// positive definite, else the identity.
 pub fn perron(mat: &Matrix, m: usize, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perron {
+    let p = perron_primal(mat, m, x0, tol, max_iter);
+    let d = mat.nrows();
+    if p.upper.is_finite() && p.upper - p.lower <= (tol + 8.0 * gamma(d + 2)) * p.upper {
+        return p;
+    }
+    // The adjoint `M*` (trace inner product) preserves the cone too and has
+    // the same spectral radius; where `M` leaves a face of the cone
+    // invariant (a block-triangular structure, e.g. triangular `A`, `B`,
+    // `K`) its Perron vector lies on that face, and the lower bound of an
+    // interior vector stops at the slower dynamics inside the face while
+    // rounding keeps the face vector from being verified. The adjoint's
+    // Perron vector is then interior. Its bounds are as good a fact about
+    // `ρ(M)`; the vectors stay those of `M` (for certificates).
+    let lay = Layout::new(m);
+    let q = lay.q();
+    let weight: Vec<f64> = (0..d)
+        .map(|i| {
+            if lay.pairs[i % q].0 == lay.pairs[i % q].1 {
+                1.0
+            } else {
+                2.0
+            }
+        })
+        .collect();
+    // ⟨Mx, y⟩ = xᵀMᵀDy = ⟨x, M*y⟩ = xᵀD M*y: M* = D⁻¹MᵀD (exact: D has
+    // entries 1 and 2).
+    let adj = Matrix::from_fn(d, d, |i, j| mat[(j, i)] * weight[j] / weight[i]);
+    let pa = perron_primal(&adj, m, None, tol, max_iter);
+    let mut out = p;
+    out.iterations += pa.iterations;
+    if out.estimate.is_none() {
+        out.estimate = pa.estimate;
+    }
+    if pa.upper < out.upper {
+        out.upper = pa.upper;
+    }
+    if pa.lower > out.lower {
+        out.lower = pa.lower.min(out.upper);
+        // The lower vector is one of M*: not a certificate for M.
+        out.lower_vector = vec![0.0; d];
+    }
+    out.lower = out.lower.min(out.upper);
+    out
+}
+
+/// [`perron`] on `M` itself.
+fn perron_primal(mat: &Matrix, m: usize, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perron {
     let lay = Layout::new(m);
     let q = lay.q();
     let d = mat.nrows();
@@ -494,6 +556,7 @@ pub fn perron(mat: &Matrix, m: usize, x0: Option<&[f64]>, tol: f64, max_iter: us
     let mut lower_vector = vec![0.0; d];
     let mut top = 0.0f64;
     let mut iterations = 0;
+    let mut estimate = 0.0f64;
     for b in &blocks {
         let idx: Vec<usize> = b.iter().flat_map(|&g| (0..q).map(move |i| g * q + i)).collect();
         let sub = Matrix::from_fn(idx.len(), idx.len(), |i, j| mat[(idx[i], idx[j])]);
@@ -501,6 +564,7 @@ pub fn perron(mat: &Matrix, m: usize, x0: Option<&[f64]>, tol: f64, max_iter: us
         let p = irreducible(&sub, &lay, warm.as_deref(), tol, max_iter);
         iterations += p.iterations;
         top = top.max(p.upper);
+        estimate = estimate.max(p.value());
         if p.lower > lower {
             lower = p.lower;
             lower_vector.iter_mut().for_each(|x| *x = 0.0);
@@ -518,6 +582,7 @@ pub fn perron(mat: &Matrix, m: usize, x0: Option<&[f64]>, tol: f64, max_iter: us
         lower_vector,
         blocks: blocks.len(),
         iterations,
+        estimate: Some(estimate),
     }
 }
 
@@ -536,6 +601,7 @@ fn irreducible(mat: &Matrix, lay: &Layout, x0: Option<&[f64]>, tol: f64, max_ite
             lower_vector: x,
             blocks: usize::from(d > 0),
             iterations: 0,
+            estimate: None,
         };
     }
     // The shift keeps the iteration aperiodic; 1 % of an upper estimate of
@@ -554,9 +620,11 @@ fn irreducible(mat: &Matrix, lay: &Layout, x0: Option<&[f64]>, tol: f64, max_ite
     // resolvent is the cheaper way to a tight bracket.
     let cap = max_iter.min(1000).min((d / 30).max(60));
     let mut est = (0.0, f64::INFINITY);
+    let mut growth = f64::NAN;
     while it < cap {
         it += 1;
         let y = apply(mat, &x);
+        growth = trace_ratio(&y, &x, lay);
         // The estimates (an eigenvalue problem per block) every 8 iterations.
         let estimate = if it % 8 == 1 { estimates(&y, &x, lay) } else { None };
         if let Some(e) = estimate {
@@ -591,6 +659,9 @@ fn irreducible(mat: &Matrix, lay: &Layout, x0: Option<&[f64]>, tol: f64, max_ite
         }
     }
     let _ = est;
+    if !growth.is_finite() {
+        growth = f64::NAN;
+    }
     let (lo, face) = lower_with_faces(mat, lay, &x);
     let mut best = (lo, upper_bound(mat, lay, &x), face, x.clone());
     let tight =
@@ -604,15 +675,25 @@ fn irreducible(mat: &Matrix, lay: &Layout, x0: Option<&[f64]>, tol: f64, max_ite
         // Just above a finite upper bound first: σ > ρ for sure, so the
         // inverse iteration converges to the Perron vector (for the lower
         // bound) even when the lower bound is weak.
-        let mut sigmas: Vec<f64> = Vec::new();
+        let mut sigmas: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
+        if growth.is_finite() && growth > 0.0 && growth > best.0 {
+            // The iterate's growth: ρ to about the iteration's accuracy.
+            sigmas.extend([1e-10, 1e-8, 1e-6].map(|e| growth * (1.0 + e)));
+        }
         if best.1.is_finite() {
-            sigmas.push(best.1 * (1.0 + 1e-12));
+            sigmas.push_back(best.1 * (1.0 + 1e-12));
         }
         if best.0 > 0.0 {
             sigmas.extend([1e-12, 1e-10, 1e-7, 1e-4, 1e-2].map(|e| best.0 * (1.0 + e)));
         }
-        for sigma in sigmas {
-            if tight(&best) {
+        // Last resort: above ‖M‖∞ ≥ ρ for sure (a loose upper bound, and an
+        // inverse iteration whose growth then steers one more try).
+        sigmas.push_back(row_max * (1.0 + 1e-10) + f64::MIN_POSITIVE);
+        let mut refined = false;
+        let mut attempts = 0;
+        while let Some(sigma) = sigmas.pop_front() {
+            attempts += 1;
+            if tight(&best) || attempts > 12 {
                 break;
             }
             if sigma >= best.1 * (1.0 + 1e-11) {
@@ -649,6 +730,13 @@ fn irreducible(mat: &Matrix, lay: &Layout, x0: Option<&[f64]>, tol: f64, max_ite
                     break;
                 }
                 v = nv;
+                let mv = apply(mat, &v);
+                let g = trace_ratio(&mv, &v, lay);
+                if g.is_finite() && resolved && g < sigma {
+                    // Inverse iteration from above ρ: the growth of its
+                    // iterate converges to ρ.
+                    growth = g;
+                }
                 let (lo, face) = lower_with_faces(mat, lay, &v);
                 if lo > best.0 {
                     best.0 = lo;
@@ -658,8 +746,17 @@ fn irreducible(mat: &Matrix, lay: &Layout, x0: Option<&[f64]>, tol: f64, max_ite
                     break;
                 }
             }
-            // A larger σ would only give a larger upper bound.
-            if resolved && best.0 >= sigma * (1.0 - 1e-9) {
+            // A larger σ would only give a larger upper bound (and the
+            // inverse iteration from just above ρ has done what it can for
+            // the lower one); once, a σ just above the growth the inverse
+            // iteration found, when that is below this σ.
+            if resolved {
+                if !refined && !tight(&best) && growth.is_finite() && growth * (1.0 + 1e-10) < sigma {
+                    refined = true;
+                    sigmas.clear();
+                    sigmas.extend([1e-10, 1e-8].map(|e| growth * (1.0 + e)));
+                    continue;
+                }
                 break;
             }
         }
@@ -671,6 +768,7 @@ fn irreducible(mat: &Matrix, lay: &Layout, x0: Option<&[f64]>, tol: f64, max_ite
         lower_vector: best.2,
         blocks: 1,
         iterations: it,
+        estimate: growth.is_finite().then_some(growth),
     }
 }
 

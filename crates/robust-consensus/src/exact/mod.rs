@@ -1040,10 +1040,18 @@ pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions)
             },
             Some(true) => Certificate {
                 kind: "perron",
-                statement: format!(
-                    "{neg} (on {support} of the {coords} {what}) with M(1)w {ge} {:.9}·w {ge} w (Collatz–Wielandt, rounding bounded): ρ(M(1)) ≥ 1, so no PD X with T(X) ≺ X exists",
-                    p.lower
-                ),
+                statement: if support == 0 {
+                    // The bound came from the adjoint map (module docs of `cone`).
+                    format!(
+                        "{neg} on the {coords} {what} with M(1)*w {ge} {:.9}·w {ge} w for the adjoint map (Collatz–Wielandt, rounding bounded): ρ(M(1)) = ρ(M(1)*) ≥ 1, so no PD X with T(X) ≺ X exists",
+                        p.lower
+                    )
+                } else {
+                    format!(
+                        "{neg} (on {support} of the {coords} {what}) with M(1)w {ge} {:.9}·w {ge} w (Collatz–Wielandt, rounding bounded): ρ(M(1)) ≥ 1, so no PD X with T(X) ≺ X exists",
+                        p.lower
+                    )
+                },
                 margin: Some(p.lower - 1.0),
                 full_check: None,
             },

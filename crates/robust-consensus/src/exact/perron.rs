@@ -43,12 +43,20 @@ pub struct Perron {
     pub blocks: usize,
     /// Iterations used.
     pub iterations: usize,
+    /// An unverified estimate of the root inside the bracket, when the
+    /// bracket may be much wider than the estimate's error (multi-input:
+    /// a Perron vector on a face of the cone, [`super::cone`]); None: the
+    /// midpoint.
+    pub estimate: Option<f64>,
 }
 
 impl Perron {
     /// The midpoint estimate.
     pub fn value(&self) -> f64 {
-        0.5 * (self.lower + self.upper)
+        match self.estimate {
+            Some(e) if e.is_finite() => e.clamp(self.lower, self.upper.max(self.lower)),
+            _ => 0.5 * (self.lower + self.upper),
+        }
     }
 }
 
@@ -157,6 +165,7 @@ pub fn perron(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Perr
         lower_vector,
         blocks: blocks.len(),
         iterations,
+        estimate: None,
     }
 }
 
@@ -221,6 +230,7 @@ fn irreducible(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Per
             lower_vector: Vec::new(),
             blocks: 0,
             iterations: 0,
+            estimate: None,
         };
     }
     let row_max = (0..d)
@@ -234,6 +244,7 @@ fn irreducible(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Per
             lower_vector: vec![1.0; d],
             blocks: 1,
             iterations: 0,
+            estimate: None,
         };
     }
     let shift = 0.01 * row_max;
@@ -310,6 +321,7 @@ fn irreducible(m: &Matrix, x0: Option<&[f64]>, tol: f64, max_iter: usize) -> Per
         lower_vector: best.lo_vec,
         blocks: 1,
         iterations: it,
+        estimate: None,
     }
 }
 
