@@ -965,46 +965,24 @@ fn random_multi_input_agents_match_the_dense_reference() {
         let n = 2 + (rnd() * 4.0) as usize;
         let m = 2 + (rnd() * 2.0) as usize;
         let m = m.min(n);
-        let a: Vec<String> = (0..n)
-            .map(|i| {
-                format!(
-                    "[{}]",
-                    (0..n)
-                        .map(|j| format!(
-                            "{:.3}",
-                            if i == j {
-                                0.9 + 0.2 * rnd()
-                            } else if rnd() < 0.4 {
-                                rnd() - 0.5
-                            } else {
-                                0.0
-                            }
-                        ))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )
-            })
-            .collect();
-        let b: Vec<String> = (0..n)
-            .map(|i| {
-                format!(
-                    "[{}]",
-                    (0..m)
-                        .map(|j| format!(
-                            "{:.3}",
-                            if i == j {
-                                1.0
-                            } else if rnd() < 0.3 {
-                                rnd() - 0.5
-                            } else {
-                                0.0
-                            }
-                        ))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )
-            })
-            .collect();
+        let a = toml_matrix(n, n, |i, j| {
+            if i == j {
+                0.9 + 0.2 * rnd()
+            } else if rnd() < 0.4 {
+                rnd() - 0.5
+            } else {
+                0.0
+            }
+        });
+        let b = toml_matrix(n, m, |i, j| {
+            if i == j {
+                1.0
+            } else if rnd() < 0.3 {
+                rnd() - 0.5
+            } else {
+                0.0
+            }
+        });
         let na = 3 + (rnd() * 4.0) as usize;
         let graphs = [
             format!("topology = \"undirected\"\nagents = {na}\nfamily = \"cycle\""),
@@ -1092,4 +1070,15 @@ fn random_multi_input_agents_match_the_dense_reference() {
         }
     }
     assert_eq!(fails, 0);
+}
+
+/// The rows `"[a, b, …]"` of a `rows × cols` TOML matrix with entries
+/// `f(i, j)` (taken row by row) to three decimals.
+fn toml_matrix(rows: usize, cols: usize, mut f: impl FnMut(usize, usize) -> f64) -> Vec<String> {
+    (0..rows)
+        .map(|i| {
+            let row: Vec<String> = (0..cols).map(|j| format!("{:.3}", f(i, j))).collect();
+            format!("[{}]", row.join(", "))
+        })
+        .collect()
 }

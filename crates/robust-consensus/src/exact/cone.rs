@@ -172,27 +172,10 @@ fn cholesky(a: &[f64], m: usize) -> Option<Vec<f64>> {
 /// `L⁻¹ y L⁻ᵀ` (None: `x` not positive definite in floating point).
 fn pencil(y: &[f64], x: &[f64], m: usize) -> Option<(f64, f64)> {
     let l = cholesky(x, m)?;
-    // Z = L⁻¹ y (forward substitution per column), then C = Z L⁻ᵀ.
-    let mut z = y.to_vec();
-    for c in 0..m {
-        for i in 0..m {
-            let mut v = z[i * m + c];
-            for k in 0..i {
-                v -= l[i * m + k] * z[k * m + c];
-            }
-            z[i * m + c] = v / l[i * m + i];
-        }
-    }
-    let mut cm = z.clone();
-    for r in 0..m {
-        for i in 0..m {
-            let mut v = z[r * m + i];
-            for k in 0..i {
-                v -= l[i * m + k] * cm[r * m + k];
-            }
-            cm[r * m + i] = v / l[i * m + i];
-        }
-    }
+    // C = L⁻¹ y L⁻ᵀ = L⁻¹ (L⁻¹ y)ᵀ (y symmetric): two forward solves.
+    let z = forward_solve(&l, y, m);
+    let zt: Vec<f64> = (0..m * m).map(|ij| z[(ij % m) * m + ij / m]).collect();
+    let cm = forward_solve(&l, &zt, m);
     let mut sym: Vec<f64> = (0..m * m)
         .map(|ij| 0.5 * (cm[ij] + cm[(ij % m) * m + ij / m]))
         .collect();
@@ -203,6 +186,21 @@ fn pencil(y: &[f64], x: &[f64], m: usize) -> Option<(f64, f64)> {
     let lo = ev.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = ev.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     Some((lo, hi))
+}
+
+/// `L⁻¹ y` for lower triangular `L` (row-major `m × m`), column by column.
+fn forward_solve(l: &[f64], y: &[f64], m: usize) -> Vec<f64> {
+    let mut z = y.to_vec();
+    for c in 0..m {
+        for i in 0..m {
+            let mut v = z[i * m + c];
+            for k in 0..i {
+                v -= l[i * m + k] * z[k * m + c];
+            }
+            z[i * m + c] = v / l[i * m + i];
+        }
+    }
+    z
 }
 
 /// Whether symmetric `s` (formed with an error of Frobenius norm at most

@@ -55,7 +55,7 @@
 use rayon::prelude::*;
 
 use super::model::MomentModel;
-use super::operator::{Reduced, modal_product, pairs, stein_pair};
+use super::operator::{Reduced, modal_product, pairs, pivoted_cholesky, stein_pair};
 use crate::linalg::Matrix;
 
 /// `κ(k, l)` as an `m² × m²` block, entry `(r·m + p)·m² + s·m + q`
@@ -150,20 +150,9 @@ fn kernel_factor(
                 .any(|b| b.as_ref().is_some_and(|b| b[i * m2 + i] != 0.0))
         })
         .collect();
-    let top = diag.iter().copied().fold(0.0, f64::max);
-    let mut res = diag;
-    let mut cols: Vec<Vec<f64>> = Vec::new();
     // The m² columns of mode l, for every k: block κ(k, l) at k·m⁴.
     let mut cache: std::collections::HashMap<usize, Vec<f64>> = std::collections::HashMap::new();
-    while cols.len() < dim {
-        let (p, rp) = res
-            .iter()
-            .copied()
-            .enumerate()
-            .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
-        if rp <= tol * top || rp <= 0.0 {
-            break;
-        }
+    let cols = pivoted_cholesky(diag, tol, |p| {
         let (l, sq) = (p / m2, p % m2);
         if let std::collections::hash_map::Entry::Vacant(e) = cache.entry(l) {
             let blocks: Vec<Option<Vec<f64>>> = (0..modes)
@@ -177,23 +166,12 @@ fn kernel_factor(
             e.insert(all);
         }
         let block = &cache[&l];
-        let s = rp.sqrt();
-        let g: Vec<f64> = (0..dim)
-            .map(|j| {
-                let (k, rpi) = (j / m2, j % m2);
-                let mut v = block[k * m2 * m2 + rpi * m2 + sq];
-                for c in &cols {
-                    v -= c[j] * c[p];
-                }
-                v / s
-            })
-            .collect();
-        for j in 0..dim {
-            res[j] -= g[j] * g[j];
-        }
-        res[p] = 0.0;
-        cols.push(g);
-    }
+        Some(
+            (0..dim)
+                .map(|j| block[(j / m2) * m2 * m2 + (j % m2) * m2 + sq])
+                .collect(),
+        )
+    })?;
     Some((cols, related))
 }
 

@@ -274,10 +274,32 @@ fn kernel_factor(model: &MomentModel, lambda: &[f64], theta: f64, tol: f64) -> O
         return None;
     }
     let diag: Vec<f64> = diag.into_iter().map(|d| d.max(0.0)).collect();
+    pivoted_cholesky(diag, tol, |p| {
+        Some(
+            (0..modes)
+                .into_par_iter()
+                .map_init(Vec::new, |w, j| {
+                    kernel_entry(&f[j], &f[p], &model.b, &model.k, theta, w)
+                })
+                .collect(),
+        )
+    })
+}
+
+/// Pivoted Cholesky of a positive semidefinite matrix given by its
+/// diagonal and a column function: factor columns `g_r` with
+/// `Σ_r g_r g_rᵀ` matching it to relative accuracy `tol` on the diagonal
+/// (largest residual pivot first). None when a column is not available.
+pub(super) fn pivoted_cholesky(
+    diag: Vec<f64>,
+    tol: f64,
+    mut column: impl FnMut(usize) -> Option<Vec<f64>>,
+) -> Option<Vec<Vec<f64>>> {
+    let dim = diag.len();
     let top = diag.iter().copied().fold(0.0, f64::max);
-    let mut res = diag.clone();
+    let mut res = diag;
     let mut cols: Vec<Vec<f64>> = Vec::new();
-    while cols.len() < modes {
+    while cols.len() < dim {
         let (p, rp) = res
             .iter()
             .copied()
@@ -286,14 +308,9 @@ fn kernel_factor(model: &MomentModel, lambda: &[f64], theta: f64, tol: f64) -> O
         if rp <= tol * top || rp <= 0.0 {
             break;
         }
-        let col: Vec<f64> = (0..modes)
-            .into_par_iter()
-            .map_init(Vec::new, |w, j| {
-                kernel_entry(&f[j], &f[p], &model.b, &model.k, theta, w)
-            })
-            .collect();
+        let col = column(p)?;
         let s = rp.sqrt();
-        let g: Vec<f64> = (0..modes)
+        let g: Vec<f64> = (0..dim)
             .map(|j| {
                 let mut v = col[j];
                 for c in &cols {
@@ -302,7 +319,7 @@ fn kernel_factor(model: &MomentModel, lambda: &[f64], theta: f64, tol: f64) -> O
                 v / s
             })
             .collect();
-        for j in 0..modes {
+        for j in 0..dim {
             res[j] -= g[j] * g[j];
         }
         res[p] = 0.0;
@@ -613,27 +630,47 @@ pub fn apply_abar(model: &MomentModel, x: &Matrix, project_out: bool) -> Matrix 
                 (0..n).map(|s| model.k[p * n + s] * xc[j * n + s]).sum()
             })
             .collect();
-        for i in 0..na {
-            for (p, lp) in lk.iter_mut().enumerate() {
-                *lp = model.laplacian[i].iter().map(|&(j, v)| v * kx[j * m + p]).sum();
-            }
-            for r in 0..n {
-                let mut v = if m == 1 {
-                    model.alpha * model.b[r] * lk[0]
-                } else {
-                    model.alpha * (0..m).map(|p| model.b[p * n + r] * lk[p]).sum::<f64>()
-                };
-                for s in 0..n {
-                    v += model.a[(r, s)] * xc[i * n + s];
-                }
-                out[(i * n + r, c)] = v;
-            }
-        }
+        let out_c = out
+            .col_mut(c)
+            .try_as_col_major_mut()
+            .expect("a column of a Mat is contiguous");
+        step_agents(
+            model,
+            xc.try_as_col_major().expect("contiguous").as_slice(),
+            &kx,
+            1.0,
+            &mut lk,
+            out_c.as_slice_mut(),
+        );
         if project_out {
             project(&mut out, c, na, n);
         }
     }
     out
+}
+
+/// `out_i = (A x_i + α B Σ_j L_ij (Kx)_j)·scale` for every agent `i`: one
+/// step of the mean closed loop `Ā` on a state vector `x` (agent-major, `n`
+/// per agent) with `kx = Kx` (agent-major, `m` per agent); `lk` is scratch
+/// of length `m`.
+fn step_agents(model: &MomentModel, x: &[f64], kx: &[f64], scale: f64, lk: &mut [f64], out: &mut [f64]) {
+    let (na, n, m) = (model.agents, model.n, model.m);
+    for i in 0..na {
+        for (p, lp) in lk.iter_mut().enumerate() {
+            *lp = model.laplacian[i].iter().map(|&(j, v)| v * kx[j * m + p]).sum();
+        }
+        for r in 0..n {
+            let mut v = if m == 1 {
+                model.alpha * model.b[r] * lk[0]
+            } else {
+                model.alpha * (0..m).map(|p| model.b[p * n + r] * lk[p]).sum::<f64>()
+            };
+            for s in 0..n {
+                v += model.a[(r, s)] * x[i * n + s];
+            }
+            out[i * n + r] = v * scale;
+        }
+    }
 }
 
 /// Applies Π to column `c` of `m` in place.
@@ -852,22 +889,7 @@ fn markov(model: &MomentModel, theta: f64, red: &mut Reduced, budget: f64) -> Op
                 let col = &q[(gi * m + p) * dim..(gi * m + p + 1) * dim];
                 let kp = &kq[p * na * m..(p + 1) * na * m];
                 let out = &mut next[(gi * m + p) * dim..(gi * m + p + 1) * dim];
-                for i in 0..na {
-                    for (r, l) in lk.iter_mut().enumerate() {
-                        *l = model.laplacian[i].iter().map(|&(j, v)| v * kp[j * m + r]).sum();
-                    }
-                    for r in 0..n {
-                        let mut v = if m == 1 {
-                            model.alpha * model.b[r] * lk[0]
-                        } else {
-                            model.alpha * (0..m).map(|c| model.b[c * n + r] * lk[c]).sum::<f64>()
-                        };
-                        for c in 0..n {
-                            v += model.a[(r, c)] * col[i * n + c];
-                        }
-                        out[i * n + r] = v * scale;
-                    }
-                }
+                step_agents(model, col, kp, scale, &mut lk, out);
                 if model.projected {
                     project_slice(out, na, n);
                 }
