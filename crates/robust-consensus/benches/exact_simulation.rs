@@ -42,7 +42,14 @@ fn exact(c: &mut Criterion) {
 fn simulation(c: &mut Criterion) {
     let mut group = c.benchmark_group("simulate");
     group.sample_size(10);
-    for name in ["bench-ring", "bench-ring-dropout"] {
+    // The drones (n = 6, m = 3, 123 116 links): 9.8e7 link updates per
+    // iteration; the multi-input lane pass.
+    for name in [
+        "bench-ring",
+        "bench-ring-dropout",
+        "bench-drones",
+        "bench-drones-dropout",
+    ] {
         let s = Scenario::from_file(&examples().join(format!("{name}.toml"))).unwrap();
         let d = analyze_with(&s, no_exact()).unwrap().1;
         let sim = Simulator::new(&s, &d, NoiseSampling::Aggregated);

@@ -96,6 +96,12 @@ fn every_model_sampler_has_its_mean_and_variance() {
 
 const PAPER: &str = robust_consensus::scenario::PAPER_EXAMPLE;
 
+/// The agent of `../shared/peers/bench-drones.toml`: a 3-D double
+/// integrator (n = 6, m = 3, sample time 0.1).
+const DRONE_AGENT: &str = "[agent]\n\
+    A = [[1,0.1,0,0,0,0],[0,1,0,0,0,0],[0,0,1,0.1,0,0],[0,0,0,1,0,0],[0,0,0,0,1,0.1],[0,0,0,0,0,1]]\n\
+    B = [[0.005,0,0],[0.1,0,0],[0,0.005,0],[0,0.1,0],[0,0,0.005],[0,0,0.1]]\n";
+
 #[test]
 fn outputs_are_bit_identical_for_any_thread_count() {
     let s = scenario(PAPER);
@@ -122,7 +128,21 @@ fn outputs_are_bit_identical_for_any_thread_count() {
          family = \"path\"\npinned = [2]\n[channel]\nmodel = \"dropout\"\ndelivery = 0.8\n\
          [protocol]\nalpha = 0.2\ndelta = 0.9\n[simulation]\nruns = 12\nsteps = 40\nseed = 5\nx0 = \"random\"\n",
     );
+    // 3-D double integrators (n = 6, m = 3) on 700 agents: the
+    // multi-input lane pass with a helper thread, per-link variances.
+    let drones = scenario(&format!(
+        "{DRONE_AGENT}[graph]\ntopology = \"undirected\"\nagents = 700\nfamily = \"ring-lattice\"\nneighbors = 3\n\
+         [channel]\nvariance = 0.3\ninput_variance = 0.02\n[[channel.link]]\nfrom = 2\nto = 1\nvariance = 0.7\n\
+         [protocol]\nalpha = 0.04\ndelta = 0.9\n[simulation]\nruns = 19\nsteps = 40\nseed = 3\nx0 = \"random\"\n"
+    ));
+    let drones_dropout = scenario(&format!(
+        "{DRONE_AGENT}[graph]\ntopology = \"undirected\"\nagents = 600\nfamily = \"random-geometric\"\nradius = 0.08\nseed = 2\n\
+         [channel]\nmodel = \"dropout\"\ndelivery = 0.7\n\
+         [protocol]\nalpha = 0.04\ndelta = 0.9\n[simulation]\nruns = 11\nsteps = 40\nseed = 8\nx0 = \"random\"\n"
+    ));
     for (name, sc) in [
+        ("drones, gaussian", &drones),
+        ("drones, dropout", &drones_dropout),
         ("paper", &s),
         ("ring dropout", &ring),
         ("rice leader-follower", &rice),
@@ -290,6 +310,55 @@ fn multi_input_simulation_matches_the_exact_mean_square() {
         ),
     ];
     coverage(&cases, 4);
+}
+
+#[test]
+fn multi_input_dropout_and_rank_deficient_noise_match_the_exact_mean_square() {
+    // Dropout with two inputs (a leader-follower path, input noise), and
+    // 3-D double integrators on a path: at most two neighbours give link
+    // noise of rank two or less in ℝ³ (the factor's zero pivots).
+    let cases = [
+        scenario(
+            "[agent]\nA = [[1.0, 0.5, 0.0], [0.0, 1.0, 0.3], [0.1, 0.0, 1.0]]\nB = [[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]\n\
+             [graph]\ntopology = \"leader-follower\"\nagents = 5\nfamily = \"path\"\npinned = [2]\n\
+             [channel]\nmodel = \"dropout\"\ndelivery = 0.7\ninput_variance = 0.05\n\
+             [protocol]\nalpha = 0.2\ndelta = 0.5\n[simulation]\nruns = 1000\nsteps = 60\nx0 = \"random\"\n",
+        ),
+        scenario(&format!(
+            "{DRONE_AGENT}[graph]\ntopology = \"undirected\"\nagents = 5\nfamily = \"path\"\n[channel]\nvariance = 0.5\n\
+             [protocol]\nalpha = 0.2\ndelta = 0.9\n[simulation]\nruns = 1000\nsteps = 60\nx0 = \"random\"\n"
+        )),
+    ];
+    coverage(&cases, 4);
+}
+
+#[test]
+fn multi_input_aggregated_and_per_link_noise_have_the_same_statistics() {
+    // Degree 4 > m = 3: a full-rank covariance per agent; the aggregated
+    // draw (three normals per agent) and one normal per link agree with
+    // each other and with the exact D(k).
+    let s = scenario(&format!(
+        "{DRONE_AGENT}[graph]\ntopology = \"undirected\"\nagents = 8\nfamily = \"ring-lattice\"\nneighbors = 2\n\
+         [channel]\nvariance = 2.0\n[protocol]\nalpha = 0.2\ndelta = 0.9\n[simulation]\nruns = 2000\nsteps = 40\nx0 = \"random\"\n"
+    ));
+    let a = simulate(&s, 2, NoiseSampling::Aggregated, |_| ());
+    let b = simulate(&s, 2, NoiseSampling::PerLink, |o| o.seed = 99);
+    let exact = exact_d(&s, s.simulation.steps);
+    for k in [5, 10, 20, 40] {
+        let (ma, mb) = (a.mean_square[k], b.mean_square[k]);
+        let se = (a.std_error[k].powi(2) + b.std_error[k].powi(2)).sqrt();
+        assert!((ma - mb).abs() < 5.0 * se, "step {k}: {ma} vs {mb} (se {se})");
+        for (name, v, e) in [
+            ("aggregated", ma, a.std_error[k]),
+            ("per-link", mb, b.std_error[k]),
+        ] {
+            assert!(
+                (v - exact[k]).abs() < 5.0 * e.max(1e-3 * exact[k]),
+                "step {k}: {name} {v} vs exact {}",
+                exact[k]
+            );
+        }
+    }
 }
 
 #[test]

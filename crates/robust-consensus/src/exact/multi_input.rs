@@ -14,7 +14,7 @@
 //! with the kernel `κ[(k,r,p),(l,s,q)] = k_rᵀ Z_kl^{pq} k_s`
 //! (`Z^{pq}` for `W = e_p e_qᵀ`) `= Σ_t θ^{−(t+1)} (K F_kᵗ B)[r,p] (K F_lᵗ B)[s,q]`:
 //! a Gram matrix on the index `(mode, r, p)`, positive semidefinite, which
-//! [`kernel_factor`] factors by pivoted Cholesky, `κ ≈ Σ_σ g_σ g_σᵀ`, to
+//! `kernel_factor` factors by pivoted Cholesky, `κ ≈ Σ_σ g_σ g_σᵀ`, to
 //! 1e-15 of its largest diagonal entry (each pivot column comes from one
 //! `n² × n²` elimination per mode with `m` right-hand sides; the `m²`
 //! columns of a mode are computed together and kept).

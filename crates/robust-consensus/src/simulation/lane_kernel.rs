@@ -6,10 +6,10 @@
 use super::*;
 
 impl Simulator {
-    /// Whether the lane kernels apply (single input, and a deterministic,
-    /// aggregated-Gaussian or dropout kernel).
+    /// Whether the lane kernels apply (a deterministic, aggregated-Gaussian
+    /// or dropout kernel, and at most [`lanes::MAX_INPUTS`] inputs).
     pub(super) fn vectorised(&self) -> bool {
-        self.m == 1 && self.kernel != Kernel::General
+        self.m <= lanes::MAX_INPUTS && self.kernel != Kernel::General
     }
 
     /// Up to [`LANES`](lanes::LANES) runs side by side (module docs of
@@ -99,8 +99,9 @@ impl Simulator {
                 }
             }
         }
-        let mut y: Vec<V> = limits::filled(na, [0.0; LANES], "the inputs of a block of runs")?;
-        let mut y_next: Vec<V> = limits::filled(na, [0.0; LANES], "the inputs of a block of runs")?;
+        let m = self.m;
+        let mut y: Vec<V> = limits::filled(na * m, [0.0; LANES], "the inputs of a block of runs")?;
+        let mut y_next: Vec<V> = limits::filled(na * m, [0.0; LANES], "the inputs of a block of runs")?;
         let mut tile_sums: Vec<V> = vec![[0.0; LANES]; tiles * n];
         let mut tile_d: Vec<V> = vec![[0.0; LANES]; tiles];
         let mut sums: Vec<V> = vec![[0.0; LANES]; n];
@@ -109,7 +110,7 @@ impl Simulator {
         // passes produce them for the states they write.
         for (t, ts) in tile_sums.chunks_exact_mut(n).enumerate() {
             for i in t * TILE..((t + 1) * TILE).min(na) {
-                y[i] = self.lane_gain(&x[i * n..(i + 1) * n]);
+                self.lane_inputs(&x[i * n..(i + 1) * n], &mut y[i * m..(i + 1) * m]);
                 for (c, sc) in ts.iter_mut().enumerate() {
                     let v = &x[i * n + c];
                     for l in 0..LANES {
@@ -242,10 +243,13 @@ impl Simulator {
         Ok(records)
     }
 
-    /// `y_i = αK x_i` of every lane (single input).
+    /// `y_i = αK x_i ∈ ℝᵐ` of every lane, row by row ([`gain`]).
     #[inline(always)]
-    pub(super) fn lane_gain(&self, xi: &[lanes::V]) -> lanes::V {
-        gain(&self.ak, xi)
+    pub(super) fn lane_inputs(&self, xi: &[lanes::V], yi: &mut [lanes::V]) {
+        let n = xi.len();
+        for (p, out) in yi.iter_mut().enumerate() {
+            *out = gain(&self.ak[p * n..(p + 1) * n], xi);
+        }
     }
 
     /// The variances of the incoming links `s..e` of one receiver.
@@ -339,6 +343,9 @@ impl Simulator {
     /// loops over it unroll).
     #[inline(always)]
     pub(super) fn lane_pass_dims<const WIDE: bool>(&self, p: Part<'_>) -> lanes::V {
+        if self.m > 1 {
+            return self.lane_multi_dims::<WIDE>(p);
+        }
         match self.n {
             1 => self.lane_pass_impl::<WIDE, 1>(p),
             2 => self.lane_pass_impl::<WIDE, 2>(p),
@@ -640,8 +647,16 @@ mod tests {
     use super::*;
     use crate::analysis::{AnalyzeOptions, analyze_with};
 
+    /// 3-D double integrators (n = 6, m = 3) on a random geometric graph.
+    const DRONES: &str = "[agent]\n\
+        A = [[1,0.1,0,0,0,0],[0,1,0,0,0,0],[0,0,1,0.1,0,0],[0,0,0,1,0,0],[0,0,0,0,1,0.1],[0,0,0,0,0,1]]\n\
+        B = [[0.005,0,0],[0.1,0,0],[0,0.005,0],[0,0.1,0],[0,0,0.005],[0,0,0.1]]\n\
+        [graph]\ntopology = \"undirected\"\nagents = 400\nfamily = \"random-geometric\"\nradius = 0.1\nseed = 7\n\
+        [channel]\nvariance = 0.4\n[protocol]\nalpha = 0.04\ndelta = 0.9\n";
+
     /// The AVX-512, AVX2 and plain builds of the lane kernels give the same
-    /// bits (what makes results independent of the machine's vector unit).
+    /// bits (what makes results independent of the machine's vector unit),
+    /// for one, two and three inputs.
     #[test]
     fn every_instruction_set_gives_the_same_bits() {
         let scenarios = [
@@ -659,6 +674,24 @@ mod tests {
              [channel]\nvariance = 0.2\n[[channel.link]]\nfrom = 2\nto = 1\nvariance = 0.6\n\
              [[channel.link]]\nfrom = 7\nto = 9\nvariance = 0.05\n[protocol]\nalpha = 0.02\ndelta = 0.9\n"
                 .to_string(),
+            // Two inputs: a coupled 3-state agent on a path (agents of
+            // degree 1: a rank-one covariance), input noise, per-link
+            // variances.
+            "[agent]\nA = [[1.0, 0.5, 0.0], [0.0, 1.0, 0.3], [0.1, 0.0, 1.0]]\nB = [[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 300\nfamily = \"path\"\n\
+             [channel]\nvariance = 0.3\ninput_variance = 0.05\n[[channel.link]]\nfrom = 2\nto = 1\nvariance = 0.6\n\
+             [protocol]\nalpha = 0.2\ndelta = 0.5\n"
+                .to_string(),
+            // Three inputs: 3-D double integrators (decoupled axes) on a
+            // random geometric graph, one variance; and under dropout.
+            DRONES.to_string(),
+            DRONES.replace("variance = 0.4", "model = \"dropout\"\ndelivery = 0.7"),
+            // Two inputs, a leader and noise-free links, five states.
+            "[agent]\nA = [[1,0.1,0,0,0],[0,1,0.1,0,0],[0,0,1,0,0],[0,0,0,1,0.1],[0,0,0,0,1]]\n\
+             B = [[0,0],[0,0],[0.1,0],[0,0],[0,0.1]]\n\
+             [graph]\ntopology = \"leader-follower\"\nagents = 280\nfamily = \"path\"\npinned = [2]\n\
+             [channel]\nvariance = 0.0\n[protocol]\nalpha = 0.3\ndelta = 0.9\n"
+                .to_string(),
         ];
         for text in &scenarios {
             let s = Scenario::from_toml(text, std::path::Path::new(".")).unwrap();
@@ -675,7 +708,7 @@ mod tests {
                 assert_eq!(sim.band, 2);
                 assert_eq!(sim.banded, [false, true, true, false]);
             }
-            if text.contains("channel.link") {
+            if text.contains("channel.link") && s.agent.inputs() == 1 {
                 assert!(sim.uniform_var.is_none());
                 // Both the unrolled degrees and the general loop.
                 let degree = |i: usize| sim.in_start[i + 1] - sim.in_start[i];

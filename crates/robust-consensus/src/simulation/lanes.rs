@@ -353,6 +353,121 @@ pub fn aggregated(y: &[V], from: &[u32], var: Var<'_>, z: &V, i: usize) -> V {
     std::array::from_fn(|l| s2[l].sqrt().mul_add(z[l], s1[l]))
 }
 
+/// The most inputs `m` of an agent that the lane kernels take.
+pub const MAX_INPUTS: usize = 8;
+
+/// Entries `(p, q)`, `p ≤ q`, of a symmetric `m × m` matrix
+/// ([`MAX_INPUTS`] at most), packed row by row.
+pub const MAX_PAIRS: usize = MAX_INPUTS * (MAX_INPUTS + 1) / 2;
+
+/// The packed index of entry `(p, q)`, `p ≤ q < m`, of a symmetric
+/// `m × m` matrix stored row by row from the diagonal on.
+#[inline(always)]
+pub const fn pair(m: usize, p: usize, q: usize) -> usize {
+    p * m + q - p * (p + 1) / 2
+}
+
+/// A pivot of the factorisation of [`aggregated_multi`] at or below this
+/// fraction of its diagonal entry is taken as zero (module docs of
+/// [`super`]: the rank-deficient case).
+pub const PIVOT_TOLERANCE: f64 = 1e-12;
+
+/// The input `u ∈ ℝᵐ` (`m ≥ 2`, at most [`MAX_INPUTS`]) of agent `i` under
+/// aggregated Gaussian links: given the states, `Σⱼ σⱼ zⱼ cⱼ` with
+/// `cⱼ = yᵢ − yⱼ ∈ ℝᵐ` (`y = αKx`, agent `j`'s inputs at
+/// `y[j·m..(j + 1)·m]`) is a Gaussian vector of covariance
+/// `C = Σⱼ σⱼ² cⱼcⱼᵀ`, drawn as `L z` with `L Lᵀ = C` and `m` standard
+/// normals `z` ([`factor_times`]); so `u = Σⱼ cⱼ + L z`. The exact
+/// operations, which every build repeats: per link in link order, for
+/// `p < m` `cₚ = yᵢₚ − yⱼₚ` and `s₁ₚ ← s₁ₚ + cₚ`, then for `p ≤ q` in packed
+/// order `Cₚq ← fma(cₚ, c_q, Cₚq)` (uniform variance, then `C ← σ²·C`
+/// entry by entry) or `Cₚq ← fma(σⱼ²·cₚ, c_q, Cₚq)` (per link). The result
+/// is written into `u[..m]`.
+#[inline(always)]
+pub fn aggregated_multi(y: &[V], m: usize, from: &[u32], var: Var<'_>, z: &[V], i: usize, u: &mut [V]) {
+    let yi = &y[i * m..(i + 1) * m];
+    let mut c = [[0.0; LANES]; MAX_PAIRS];
+    let mut s1 = [[0.0; LANES]; MAX_INPUTS];
+    for (t, &j) in from.iter().enumerate() {
+        let yj = &y[j as usize * m..(j as usize + 1) * m];
+        let mut d = [[0.0; LANES]; MAX_INPUTS];
+        for p in 0..m {
+            for l in 0..LANES {
+                d[p][l] = yi[p][l] - yj[p][l];
+                s1[p][l] += d[p][l];
+            }
+        }
+        let mut k = 0;
+        for p in 0..m {
+            for q in p..m {
+                for l in 0..LANES {
+                    let w = match var {
+                        Var::Uniform(_) => d[p][l],
+                        Var::PerLink(v) => v[t] * d[p][l],
+                    };
+                    c[k][l] = w.mul_add(d[q][l], c[k][l]);
+                }
+                k += 1;
+            }
+        }
+    }
+    if let Var::Uniform(v) = var {
+        for ck in c[..m * (m + 1) / 2].iter_mut() {
+            *ck = ck.map(|x| v * x);
+        }
+    }
+    u[..m].copy_from_slice(&s1[..m]);
+    factor_times(m, &mut c, z, u);
+}
+
+/// `u ← u + L z` for the Cholesky factor `L` of the packed symmetric
+/// positive semidefinite `C` (overwritten), column by column: at column
+/// `k` the pivot `d = C_kk` of the Schur complement is kept when
+/// `d > PIVOT_TOLERANCE·C⁰_kk` (the diagonal before the factorisation),
+/// and taken as zero otherwise (with its column: the rank-deficient case,
+/// where `d` is zero up to rounding). The exact operations, which every
+/// build repeats: for `k < m − 1`, `r = 1/d` (0 for a zero pivot),
+/// `s = √r`, `w = s·zₖ`, `uᵢ ← fma(C_ki, w, uᵢ)` for `i ≥ k`, and for
+/// `k < i ≤ j` `C_ij ← fma(−(C_ki·r), C_kj, C_ij)`; for the last column
+/// `uₖ ← fma(√d, zₖ, uₖ)` (0 for a zero pivot). So `Lᵢₖ = C_ki/√d`, and
+/// `L Lᵀ = C` up to the pivots taken as zero.
+#[inline(always)]
+pub fn factor_times(m: usize, c: &mut [V; MAX_PAIRS], z: &[V], u: &mut [V]) {
+    let mut tol = [[0.0; LANES]; MAX_INPUTS];
+    for k in 0..m {
+        tol[k] = c[pair(m, k, k)].map(|x| PIVOT_TOLERANCE * x);
+    }
+    for k in 0..m {
+        let dk = c[pair(m, k, k)];
+        if k + 1 < m {
+            let r: V = std::array::from_fn(|l| if dk[l] > tol[k][l] { 1.0 / dk[l] } else { 0.0 });
+            let w: V = std::array::from_fn(|l| r[l].sqrt() * z[k][l]);
+            for i in k..m {
+                let cki = c[pair(m, k, i)];
+                for l in 0..LANES {
+                    u[i][l] = cki[l].mul_add(w[l], u[i][l]);
+                }
+            }
+            for i in k + 1..m {
+                let cki = c[pair(m, k, i)];
+                let f: V = std::array::from_fn(|l| -(cki[l] * r[l]));
+                for j in i..m {
+                    let ckj = c[pair(m, k, j)];
+                    let cij = &mut c[pair(m, i, j)];
+                    for l in 0..LANES {
+                        cij[l] = f[l].mul_add(ckj[l], cij[l]);
+                    }
+                }
+            }
+        } else {
+            for l in 0..LANES {
+                let s = if dk[l] > tol[k][l] { dk[l].sqrt() } else { 0.0 };
+                u[k][l] = s.mul_add(z[k][l], u[k][l]);
+            }
+        }
+    }
+}
+
 /// `ln 2` split as in fdlibm: a high part with trailing zero bits and the rest.
 const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
 const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);

@@ -20,6 +20,7 @@
 //! | [`sampler`](Sampler) | the channel models' samplers (one gain per draw) |
 //! | `scalar.rs` | the scalar reference kernel: any `m`, any model; the kernel every fast one is tested against |
 //! | `lane_kernel.rs` | the lane kernels: 8 runs side by side, one fused pass per step, and the instruction-set test |
+//! | `lane_multi.rs` | the lane pass of multi-input agents (`2 ≤ m ≤ 8`), with its AVX-512 chunks (`n ≤ 8`, `m ≤ 3`) |
 //! | `isa.rs` | instruction-set detection and the AVX-512 link routines |
 //! | `band.rs` | band detection of the link tables (contiguous neighbours) |
 //! | `tiles.rs` | the tile scheduler: tiles of agents shared by two threads, sums in tile order |
@@ -34,12 +35,12 @@
 //! `(seed, r)` only, in a fixed order: first the random initial state (if
 //! any), then per step, in the scalar kernel, the link gains in link order
 //! (or edge order) and per agent the aggregated normal or input gain; in
-//! the lane kernels ([`lanes`]: single input, Gaussian aggregated,
+//! the lane kernels ([`lanes`]: up to 8 inputs, Gaussian aggregated,
 //! dropout or noise-free links) each tile of 256 agents (below) draws from
 //! its own generator (tile 0 seeded from `(seed, r)`, tile `t ≥ 1` from
 //! that seed and `t`, the random initial state from tile 0's), per chunk
-//! of 64 agents the chunk's aggregated normals, then its input normals,
-//! then the dropout draws link by link. Normals are drawn by the ziggurat
+//! of 64 agents the chunk's aggregated normals (`m` per agent, agent by
+//! agent), then its input normals, then the dropout draws link by link. Normals are drawn by the ziggurat
 //! method in the lane kernels and
 //! by `rand_distr`'s in the scalar one. Runs are grouped in blocks of
 //! [`RUNS_PER_BLOCK`] consecutive runs; blocks run in parallel and their
@@ -77,6 +78,10 @@
 //! `K ≤ 4`: ring lattices, cycles, paths) under one link variance, the
 //! chunks whose agents all have the band read the neighbours at fixed
 //! distances, without the index of each link (11 % off the bench ring).
+//! Multi-input agents (`lane_multi.rs`) keep `y = αK x` as `m` vectors per
+//! agent; their AVX-512 chunks (Gaussian and dropout, `n ≤ 8`, `m ≤ 3`)
+//! skip the zero entries of `A`, `B` and `αK` (as the generic code does) and
+//! prefetch the neighbours' inputs two agents ahead.
 //!
 //! The arithmetic of a step is fixed operation by operation, so that every
 //! build gives the same bits: the link sums of [`lanes::aggregated`] (under
@@ -97,6 +102,19 @@
 //! as one per link ([`NoiseSampling::Aggregated`], the default where it
 //! applies). [`NoiseSampling::PerLink`] draws every link.
 //!
+//! With `m ≥ 2` inputs, `c_ij = K(x_i − x_j) ∈ ℝᵐ` and the link noise
+//! `Σ_j σ_ij z_ij c_ij` is, given the state, a Gaussian vector of covariance
+//! `C_i = Σ_j σ_ij² c_ij c_ijᵀ`: it is drawn as `L_i z_i` with `L_i L_iᵀ = C_i`
+//! (Cholesky) and `m` normals per agent ([`lanes::aggregated_multi`]). `C_i`
+//! is singular when agent `i` has fewer than `m` neighbours, or when their
+//! differences are collinear, or when `K` leaves inputs equal: a pivot at or
+//! below `1e-12` of its diagonal entry ([`lanes::PIVOT_TOLERANCE`]) is taken
+//! as zero with its column, which is exact when the pivot is zero up to
+//! rounding and otherwise drops a variance below `1e-12` relative in that
+//! direction. The tests compare the two samplings with each other and with
+//! the exact `D(k)` for `m = 3`, and the rank-deficient case (a path) with
+//! the exact `D(k)`.
+//!
 //! # Statistics
 //!
 //! See [`stats`]: the mean-square disagreement `D(k)` with its standard error
@@ -110,6 +128,7 @@ pub mod stats;
 mod band;
 mod isa;
 mod lane_kernel;
+mod lane_multi;
 mod sampler;
 mod scalar;
 mod tiles;
@@ -131,6 +150,7 @@ use isa::Isa;
 #[cfg(target_arch = "x86_64")]
 use isa::*;
 use lane_kernel::*;
+use lane_multi::MultiRows;
 use relay::Relay;
 pub use sampler::Sampler;
 pub use stats::{RunRecord, SimulationResult, Statistics};
@@ -224,6 +244,9 @@ pub struct Simulator {
     b: Vec<f64>,
     /// `α K`, row-major `m × n`.
     ak: Vec<f64>,
+    /// The rows of `A`, `B` and `αK` without their zeros (the multi-input
+    /// lane pass; empty for one input).
+    multi: MultiRows,
     /// Incoming links of agent `i`: `in_start[i]..in_start[i + 1]`.
     in_start: Vec<usize>,
     in_from: Vec<u32>,
@@ -327,11 +350,13 @@ impl Simulator {
             }
             _ => false,
         };
+        // The lane kernels take up to `MAX_INPUTS` inputs.
+        let lanes_fit = m <= lanes::MAX_INPUTS;
         let kernel = if noiseless && ch.is_white() {
             Kernel::Deterministic
-        } else if all_gaussian && !reciprocal && m == 1 && sampling == NoiseSampling::Aggregated {
+        } else if all_gaussian && !reciprocal && lanes_fit && sampling == NoiseSampling::Aggregated {
             Kernel::AggregatedGaussian
-        } else if one_dropout && !reciprocal && m == 1 {
+        } else if one_dropout && !reciprocal && lanes_fit {
             Kernel::Dropout
         } else {
             Kernel::General
@@ -345,13 +370,24 @@ impl Simulator {
         } else {
             (0, Vec::new())
         };
+        let (a, b, ak) = (
+            rows(&s.agent.a, 1.0),
+            rows(&s.agent.b, 1.0),
+            rows(&design.k, design.alpha),
+        );
+        let multi = if m > 1 {
+            MultiRows::new(&a, &b, &ak, n, m)
+        } else {
+            MultiRows::default()
+        };
         Simulator {
             agents,
             n,
             m,
-            a: rows(&s.agent.a, 1.0),
-            b: rows(&s.agent.b, 1.0),
-            ak: rows(&design.k, design.alpha),
+            a,
+            b,
+            ak,
+            multi,
             in_start,
             in_from,
             in_slot,
@@ -366,7 +402,7 @@ impl Simulator {
             dropout_threshold,
             leader_follower: s.graph.topology() == Topology::LeaderFollower,
             links: links.len(),
-            per_link_possible: all_gaussian && !reciprocal && m == 1,
+            per_link_possible: all_gaussian && !reciprocal && lanes_fit,
         }
     }
 

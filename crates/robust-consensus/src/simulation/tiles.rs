@@ -17,7 +17,7 @@ impl Simulator {
         let chunk = CHUNK.min(self.agents);
         let gaussian = self.kernel == Kernel::AggregatedGaussian;
         Scratch {
-            z: vec![[0.0; lanes::LANES]; if gaussian { chunk } else { 0 }],
+            z: vec![[0.0; lanes::LANES]; if gaussian { chunk * self.m } else { 0 }],
             zi: vec![[0.0; lanes::LANES]; if self.input_sd.is_empty() { 0 } else { chunk }],
             xi: vec![[0.0; lanes::LANES]; self.n],
         }
@@ -35,7 +35,7 @@ impl Simulator {
     /// core's cache (the whole block, 2.5 MB on the bench, does not fit in
     /// one core's 2 MB L2).
     pub(super) fn work_tiles(&self, isa: Isa, p: TilePass, scratch: &mut Scratch, from_back: bool) {
-        let (na, n, tiles) = (self.agents, self.n, self.tiles() as u64);
+        let (na, n, m, tiles) = (self.agents, self.n, self.m, self.tiles() as u64);
         let step = if from_back { 1u64 << 32 } else { 1 };
         loop {
             // SAFETY: the counter outlives the pass ([`TilePass`]).
@@ -63,8 +63,8 @@ impl Simulator {
                     x: std::slice::from_raw_parts_mut(p.x.add(a * n), (b - a) * n),
                     first: a,
                     centre: std::slice::from_raw_parts(p.centre, n),
-                    y: std::slice::from_raw_parts(p.y, na),
-                    y_next: std::slice::from_raw_parts_mut(p.y_next.add(a), b - a),
+                    y: std::slice::from_raw_parts(p.y, na * m),
+                    y_next: std::slice::from_raw_parts_mut(p.y_next.add(a * m), (b - a) * m),
                     scratch,
                     sums: std::slice::from_raw_parts_mut(p.sums.add(t * n), n),
                     rng: &mut (*p.rngs.add(t)).0,
