@@ -20,7 +20,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use robust_consensus::analysis::{AnalyzeOptions, analyze_with};
 use robust_consensus::exact::{BestAlphaPolicy, ExactOptions};
-use robust_consensus::scenario::{PAPER_EXAMPLE, Scenario, riccati_problem};
+use robust_consensus::scenario::{GainRule, Objective, PAPER_EXAMPLE, Scenario, riccati_problem};
 
 /// Mean-square consensus of multi-agent systems over stochastic uncertain
 /// channels (Li & Chen): analysis of the paper's Theorems 1–3 and MARE
@@ -55,6 +55,21 @@ enum Command {
         /// `rcons verify`; forms it at any size (it costs O(((N−1)n)³)).
         #[arg(long, value_name = "FILE")]
         certificate: Option<PathBuf>,
+    },
+    /// Design the exact-optimal gain (`gain = "exact-optimal"` whatever the
+    /// file says) and print it beside the MARE gain: K, s*, ρ, critical
+    /// σ²_max, critical delivery, the theorem's certified σ²_max for the
+    /// MARE gain, and the robustness gained.
+    Design {
+        /// Scenario file (TOML). Without it, the paper's Section 6 example.
+        file: Option<PathBuf>,
+        /// What to optimise: critical-scale (default, or the file's
+        /// `protocol.objective`), decay, delivery.
+        #[arg(long, value_name = "OBJECTIVE")]
+        objective: Option<String>,
+        /// Print one JSON object on stdout instead of the table.
+        #[arg(long)]
+        json: bool,
     },
     /// Check a certificate written by `rcons analyze --certificate`:
     /// evaluates T on X (or M(1) on w) from the operator's parameters in the
@@ -367,6 +382,61 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 println!("{text}");
             } else {
                 print!("{}", report::analysis(&analysis, &source));
+            }
+        }
+        Command::Design {
+            file,
+            objective,
+            json,
+        } => {
+            let (mut scenario, source) = load(file.as_deref())?;
+            let objective = match objective.as_deref() {
+                None => match scenario.protocol.gain {
+                    GainRule::ExactOptimal(o) => o,
+                    _ => Objective::CriticalScale,
+                },
+                Some("critical-scale") => Objective::CriticalScale,
+                Some("decay") => Objective::Decay,
+                Some("delivery") => Objective::Delivery,
+                Some(other) => {
+                    return Err(bad_input(format!(
+                        "--objective {other}: expected critical-scale, decay or delivery"
+                    )));
+                }
+            };
+            let no_exact = AnalyzeOptions {
+                exact: false,
+                ..AnalyzeOptions::default()
+            };
+            // The MARE design, for the theorem's certified σ²_max.
+            scenario.protocol.gain = GainRule::Mare;
+            let mare = analyze_with(&scenario, no_exact).map_err(bad_input)?.0;
+            scenario.protocol.gain = GainRule::ExactOptimal(objective);
+            let optimised = analyze_with(&scenario, no_exact).map_err(bad_input)?.0;
+            let Some(result) = optimised.optimal_gain else {
+                return Err(Failure {
+                    status: 1,
+                    message: "no optimisation result".into(),
+                });
+            };
+            let certified = mare
+                .sufficient
+                .certified_sigma2_max
+                .filter(|_| mare.sufficient.certified == Some(true));
+            if json {
+                let out = serde_json::json!({
+                    "optimal_gain": result,
+                    "theorem": mare.sufficient.theorem,
+                    "mare_certified_sigma2_max": certified,
+                    "sigma2_max": mare.channels.sigma2_max,
+                });
+                let text = serde_json::to_string_pretty(&out).map_err(|e| Failure {
+                    status: 1,
+                    message: e.to_string(),
+                })?;
+                println!("{text}");
+            } else {
+                print!("{}", report::design(&result, &mare, certified, &source));
             }
         }
         Command::Sweep {

@@ -209,12 +209,28 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
     }
     t.row("δ", format!("{}   ({})", num(d.delta), d.delta_rule));
     t.rows("Q", matrix(&d.q));
-    t.rows("P (MARE, R = 0, γ = 1 − δ²)", matrix(&d.p));
-    t.rows("K = −(BᵀPB)⁻¹BᵀPA", matrix(&d.k));
-    t.row(
-        "MARE relative residual",
-        format!("{}   ({} iterations)", num(d.mare_residual), d.mare_iterations),
-    );
+    match &d.p {
+        Some(p) => t.rows("P (MARE, R = 0, γ = 1 − δ²)", matrix(p)),
+        None => t.row("P (MARE)", d.mare_note.clone().unwrap_or_default()),
+    }
+    match d.gain_rule {
+        "mare" => t.rows("K = −(BᵀPB)⁻¹BᵀPA", matrix(&d.k)),
+        rule => {
+            t.rows(&format!("K ({rule})"), matrix(&d.k));
+            if let Some(mk) = &d.mare_k {
+                t.rows("MARE gain −(BᵀPB)⁻¹BᵀPA", matrix(mk));
+            }
+            if let Some(note) = d.gain_note {
+                t.row("theorems", note);
+            }
+        }
+    }
+    if let (Some(r), Some(it)) = (d.mare_residual, d.mare_iterations) {
+        t.row(
+            "MARE relative residual",
+            format!("{}   ({it} iterations)", num(r)),
+        );
+    }
 
     let s = &a.sufficient;
     match s.theorem {
@@ -297,6 +313,7 @@ fn exact_section(t: &mut Table, a: &Analysis) {
         },
         match s.theorem {
             None => "-".into(),
+            Some(_) if s.gain_note.is_some() => "not for this gain".into(),
             Some(_) if holds => "guaranteed".into(),
             Some(_) => "not guaranteed".into(),
         },
@@ -443,4 +460,118 @@ pub fn simulation<S: serde::Serialize>(s: &robust_consensus::simulation::output:
         t.row("", f);
     }
     t.out
+}
+
+/// The table of `rcons design`: the MARE gain and the exact-optimal one
+/// side by side.
+pub fn design(
+    o: &robust_consensus::design::optimal::OptimalGain,
+    mare: &robust_consensus::analysis::Analysis,
+    certified: Option<f64>,
+    source: &str,
+) -> String {
+    use robust_consensus::design::optimal::GainFigures;
+    let mut out = format!(
+        "rcons design: {source}\n\nObjective: {} (α = {} kept; K = F/α)\n\n",
+        o.objective,
+        num(o.alpha)
+    );
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), num);
+    let gain = |g: &GainFigures| {
+        g.k.iter()
+            .map(|r| {
+                format!(
+                    "[{}]",
+                    r.iter().map(|v| format!("{v:.6}")).collect::<Vec<_>>().join(", ")
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let delivery = |g: &GainFigures| match g.critical_delivery {
+        None => "-".to_string(),
+        Some(None) => "none (q = 1 fails)".to_string(),
+        Some(Some(q)) => num(q),
+    };
+    // With no optimum, the second column has nothing to show but that.
+    let none = o.unbounded.is_some();
+    let second = |v: String| if none { "-".to_string() } else { v };
+    let rows: Vec<(&str, String, String)> = vec![
+        ("gain K", gain(&o.mare), second(gain(&o.optimal))),
+        (
+            "s* (critical variance scale)",
+            opt(o.mare.critical_scale),
+            if none {
+                "unbounded (no optimum)".into()
+            } else {
+                opt(o.optimal.critical_scale)
+            },
+        ),
+        (
+            "ρ at the scenario's variances",
+            num(o.mare.spectral_radius),
+            second(num(o.optimal.spectral_radius)),
+        ),
+        (
+            "ρ(T₀), noise-free",
+            num(o.mare.mean_radius),
+            second(num(o.optimal.mean_radius)),
+        ),
+        (
+            "critical σ²_max",
+            opt(o.mare.critical_sigma2_max),
+            second(opt(o.optimal.critical_sigma2_max)),
+        ),
+        (
+            "critical delivery",
+            delivery(&o.mare),
+            second(delivery(&o.optimal)),
+        ),
+        (
+            "theorem's certified σ²_max",
+            match (mare.sufficient.theorem, certified) {
+                (Some(t), Some(c)) => format!("{} (Theorem {t})", num(c)),
+                (Some(t), None) => format!("not certified (Theorem {t})"),
+                (None, _) => "no theorem".into(),
+            },
+            "- (theorems certify the MARE gain only)".into(),
+        ),
+    ];
+    let w0 = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);
+    let w1 = rows.iter().map(|r| r.1.chars().count()).max().unwrap_or(0).max(9);
+    out.push_str(&format!(
+        "  {:w0$}  {:w1$}  {}\n",
+        "", "MARE gain", "exact-optimal"
+    ));
+    for (k, a, b) in &rows {
+        let pad0 = w0 - k.chars().count();
+        let pad1 = w1 - a.chars().count();
+        out.push_str(&format!(
+            "  {k}{}  {a}{}  {b}\n",
+            " ".repeat(pad0),
+            " ".repeat(pad1)
+        ));
+    }
+    out.push('\n');
+    if let Some(why) = &o.unbounded {
+        out.push_str(&format!("Unbounded: {why}\n"));
+    } else {
+        if let Some(r) = o.ratio {
+            out.push_str(&format!("Robustness gained ({}): {}×\n", o.objective, num(r)));
+        }
+        if let Some(c) = &o.local_check {
+            out.push_str(&format!(
+                "Local optimality: {} ({} probes at a relative step of {:e}; best improvement {:.3e})\n",
+                if c.holds { "holds" } else { "FAILS" },
+                c.probes,
+                c.step,
+                c.best_improvement
+            ));
+        }
+    }
+    out.push_str(&format!(
+        "Search: {} Nelder–Mead iterations, {} evaluations of the exact analysis\n",
+        o.iterations, o.evaluations
+    ));
+    out
 }

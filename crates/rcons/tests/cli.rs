@@ -177,6 +177,7 @@ fn help_explains_every_command() {
         vec!["--help"],
         vec!["analyze", "--help"],
         vec!["riccati", "--help"],
+        vec!["design", "--help"],
         vec!["example", "--help"],
     ] {
         let o = rcons(&cmd);
@@ -443,6 +444,102 @@ fn bad_inputs_exit_2_with_named_field() {
     let mut not_utf8 = GOOD.as_bytes().to_vec();
     not_utf8.extend_from_slice(b"# \xff\xfe\n");
     bad("not-utf8", &not_utf8, &["not UTF-8"]);
+    // Gains.
+    bad(
+        "gain-shape",
+        &edit("Q = 3.0", "Q = 3.0\ngain = [[1.0, 2.0, 3.0]]"),
+        &["protocol.gain", "1 × 2", "1 × 3"],
+    );
+    bad(
+        "gain-rows",
+        &edit("Q = 3.0", "Q = 3.0\ngain = [[1.0], [2.0]]"),
+        &["protocol.gain", "2 × 1"],
+    );
+    bad(
+        "gain-nan",
+        &edit("Q = 3.0", "Q = 3.0\ngain = [[nan, 1.0]]"),
+        &["protocol.gain[1][1]", "NaN"],
+    );
+    bad(
+        "gain-ragged",
+        &edit("Q = 3.0", "Q = 3.0\ngain = [[1.0, 2.0], [3.0]]"),
+        &["protocol.gain", "ragged"],
+    );
+    bad(
+        "gain-word",
+        &edit("Q = 3.0", "Q = 3.0\ngain = \"optimal\""),
+        &["protocol.gain", "exact-optimal"],
+    );
+    bad(
+        "gain-cell",
+        &edit("Q = 3.0", "Q = 3.0\ngain = [[1.0, \"x\"]]"),
+        &["protocol.gain[1][2]", "not a number"],
+    );
+    bad(
+        "objective-alone",
+        &edit("Q = 3.0", "Q = 3.0\nobjective = \"decay\""),
+        &["protocol.objective", "exact-optimal"],
+    );
+    bad(
+        "objective-word",
+        &edit(
+            "Q = 3.0",
+            "Q = 3.0\ngain = \"exact-optimal\"\nobjective = \"speed\"",
+        ),
+        &["protocol.objective", "critical-scale"],
+    );
+}
+
+#[test]
+fn given_and_optimised_gains_are_analysed_and_designed() {
+    let dir = scratch_dir("gains");
+    // A given gain with which even the noise-free network fails: a result
+    // (exit 0, ρ(T₀) ≥ 1), and the theorems certify nothing.
+    let path = dir.join("given.toml");
+    std::fs::write(&path, GOOD.replace("Q = 3.0", "Q = 3.0\ngain = [[0.5, 0.5]]")).unwrap();
+    let j = json(&["analyze", path.to_str().unwrap(), "--json"]);
+    assert_eq!(j["design"]["gain_rule"], "given");
+    assert!(close(&j["design"]["K"][0][0], 0.5, 0.0));
+    assert!(close(&j["design"]["mare_K"][0][1], -1.103840474915, 1e-9));
+    assert_eq!(j["sufficient"]["certified"], false);
+    assert!(j["sufficient"]["certified_sigma2_max"].is_null());
+    assert!(
+        j["sufficient"]["gain_note"]
+            .as_str()
+            .unwrap()
+            .contains("certify nothing")
+    );
+    assert!(j["exact"]["mean_radius"].as_f64().unwrap() >= 1.0);
+    assert_eq!(j["exact"]["mean_square_stable"], false);
+    // `rcons design` on an unstable agent: bounded, the optimum beats the MARE gain.
+    let path = dir.join("unstable.toml");
+    std::fs::write(
+        &path,
+        "[agent]\nA = [[1.1, 0.2], [0.0, 1.05]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"undirected\"\nagents = 4\n\
+         family = \"cycle\"\n[channel]\nvariance = 0.05\n[protocol]\nalpha = 0.3\ndelta = 0.5\n",
+    )
+    .unwrap();
+    let o = rcons(&["design", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    for needle in [
+        "MARE gain",
+        "exact-optimal",
+        "Robustness gained",
+        "Local optimality: holds",
+    ] {
+        assert!(out.contains(needle), "missing {needle} in\n{out}");
+    }
+    let j = json(&["design", path.to_str().unwrap(), "--json"]);
+    assert!(j["optimal_gain"]["ratio"].as_f64().unwrap() > 1.5);
+    assert!(close(&j["mare_certified_sigma2_max"], 0.5, 1e-9));
+    // The paper's double integrators: s* has no optimum, reported.
+    let o = rcons(&["design"]);
+    assert!(o.status.success());
+    assert!(stdout(&o).contains("no optimum"), "{}", stdout(&o));
+    let o = rcons(&["design", "--objective", "fastest"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--objective"));
 }
 
 #[test]

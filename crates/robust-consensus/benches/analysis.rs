@@ -61,5 +61,35 @@ fn analysis(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, mare, spectra, analysis);
+/// The exact-optimal gain (whole `analyze_with`, design included): the
+/// paper's example for the decay (its s* has no optimum), and the bounded
+/// unstable-agent case for s*.
+fn optimal_gain(c: &mut Criterion) {
+    let mut group = c.benchmark_group("design");
+    group.sample_size(10);
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples");
+    let paper = robust_consensus::scenario::PAPER_EXAMPLE.replace(
+        "delta = 0.9",
+        "delta = 0.9\ngain = \"exact-optimal\"\nobjective = \"decay\"",
+    );
+    let cases = [
+        ("paper-decay", Scenario::from_toml(&paper, &dir).unwrap()),
+        (
+            "unstable-cycle-critical-scale",
+            Scenario::from_file(&dir.join("design/unstable-cycle.toml")).unwrap(),
+        ),
+    ];
+    let opts = robust_consensus::analysis::AnalyzeOptions {
+        exact: false,
+        ..Default::default()
+    };
+    for (name, s) in &cases {
+        group.bench_function(*name, |b| {
+            b.iter(|| robust_consensus::analysis::analyze_with(s, opts).unwrap())
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, mare, spectra, analysis, optimal_gain);
 criterion_main!(benches);

@@ -19,14 +19,28 @@
 //!   `mean` (the common μ, null when the links differ), `white`.
 //! * `design`: `alpha` (as applied by the agents), `effective_alpha` (αμ,
 //!   what the theorems see), `alpha_rule`, `delta`, `delta_rule`, `Q`, `P`, `K`
-//!   (arrays of rows), `mare_residual`, `mare_iterations`.
+//!   (arrays of rows; `K` the gain the agents use), `gain_rule` (`"mare"`,
+//!   `"given"`, `"exact-optimal"`), `mare_K` (the MARE gain, when `K` is
+//!   another), `mare_residual`, `mare_iterations` (`P` and these null when a
+//!   given gain's MARE has no solution: `mare_note`), `gain_note` (for a gain
+//!   that is not the MARE's: the theorems certify nothing).
+//! * `optimal_gain` (only with `gain = "exact-optimal"`,
+//!   [`crate::design::optimal`]): `objective`, `alpha` (kept), `optimal` and
+//!   `mare` (each: `K`, `mean_radius`, `spectral_radius`, `critical_scale`,
+//!   `critical_sigma2_max`, `critical_delivery` for dropout channels),
+//!   `ratio` (robustness gained), `iterations`, `evaluations`,
+//!   `local_check` (`holds`, `step`, `probes`, `best_improvement`),
+//!   `unbounded` (why the objective has no optimum; the gain is then the
+//!   MARE's).
 //! * `sufficient`: `theorem` (1, 2, 3 or null), `reason` (why null),
 //!   `lhs`, `rhs`, `holds`, `certified`, `delta_interval` (`[√LHS, 1/M(A)]`,
 //!   empty when the first is not below the second), `max_sigma2_max`,
 //!   `max_sigma2_max_optimal_alpha` (null when unbounded), `max_sigma2_max_remark2`
 //!   (`concons1n`; null for Theorem 3 and when unbounded), `margins_note`
 //!   (why either is null),
-//!   `certified_sigma2_max`, `optimal_alpha`, `remark2_alpha`.
+//!   `certified_sigma2_max`, `optimal_alpha`, `remark2_alpha`, `gain_note`
+//!   (a gain that is not the MARE's: `certified` is false and
+//!   `certified_sigma2_max` null).
 //! * `exact`: the exact mean-square analysis ([`crate::exact`]):
 //!   `skipped` (with `reason` and `memory_needed_bytes`), `method`
 //!   (`"modal"` or `"markov"`), `spectral_radius`, `spectral_radius_bracket`
@@ -66,7 +80,7 @@ use crate::conditions::{Condition, Theorem, noise_free_lhs, theorem1, theorem2, 
 use crate::design::{self, DesignError, DesignReport};
 use crate::exact::{Context, ExactOptions, ExactReport, analyze_exact};
 use crate::graph::{Spectrum, Topology};
-use crate::scenario::Scenario;
+use crate::scenario::{GainRule, Scenario};
 
 /// Graph facts.
 #[derive(Debug, Clone, Serialize)]
@@ -205,6 +219,10 @@ pub struct SufficientReport {
     pub optimal_alpha: Option<f64>,
     /// Remark 2's α.
     pub remark2_alpha: Option<f64>,
+    /// For a gain that is not the MARE's: the theorems certify nothing
+    /// (`certified` false, `certified_sigma2_max` null).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gain_note: Option<&'static str>,
 }
 
 /// The whole analysis.
@@ -222,6 +240,9 @@ pub struct Analysis {
     pub sufficient: SufficientReport,
     /// The exact mean-square analysis (null when not requested).
     pub exact: Option<ExactReport>,
+    /// The exact-optimal gain (`gain = "exact-optimal"` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub optimal_gain: Option<design::optimal::OptimalGain>,
     /// One-line verdict.
     pub verdict: String,
 }
@@ -321,7 +342,23 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
         (rule.0 / mu, rule.1)
     };
     let delta = design::choose_delta(s.protocol.delta, condition.as_ref(), alpha.0 * mu, mahler);
-    let design = design::design(s, alpha, delta, mu)?;
+    let mut design = design::design(s, alpha, delta, mu)?;
+    let sigma2_report = if matches!(theorem, Ok(Theorem::Three)) {
+        s.channels.rho2()
+    } else {
+        sigma2_link
+    };
+    let optimal_gain = match s.protocol.gain {
+        GainRule::ExactOptimal(objective) => {
+            let o = design::optimal::optimise(s, &design, objective, sigma2_report);
+            if o.unbounded.is_none() {
+                design.k = crate::linalg::from_rows(&o.optimal.k);
+                design.gain_rule = "exact-optimal";
+            }
+            Some(o)
+        }
+        _ => None,
+    };
 
     let graph = GraphReport {
         agents: s.graph.agents(),
@@ -349,11 +386,7 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
         models: ModelReport::of(&s.channels),
         mean: s.channels.common_mean(),
         white: s.channels.is_white(),
-        sigma2_max: if matches!(theorem, Ok(Theorem::Three)) {
-            s.channels.rho2()
-        } else {
-            sigma2_link
-        },
+        sigma2_max: sigma2_report,
         link_variance_min: lv.iter().copied().fold(f64::INFINITY, f64::min).min(f64::MAX),
         link_variance_max: lv.iter().copied().fold(0.0, f64::max),
         input_variance_max: s.channels.rho2(),
@@ -361,16 +394,19 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
         input_noise: s.channels.has_input_noise(),
     };
     let (a, d) = (design.effective_alpha, design.delta);
+    // The theorems certify the MARE gain only.
+    let mare_gain = design.is_mare_gain();
     let sufficient = match (&condition, &theorem) {
         (Some(c), _) => {
             let (any_alpha, remark2) = (c.max_sigma2_any_alpha(), c.remark2_bound());
             SufficientReport {
+                gain_note: (!mare_gain).then_some(design::GAIN_NOTE),
                 theorem: Some(c.theorem.number()),
                 reason: None,
                 lhs: Some(c.lhs(a)),
                 rhs: Some(c.rhs()),
                 holds: Some(c.holds(a)),
-                certified: Some(c.certifies(a, d)),
+                certified: Some(mare_gain && c.certifies(a, d)),
                 delta_interval: Some({
                     let (lo, hi) = c.delta_interval(a);
                     [lo, hi]
@@ -379,7 +415,7 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
                 max_sigma2_max_optimal_alpha: any_alpha,
                 max_sigma2_max_remark2: remark2,
                 margins_note: margins_note(c.theorem, any_alpha, remark2),
-                certified_sigma2_max: Some(c.certified_sigma2(a, d)),
+                certified_sigma2_max: mare_gain.then(|| c.certified_sigma2(a, d)),
                 optimal_alpha: Some(c.optimal_alpha()),
                 remark2_alpha: Some(c.remark2_alpha()),
             }
@@ -422,6 +458,7 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
             design: design.report(),
             sufficient,
             exact,
+            optimal_gain,
             verdict,
         },
         design,
@@ -498,6 +535,11 @@ fn interval(lo: f64, hi: f64) -> String {
 }
 
 fn theorem_verdict(s: &SufficientReport, delta: f64) -> String {
+    if let (Some(t), Some(_)) = (s.theorem, s.gain_note) {
+        return format!(
+            "Theorem {t} certifies the MARE gain only: for this gain the theorems certify nothing"
+        );
+    }
     let Some(t) = s.theorem else {
         return format!(
             "no theorem of the paper covers this scenario ({}); K was designed, consensus is not decided here",

@@ -126,6 +126,15 @@ impl Channels {
         self.link_mean.iter().all(|&m| m == first).then_some(first)
     }
 
+    /// Whether there are links and every one is a Bernoulli dropout channel.
+    pub fn is_dropout(&self) -> bool {
+        !self.link_model.is_empty()
+            && self
+                .link_model
+                .iter()
+                .all(|&m| matches!(self.models[m as usize], ChannelModel::Dropout { .. }))
+    }
+
     /// Whether every link model is white in time.
     pub fn is_white(&self) -> bool {
         self.link_model

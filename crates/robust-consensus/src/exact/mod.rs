@@ -1110,17 +1110,7 @@ pub fn analyze_exact(s: &Scenario, d: &Design, ctx: Context, opts: ExactOptions)
         _ => None,
     };
     // Dropout: critical delivery.
-    let models = s.channels.models();
-    let used: Vec<&ChannelModel> = s
-        .channels
-        .link_model()
-        .iter()
-        .map(|&i| &models[i as usize])
-        .collect();
-    if opts.critical_delivery
-        && !used.is_empty()
-        && used.iter().all(|m| matches!(m, ChannelModel::Dropout { .. }))
-    {
+    if opts.critical_delivery && s.channels.is_dropout() {
         rep.critical_delivery = Some(critical_delivery(s, d));
     }
     let agents = ex.model.agents;

@@ -33,6 +33,10 @@
 //! alpha = 0.25                   # | "optimal" (default) | "remark2" | "variance-free"
 //! delta = 0.9                    # | "auto" (default)
 //! Q = 3.0                        # scalar q (q·I, default 1) or a matrix
+//! # gain = "mare"                # (default) K = −(BᵀPB)⁻¹BᵀPA of the MARE
+//! #                              # | [[k11, …, k1n], …]  a given m × n K, used as is
+//! #                              # | "exact-optimal"  the K the exact analysis finds best
+//! # objective = "critical-scale" # with "exact-optimal": | "decay" | "delivery"
 //!
 //! # [simulation] runs, steps, seed, x0: see SimulationSettings
 //! # [sweep]      axes and options of `rcons sweep`: see crate::sweep
@@ -66,6 +70,17 @@
 //!
 //! **Q** defaults to the identity.
 //!
+//! **Gains.** The theorems certify the MARE gain only. A given gain (an
+//! `m × n` matrix) is used as is, with the α of `alpha` (the agents apply
+//! `α K`); an `"exact-optimal"` gain is found by [`crate::design::optimal`]
+//! from the MARE gain (which is still designed, as the start and the
+//! comparison), with the same α (the optimiser works on `F = αK` and reports
+//! `K = F/α`). For both the theorems certify nothing and the report says so;
+//! the exact analysis gives the verdict. `objective` (only with
+//! `"exact-optimal"`): `"critical-scale"` maximises s*, `"decay"` minimises
+//! ρ at the scenario's variances, `"delivery"` minimises the critical
+//! delivery probability of dropout links.
+//!
 //! # Where things are
 //!
 //! The format is read in two stages: [`raw`] deserialises the TOML as
@@ -81,7 +96,7 @@
 //! | `graph.rs` | `[graph]`: topology, families, explicit edges, pinned followers |
 //! | `edges.rs` | the `edges_file` reader |
 //! | `channel.rs` | `[channel]`: models, coupling, overrides |
-//! | `protocol.rs` | `[protocol]`: α, δ̆, Q |
+//! | `protocol.rs` | `[protocol]`: α, δ̆, Q, the gain |
 //! | `simulation.rs` | `[simulation]`: runs, steps, seed, initial states |
 //! | `riccati.rs` | the file of `rcons riccati` |
 
@@ -184,6 +199,41 @@ pub enum AlphaRule {
     VarianceFree,
 }
 
+/// Which gain `K` the agents use.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GainRule {
+    /// The MARE gain `K = −(BᵀPB)⁻¹BᵀPA` (the paper's, which the theorems
+    /// certify).
+    Mare,
+    /// A given `m × n` gain, used as is.
+    Given(Matrix),
+    /// The gain that the exact analysis finds best for the objective
+    /// ([`crate::design::optimal`]).
+    ExactOptimal(Objective),
+}
+
+/// What `gain = "exact-optimal"` optimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Objective {
+    /// Maximise s*, the common factor on all channel variances tolerated.
+    CriticalScale,
+    /// Minimise ρ at the scenario's variances.
+    Decay,
+    /// Minimise the critical delivery probability (dropout links).
+    Delivery,
+}
+
+impl Objective {
+    /// The name in the scenario file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::CriticalScale => "critical-scale",
+            Objective::Decay => "decay",
+            Objective::Delivery => "delivery",
+        }
+    }
+}
+
 /// How δ̆ is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum DeltaRule {
@@ -202,6 +252,8 @@ pub struct Protocol {
     pub delta: DeltaRule,
     /// `Q ≻ 0` of the MARE.
     pub q: Matrix,
+    /// The gain.
+    pub gain: GainRule,
 }
 
 /// What is wrong with a scenario.

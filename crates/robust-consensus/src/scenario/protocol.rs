@@ -1,4 +1,4 @@
-//! The `[protocol]` section: α, δ̆ and Q (or their rules).
+//! The `[protocol]` section: α, δ̆ and Q (or their rules), and the gain.
 
 use super::*;
 
@@ -95,5 +95,95 @@ pub(super) fn validate_protocol(
             "must be positive definite (Q > 0 in the MARE ric)",
         ));
     }
-    Ok(Protocol { alpha, delta, q })
+    let gain = validate_gain(raw, agent, lines)?;
+    Ok(Protocol {
+        alpha,
+        delta,
+        q,
+        gain,
+    })
+}
+
+/// `gain` and `objective`.
+fn validate_gain(raw: &raw::RawProtocol, agent: &Agent, lines: &Lines) -> Result<GainRule, ScenarioError> {
+    let objective = match &raw.objective {
+        None => None,
+        Some(v) => Some(match v.get_ref() {
+            toml::Value::String(s) if s == "critical-scale" => Objective::CriticalScale,
+            toml::Value::String(s) if s == "decay" => Objective::Decay,
+            toml::Value::String(s) if s == "delivery" => Objective::Delivery,
+            other => {
+                return Err(invalid(
+                    "protocol.objective",
+                    lines.of(v),
+                    format!("expected \"critical-scale\", \"decay\" or \"delivery\"; found {other}"),
+                ));
+            }
+        }),
+    };
+    let (n, m) = (agent.states(), agent.inputs());
+    let gain = match &raw.gain {
+        None => GainRule::Mare,
+        Some(v) => match v.get_ref() {
+            toml::Value::String(s) if s == "mare" => GainRule::Mare,
+            toml::Value::String(s) if s == "exact-optimal" => {
+                GainRule::ExactOptimal(objective.unwrap_or(Objective::CriticalScale))
+            }
+            toml::Value::Array(rows) => {
+                let mut out = Vec::with_capacity(rows.len());
+                for (i, row) in rows.iter().enumerate() {
+                    let toml::Value::Array(cells) = row else {
+                        return Err(invalid(
+                            "protocol.gain",
+                            lines.of(v),
+                            format!("must be an array of rows ({m} × {n}); row {} is {row}", i + 1),
+                        ));
+                    };
+                    let mut r = Vec::with_capacity(cells.len());
+                    for (j, c) in cells.iter().enumerate() {
+                        match c {
+                            toml::Value::Float(x) => r.push(*x),
+                            toml::Value::Integer(k) => r.push(*k as f64),
+                            other => {
+                                return Err(invalid(
+                                    format!("protocol.gain[{}][{}]", i + 1, j + 1),
+                                    lines.of(v),
+                                    format!("{other} is not a number"),
+                                ));
+                            }
+                        }
+                    }
+                    out.push(r);
+                }
+                let k = matrix("protocol.gain", &Spanned::new(v.span(), out), lines)?;
+                if k.nrows() != m || k.ncols() != n {
+                    return Err(invalid(
+                        "protocol.gain",
+                        lines.of(v),
+                        format!(
+                            "must be m × n = {m} × {n} (one row per input, one column per state), found {} × {}",
+                            k.nrows(),
+                            k.ncols()
+                        ),
+                    ));
+                }
+                GainRule::Given(k)
+            }
+            other => {
+                return Err(invalid(
+                    "protocol.gain",
+                    lines.of(v),
+                    format!("expected \"mare\", \"exact-optimal\" or an {m} × {n} matrix; found {other}"),
+                ));
+            }
+        },
+    };
+    if objective.is_some() && !matches!(gain, GainRule::ExactOptimal(_)) {
+        return Err(invalid(
+            "protocol.objective",
+            raw.objective.as_ref().and_then(|v| lines.of(v)),
+            "applies only with gain = \"exact-optimal\"",
+        ));
+    }
+    Ok(gain)
 }

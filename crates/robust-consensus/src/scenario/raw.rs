@@ -197,6 +197,11 @@ pub struct RawProtocol {
     /// A scalar (`q·I`) or a matrix.
     #[serde(rename = "Q")]
     pub q: Option<Spanned<toml::Value>>,
+    /// `"mare"`, `"exact-optimal"` or an `m × n` matrix.
+    pub gain: Option<Spanned<toml::Value>>,
+    /// With `gain = "exact-optimal"`: `"critical-scale"`, `"decay"`,
+    /// `"delivery"`.
+    pub objective: Option<Spanned<toml::Value>>,
 }
 
 macro_rules! parameters_of {

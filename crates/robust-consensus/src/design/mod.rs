@@ -5,12 +5,14 @@
 //! `γ = 1 − δ̆²`. `K` is certified by a theorem only when
 //! `LHS(α) ≤ δ̆² < 1/M(A)²` ([`crate::conditions::Condition::certifies`]).
 
+pub mod optimal;
+
 use serde::Serialize;
 
 use crate::conditions::Condition;
 use crate::linalg::{Matrix, to_rows};
 use crate::riccati::{Mare, RiccatiError};
-use crate::scenario::{AlphaRule, DeltaRule, Scenario};
+use crate::scenario::{AlphaRule, DeltaRule, GainRule, Scenario};
 
 /// A designed protocol.
 #[derive(Debug, Clone)]
@@ -28,15 +30,25 @@ pub struct Design {
     pub delta_rule: &'static str,
     /// `Q`.
     pub q: Matrix,
-    /// The MARE solution `P`.
-    pub p: Matrix,
-    /// The gain `K`.
+    /// The MARE solution `P` (None: not solved, for a given gain whose
+    /// MARE has no solution: `mare_note`).
+    pub p: Option<Matrix>,
+    /// The gain `K` the agents use.
     pub k: Matrix,
+    /// Where `K` comes from: `"mare"`, `"given"` or `"exact-optimal"`.
+    pub gain_rule: &'static str,
+    /// The MARE gain `−(BᵀPB)⁻¹BᵀPA` (None when not solved).
+    pub mare_k: Option<Matrix>,
     /// Relative residual of the MARE.
-    pub mare_residual: f64,
+    pub mare_residual: Option<f64>,
     /// MARE iterations.
-    pub mare_iterations: usize,
+    pub mare_iterations: Option<usize>,
+    /// Why the MARE was not solved (a given gain only).
+    pub mare_note: Option<String>,
 }
+
+/// What the theorems say of a gain that is not the MARE's.
+pub const GAIN_NOTE: &str = "the theorems certify the MARE gain K = −(BᵀPB)⁻¹BᵀPA only; for this gain they certify nothing (the exact analysis decides)";
 
 /// Why no design could be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -78,16 +90,28 @@ pub struct DesignReport {
     /// `Q` as rows.
     #[serde(rename = "Q")]
     pub q: Vec<Vec<f64>>,
-    /// `P` as rows.
+    /// `P` as rows (null: not solved, `mare_note` says why).
     #[serde(rename = "P")]
-    pub p: Vec<Vec<f64>>,
-    /// `K` as rows.
+    pub p: Option<Vec<Vec<f64>>>,
+    /// `K` as rows: the gain the agents use.
     #[serde(rename = "K")]
     pub k: Vec<Vec<f64>>,
-    /// Relative MARE residual.
-    pub mare_residual: f64,
-    /// MARE iterations.
-    pub mare_iterations: usize,
+    /// `"mare"`, `"given"` or `"exact-optimal"`.
+    pub gain_rule: &'static str,
+    /// The MARE gain as rows, when `K` is another (null otherwise, and when
+    /// the MARE was not solved).
+    #[serde(rename = "mare_K", skip_serializing_if = "Option::is_none")]
+    pub mare_k: Option<Vec<Vec<f64>>>,
+    /// Relative MARE residual (null: not solved).
+    pub mare_residual: Option<f64>,
+    /// MARE iterations (null: not solved).
+    pub mare_iterations: Option<usize>,
+    /// Why the MARE was not solved.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mare_note: Option<String>,
+    /// For a gain that is not the MARE's: the theorems certify nothing.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gain_note: Option<&'static str>,
 }
 
 impl Design {
@@ -100,11 +124,24 @@ impl Design {
             delta: self.delta,
             delta_rule: self.delta_rule,
             q: to_rows(self.q.as_ref()),
-            p: to_rows(self.p.as_ref()),
+            p: self.p.as_ref().map(|p| to_rows(p.as_ref())),
             k: to_rows(self.k.as_ref()),
+            gain_rule: self.gain_rule,
+            mare_k: self
+                .mare_k
+                .as_ref()
+                .filter(|_| self.gain_rule != "mare")
+                .map(|k| to_rows(k.as_ref())),
             mare_residual: self.mare_residual,
             mare_iterations: self.mare_iterations,
+            mare_note: self.mare_note.clone(),
+            gain_note: (self.gain_rule != "mare").then_some(GAIN_NOTE),
         }
+    }
+
+    /// Whether `K` is the MARE gain (the one the theorems can certify).
+    pub fn is_mare_gain(&self) -> bool {
+        self.gain_rule == "mare"
     }
 }
 
@@ -160,20 +197,28 @@ pub fn design(
     mean: f64,
 ) -> Result<Design, DesignError> {
     let agent = &scenario.agent;
-    let mare = Mare::paper(
+    let solved = Mare::paper(
         agent.a.clone(),
         agent.b.clone(),
         scenario.protocol.q.clone(),
         delta.0,
     )
+    .and_then(|mare| mare.solve())
     .map_err(|source| DesignError::Mare {
         delta: delta.0,
         source,
-    })?;
-    let sol = mare.solve().map_err(|source| DesignError::Mare {
-        delta: delta.0,
-        source,
-    })?;
+    });
+    // A given gain needs no MARE: its failure is a note, not an error.
+    let (sol, mare_note) = match (&scenario.protocol.gain, solved) {
+        (GainRule::Given(_), Err(e)) => (None, Some(format!("the MARE was not solved: {e}"))),
+        (_, Err(e)) => return Err(e),
+        (_, Ok(sol)) => (Some(sol), None),
+    };
+    let (k, gain_rule) = match &scenario.protocol.gain {
+        GainRule::Given(k) => (k.clone(), "given"),
+        // The optimiser replaces it (`optimal::optimise`); until then the MARE's.
+        _ => (sol.as_ref().map(|s| s.k.clone()).expect("solved above"), "mare"),
+    };
     Ok(Design {
         alpha: alpha.0,
         effective_alpha: alpha.0 * mean,
@@ -181,9 +226,12 @@ pub fn design(
         delta: delta.0,
         delta_rule: delta.1,
         q: scenario.protocol.q.clone(),
-        p: sol.p,
-        k: sol.k,
-        mare_residual: sol.residual,
-        mare_iterations: sol.iterations,
+        p: sol.as_ref().map(|s| s.p.clone()),
+        k,
+        gain_rule,
+        mare_k: sol.as_ref().map(|s| s.k.clone()),
+        mare_residual: sol.as_ref().map(|s| s.residual),
+        mare_iterations: sol.as_ref().map(|s| s.iterations),
+        mare_note,
     })
 }
