@@ -477,16 +477,16 @@ pub fn design(
         num(o.alpha)
     );
     let opt = |v: Option<f64>| v.map_or("-".to_string(), num);
+    // One row of K (the rows of a multi-input gain are printed below).
     let gain = |g: &GainFigures| {
-        g.k.iter()
+        g.k.first()
             .map(|r| {
                 format!(
                     "[{}]",
                     r.iter().map(|v| format!("{v:.6}")).collect::<Vec<_>>().join(", ")
                 )
             })
-            .collect::<Vec<_>>()
-            .join(" ")
+            .unwrap_or_default()
     };
     let delivery = |g: &GainFigures| match g.critical_delivery {
         None => "-".to_string(),
@@ -497,7 +497,15 @@ pub fn design(
     let none = o.unbounded.is_some();
     let second = |v: String| if none { "-".to_string() } else { v };
     let rows: Vec<(&str, String, String)> = vec![
-        ("gain K", gain(&o.mare), second(gain(&o.optimal))),
+        (
+            if o.mare.k.len() > 1 {
+                "gain K, first row"
+            } else {
+                "gain K"
+            },
+            gain(&o.mare),
+            second(gain(&o.optimal)),
+        ),
         (
             "s* (critical variance scale)",
             opt(o.mare.critical_scale),
@@ -553,6 +561,24 @@ pub fn design(
         ));
     }
     out.push('\n');
+    if o.mare.k.len() > 1 {
+        for (name, g) in [("MARE gain", &o.mare), ("exact-optimal gain", &o.optimal)] {
+            if name != "MARE gain" && none {
+                continue;
+            }
+            out.push_str(&format!("{name} K ({} × {}):\n", g.k.len(), g.k[0].len()));
+            for r in &g.k {
+                out.push_str(&format!(
+                    "  [{}]\n",
+                    r.iter()
+                        .map(|v| format!("{v:10.6}"))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                ));
+            }
+        }
+        out.push('\n');
+    }
     if let Some(why) = &o.unbounded {
         out.push_str(&format!("Unbounded: {why}\n"));
     } else {
@@ -570,7 +596,7 @@ pub fn design(
         }
     }
     out.push_str(&format!(
-        "Search: {} Nelder–Mead iterations, {} evaluations of the exact analysis\n",
+        "Search: {} iterations (Nelder–Mead; L-BFGS beyond four gain entries), {} evaluations of the exact analysis\n",
         o.iterations, o.evaluations
     ));
     out

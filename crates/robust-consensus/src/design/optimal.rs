@@ -26,10 +26,10 @@
 //! the exact analysis takes a tenth of a second or more, the MARE start
 //! alone (the decay objective on regular6-200 took 3.7 min from five
 //! starts). More entries (a drone's 18): Nelder–Mead needs thousands of
-//! evaluations there, so L-BFGS (argmin, More–Thuente line search) on
+//! evaluations there, so L-BFGS (argmin, backtracking Armijo line search) on
 //! forward-difference gradients (step `1e-6` relative; the exact analysis
-//! is accurate to about `1e-11`) from the MARE gain, then one Nelder–Mead
-//! restart. The analytic gradient from the Perron pair is not used yet. Each runs Nelder–Mead (initial simplex steps of 10 %
+//! is accurate to about `1e-11`) from the MARE gain, at most 60
+//! iterations. The analytic gradient from the Perron pair is not used yet. Each runs Nelder–Mead (initial simplex steps of 10 %
 //! of each entry, or of `‖F₀‖/√(mn)` for a zero entry) until the standard
 //! deviation of the simplex values falls below `1e-13·(1 + |f|)`; the best
 //! is restarted with a fresh simplex (steps of 1 %) until a restart
@@ -51,7 +51,8 @@
 //! `F = 0`.
 
 use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient, IterState, State};
-use argmin::solver::linesearch::MoreThuenteLineSearch;
+use argmin::solver::linesearch::BacktrackingLineSearch;
+use argmin::solver::linesearch::condition::ArmijoCondition;
 use argmin::solver::neldermead::NelderMead;
 use argmin::solver::quasinewton::LBFGS;
 use rand::{Rng, SeedableRng};
@@ -111,7 +112,8 @@ pub struct OptimalGain {
     /// `ρ(MARE)/ρ(K*)` (decay), `q*(MARE)/q*(K*)` (delivery); null where
     /// a figure is missing.
     pub ratio: Option<f64>,
-    /// Nelder–Mead iterations over all starts and restarts.
+    /// Optimiser iterations (Nelder–Mead, or L-BFGS beyond four entries)
+    /// over all starts and restarts.
     pub iterations: u64,
     /// Objective evaluations (the checks included).
     pub evaluations: usize,
@@ -282,6 +284,10 @@ impl Gradient for Smooth<'_, '_> {
     }
 }
 
+/// The iteration cap of L-BFGS (each iteration costs `m·n + 1` or more
+/// evaluations of the exact analysis).
+const LBFGS_ITERATIONS: u64 = 60;
+
 /// The best point of a finished run with its value and the iterations;
 /// the start `x0` (value `f0`) when the run found nothing better.
 fn best_of<G>(st: &IterState<Vec<f64>, G, (), (), (), f64>, x0: &[f64], f0: f64) -> (Vec<f64>, f64, u64) {
@@ -296,14 +302,20 @@ fn best_of<G>(st: &IterState<Vec<f64>, G, (), (), (), f64>, x0: &[f64], f0: f64)
 /// point, its value, iterations.
 fn lbfgs(problem: &Problem<'_>, x0: &[f64], scale: f64) -> (Vec<f64>, f64, u64) {
     let f0 = problem.value(x0);
-    let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
+    // Backtracking (Armijo) asks for values only, not gradients, at its
+    // trial steps: More–Thuente spent about 140 evaluations an iteration
+    // on a drone's 18 entries.
+    let Ok(armijo) = ArmijoCondition::new(1e-4) else {
+        return (x0.to_vec(), f0, 0);
+    };
+    let solver = LBFGS::new(BacktrackingLineSearch::new(armijo), 7)
         .with_tolerance_grad(1e-10)
         .and_then(|s| s.with_tolerance_cost(1e-13 * (1.0 + f0.abs().min(1e300))));
     let Ok(solver) = solver else {
         return (x0.to_vec(), f0, 0);
     };
     let run = Executor::new(Smooth { problem, scale }, solver)
-        .configure(|state| state.param(x0.to_vec()).max_iters(200))
+        .configure(|state| state.param(x0.to_vec()).max_iters(LBFGS_ITERATIONS))
         .run();
     match run {
         Ok(res) => best_of(res.state(), x0, f0),
@@ -428,9 +440,9 @@ fn optimise_here(s: &Scenario, d: &Design, objective: Objective, sigma2_max: f64
             best = (p, v);
         }
     }
-    // Restarts from the best with a fresh, smaller simplex (once for the
-    // larger problems, whose L-BFGS result is near a stationary point).
-    for _ in 0..if small { 20 } else { 1 } {
+    // Restarts from the best with a fresh, smaller simplex (small problems:
+    // Nelder–Mead in 18 dimensions takes thousands of evaluations).
+    for _ in 0..if small { 20 } else { 0 } {
         let (p, v, it) = nelder_mead(&problem, &best.0, 0.01, 0.01 * floor);
         iterations += it;
         let gain = best.1 - v;
