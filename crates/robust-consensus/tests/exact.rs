@@ -867,14 +867,7 @@ fn multi_input_agents_match_the_dense_reference() {
                 check_against_dense(&name, &s);
             }
             // best_alpha runs the same analysis at other α (tested above).
-            let opts = AnalyzeOptions {
-                exact: true,
-                exact_options: ExactOptions {
-                    best_alpha: BestAlphaPolicy::Never,
-                    ..Default::default()
-                },
-            };
-            let (an, _) = analyze_with(&s, opts).unwrap();
+            let (an, _) = analyze_with(&s, exact_without_best_alpha()).unwrap();
             let ex = an.exact.as_ref().expect("exact analysis");
             assert!(!ex.skipped, "{name}: skipped: {:?}", ex.reason);
             let stable = ex.mean_square_stable.expect("decided");
@@ -1034,14 +1027,7 @@ fn random_multi_input_agents_match_the_dense_reference() {
             let ok_rho = (rho.value - want).abs() <= 1e-9 * want
                 && rho.bracket[0] <= want * (1.0 + 1e-9)
                 && want <= rho.bracket[1] * (1.0 + 1e-9);
-            let opts = AnalyzeOptions {
-                exact: true,
-                exact_options: ExactOptions {
-                    best_alpha: BestAlphaPolicy::Never,
-                    ..Default::default()
-                },
-            };
-            let (an, _) = analyze_with(&s, opts).unwrap();
+            let (an, _) = analyze_with(&s, exact_without_best_alpha()).unwrap();
             let e = an.exact.unwrap();
             (
                 ok_rho,
@@ -1074,6 +1060,17 @@ fn random_multi_input_agents_match_the_dense_reference() {
 
 /// The rows `"[a, b, …]"` of a `rows × cols` TOML matrix with entries
 /// `f(i, j)` (taken row by row) to three decimals.
+/// The exact analysis without the best-α scan (tested on its own).
+fn exact_without_best_alpha() -> AnalyzeOptions {
+    AnalyzeOptions {
+        exact: true,
+        exact_options: ExactOptions {
+            best_alpha: BestAlphaPolicy::Never,
+            ..Default::default()
+        },
+    }
+}
+
 fn toml_matrix(rows: usize, cols: usize, mut f: impl FnMut(usize, usize) -> f64) -> Vec<String> {
     (0..rows)
         .map(|i| {

@@ -298,12 +298,7 @@ impl Simulator {
             .map(|xs| {
                 let mut d = [0.0; LANES];
                 for xi in xs.chunks_exact(n) {
-                    for (v, cs) in xi.iter().zip(c) {
-                        for l in 0..LANES {
-                            let e = v[l] - cs[l];
-                            d[l] = e.mul_add(e, d[l]);
-                        }
-                    }
+                    add_disagreement(&mut d, xi, c);
                 }
                 d
             })
@@ -458,22 +453,13 @@ impl Simulator {
                     }
                 }
                 if !self.input_sd.is_empty() {
-                    let sd = self.input_sd[i];
-                    let zv = &zi[i - c0];
-                    for l in 0..LANES {
-                        u[l] *= sd.mul_add(zv[l], 1.0);
-                    }
+                    input_gain(std::slice::from_mut(&mut u), self.input_sd[i], &zi[i - c0]);
                 }
                 let state = &mut x[q * n..(q + 1) * n];
                 let mut xi_small = [[0.0; LANES]; 4];
                 let xi: &mut [lanes::V] = if n <= 4 { &mut xi_small[..n] } else { &mut xi[..] };
                 xi.copy_from_slice(state);
-                for (v, cs) in xi.iter().zip(c.iter()) {
-                    for l in 0..LANES {
-                        let e = v[l] - cs[l];
-                        d[l] = e.mul_add(e, d[l]);
-                    }
-                }
+                add_disagreement(&mut d, xi, c);
                 for (r, out) in state.iter_mut().enumerate() {
                     let mut v = gain(&a_mat[r * n..(r + 1) * n], xi);
                     let b = b_col[r];
@@ -582,6 +568,30 @@ pub(super) fn gain(row: &[f64], x: &[lanes::V]) -> lanes::V {
         }
     }
     acc
+}
+
+/// `d ← d + Σₜ (xₜ − cₜ)²` of every lane, each term by `fma(e, e, d)` in
+/// `t` order: an agent's share of `D` (every lane pass, and
+/// [`Simulator::lane_disagreement`]).
+#[inline(always)]
+pub(super) fn add_disagreement(d: &mut lanes::V, x: &[lanes::V], c: &[lanes::V]) {
+    for (v, cs) in x.iter().zip(c) {
+        for l in 0..lanes::LANES {
+            let e = v[l] - cs[l];
+            d[l] = e.mul_add(e, d[l]);
+        }
+    }
+}
+
+/// `u ← u·fma(σ̃, z̃, 1)` of every lane, for every input: the input
+/// channel's gain on the whole input.
+#[inline(always)]
+pub(super) fn input_gain(u: &mut [lanes::V], sd: f64, z: &lanes::V) {
+    for up in u {
+        for l in 0..lanes::LANES {
+            up[l] *= sd.mul_add(z[l], 1.0);
+        }
+    }
 }
 
 /// One thread's buffers for a pass: a chunk's link and input normals, and

@@ -241,24 +241,13 @@ impl Simulator {
                     }
                 }
                 if !self.input_sd.is_empty() {
-                    let sd = self.input_sd[i];
-                    let zv = &zi[i - c0];
-                    for up in u[..m].iter_mut() {
-                        for l in 0..LANES {
-                            up[l] *= sd.mul_add(zv[l], 1.0);
-                        }
-                    }
+                    input_gain(&mut u[..m], self.input_sd[i], &zi[i - c0]);
                 }
                 let state = &mut x[q * n..(q + 1) * n];
                 let mut xi_small = [[0.0; LANES]; 8];
                 let xi: &mut [lanes::V] = if n <= 8 { &mut xi_small[..n] } else { &mut xi[..] };
                 xi.copy_from_slice(state);
-                for (v, cs) in xi.iter().zip(c.iter()) {
-                    for l in 0..LANES {
-                        let e = v[l] - cs[l];
-                        d[l] = e.mul_add(e, d[l]);
-                    }
-                }
+                add_disagreement(&mut d, xi, c);
                 for (r, out) in state.iter_mut().enumerate() {
                     let (ac, av) = rows.a.row(r);
                     let mut v = sparse_gain(ac, av, xi);
