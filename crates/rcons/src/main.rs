@@ -185,6 +185,7 @@ pub(crate) fn bad_input(e: impl std::fmt::Display) -> Failure {
 }
 
 fn main() -> ExitCode {
+    default_sigpipe();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -197,6 +198,18 @@ fn main() -> ExitCode {
             }
             ExitCode::from(f.status)
         }
+    }
+}
+
+/// A closed pipe ends the process quietly, as it ends `cat` or `grep`
+/// (`rcons analyze --json | head`): Rust ignores SIGPIPE, so `println!`
+/// would panic on the write error instead.
+fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called first in main, before any thread starts; restores the
+    // default disposition of one signal.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 
@@ -389,54 +402,35 @@ fn run(cli: Cli) -> Result<(), Failure> {
             objective,
             json,
         } => {
-            let (mut scenario, source) = load(file.as_deref())?;
+            let (scenario, source) = load(file.as_deref())?;
             let objective = match objective.as_deref() {
                 None => match scenario.protocol.gain {
                     GainRule::ExactOptimal(o) => o,
                     _ => Objective::CriticalScale,
                 },
-                Some("critical-scale") => Objective::CriticalScale,
-                Some("decay") => Objective::Decay,
-                Some("delivery") => Objective::Delivery,
-                Some(other) => {
-                    return Err(bad_input(format!(
-                        "--objective {other}: expected critical-scale, decay or delivery"
-                    )));
-                }
+                Some(name) => Objective::from_name(name).ok_or_else(|| {
+                    bad_input(format!(
+                        "--objective {name}: expected critical-scale, decay or delivery"
+                    ))
+                })?,
             };
-            let no_exact = AnalyzeOptions {
-                exact: false,
-                ..AnalyzeOptions::default()
-            };
-            // The MARE design, for the theorem's certified σ²_max.
-            scenario.protocol.gain = GainRule::Mare;
-            let mare = analyze_with(&scenario, no_exact).map_err(bad_input)?.0;
-            scenario.protocol.gain = GainRule::ExactOptimal(objective);
-            let optimised = analyze_with(&scenario, no_exact).map_err(bad_input)?.0;
-            let Some(result) = optimised.optimal_gain else {
-                return Err(Failure {
-                    status: 1,
-                    message: "no optimisation result".into(),
-                });
-            };
-            let certified = mare
-                .sufficient
-                .certified_sigma2_max
-                .filter(|_| mare.sufficient.certified == Some(true));
+            let cmp = robust_consensus::design::compare(&scenario, objective).map_err(bad_input)?;
             if json {
-                let out = serde_json::json!({
-                    "optimal_gain": result,
-                    "theorem": mare.sufficient.theorem,
-                    "mare_certified_sigma2_max": certified,
-                    "sigma2_max": mare.channels.sigma2_max,
-                });
-                let text = serde_json::to_string_pretty(&out).map_err(|e| Failure {
+                let text = serde_json::to_string_pretty(&cmp).map_err(|e| Failure {
                     status: 1,
                     message: e.to_string(),
                 })?;
                 println!("{text}");
             } else {
-                print!("{}", report::design(&result, &mare, certified, &source));
+                print!(
+                    "{}",
+                    report::design(
+                        &cmp.optimal_gain,
+                        &cmp.mare,
+                        cmp.mare_certified_sigma2_max,
+                        &source
+                    )
+                );
             }
         }
         Command::Sweep {

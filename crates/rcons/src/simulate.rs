@@ -6,12 +6,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use robust_consensus::analysis::{AnalyzeOptions, analyze_with};
-use robust_consensus::exact::{Exact, TRAJECTORY_DIMENSION_LIMIT, initial_covariance, model_of};
 use robust_consensus::limits;
 use robust_consensus::scenario::{InitialState, Scenario};
 use robust_consensus::simulation::output::{self, Summary};
-use robust_consensus::simulation::{NoiseSampling, RunOptions, Simulator};
+use robust_consensus::simulation::plan::{self, Overrides};
+use robust_consensus::simulation::{NoiseSampling, Simulator};
 
 use crate::{Failure, bad_input};
 
@@ -52,64 +51,37 @@ const OUT_FILES: [&str; 7] = [
 
 pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
     let started = Instant::now();
-    for (name, v, top) in [
-        ("--runs", args.runs, limits::MAX_RUNS),
-        ("--steps", args.steps, limits::MAX_STEPS),
-        ("--threads", args.threads, limits::MAX_THREADS),
-    ] {
-        if v == Some(0) {
-            return Err(bad_input(format!("{name} must be at least 1")));
-        }
-        if let Some(v) = v
-            && v > top
-        {
-            return Err(bad_input(format!("{name} = {v}: at most {top}")));
-        }
-    }
-    let extra = (args.save_runs > 0).then_some("runs.csv");
-    let files: Vec<&str> = OUT_FILES.iter().copied().chain(extra).collect();
-    crate::check_out(&args.out, &files)?;
-    let (analysis, design) = analyze_with(&scenario, AnalyzeOptions::default()).map_err(bad_input)?;
     let sampling = if args.per_link_noise {
         NoiseSampling::PerLink
     } else {
         NoiseSampling::Aggregated
     };
+    let overrides = Overrides {
+        runs: args.runs,
+        steps: args.steps,
+        seed: args.seed,
+        threads: args.threads,
+        save_runs: args.save_runs,
+        sampling,
+    };
+    overrides.check().map_err(|e| bad_input(format!("--{e}")))?;
+    let extra = (args.save_runs > 0).then_some("runs.csv");
+    let files: Vec<&str> = OUT_FILES.iter().copied().chain(extra).collect();
+    crate::check_out(&args.out, &files)?;
+    let (analysis, design) = plan::prepare(&scenario).map_err(bad_input)?;
     let sim = Simulator::new(&scenario, &design, sampling);
-    let mut opts = RunOptions::from_scenario(&scenario);
-    if let Some(r) = args.runs {
-        opts.runs = r;
-    }
-    if let Some(t) = args.steps {
-        opts.steps = t;
-        opts.relative_stride = output::relative_stride(scenario.graph.agents(), scenario.agent.states(), t);
-    }
-    if let Some(s) = args.seed {
-        opts.seed = s;
-    }
-    opts.save_runs = args.save_runs.min(opts.runs);
-    // Memory before any work: the saved runs (kept until runs.csv is
-    // written), every run's D(k) of the blocks in flight (8 runs each, two
-    // blocks per thread), the statistics, the recorded mean states, and the
-    // lane blocks' states.
-    let (na, ns) = (scenario.graph.agents() as f64, scenario.agent.states() as f64);
-    let threads_f =
-        args.threads
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())) as f64;
-    let steps1 = opts.steps as f64 + 1.0;
-    let saved = 8.0 * opts.save_runs as f64 * steps1 * na * ns;
-    let recorded = 8.0 * steps1 * (16.0 * threads_f + 64.0)
-        + 8.0 * output::RELATIVE_VALUES_LIMIT as f64 * (threads_f + 2.0)
-        + threads_f * 2.0 * 64.0 * na * (4.0 * ns + 4.0);
+    let opts = overrides.options(&scenario);
+    // Memory before any work.
+    let (needed, saved) = plan::memory_needed(&scenario, &opts, overrides.thread_count());
     let memory = limits::machine_memory();
-    if saved + recorded > 0.8 * memory {
+    if needed > 0.8 * memory {
         return Err(bad_input(format!(
             "{} runs × {} steps on {} agents (--save-runs {}): the simulation needs about {} ({} for the saved runs); this machine lets the process use {}",
             opts.runs,
             opts.steps,
             scenario.graph.agents(),
             opts.save_runs,
-            limits::gigabytes(saved + recorded),
+            limits::gigabytes(needed),
             limits::gigabytes(saved),
             limits::gigabytes(memory)
         )));
@@ -177,32 +149,9 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
     }
     // The exact D(k) overlay, where it is cheap.
     let exact_report = analysis.exact.as_ref().filter(|e| !e.skipped);
-    let dim = scenario.graph.agents() * n;
-    let exact: Option<Vec<f64>> = match exact_report {
-        Some(_) if dim <= TRAJECTORY_DIMENSION_LIMIT => {
-            model_of(&scenario, &scenario.channels, &design).ok().map(|m| {
-                let x0 = initial_covariance(&scenario_with_x0(&scenario, &opts.x0), &m);
-                Exact::new(m).mean_square_trajectory(&x0, opts.steps)
-            })
-        }
-        Some(_) => {
-            notes.push(format!(
-                "exact D(k) not computed: N·n = {dim} exceeds {TRAJECTORY_DIMENSION_LIMIT} (its cost grows as (N·n)² per step)"
-            ));
-            None
-        }
-        None => {
-            notes.push(format!(
-                "exact D(k) not available: {}",
-                analysis
-                    .exact
-                    .as_ref()
-                    .and_then(|e| e.reason.clone())
-                    .unwrap_or_else(|| "the exact analysis did not run".into())
-            ));
-            None
-        }
-    };
+    let exact = plan::exact_mean_square(&scenario, &design, analysis.exact.as_ref(), &opts)
+        .map_err(|note| notes.push(note))
+        .ok();
     let mut files = Vec::new();
     let p = args.out.join("mean_square.csv");
     output::write_mean_square(&p, &result, exact.as_deref()).map_err(io(&p))?;
@@ -282,12 +231,4 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
         println!("{}", crate::report::simulation(&summary));
     }
     Ok(())
-}
-
-/// The scenario with the run's initial states (command-line overrides do not
-/// change x0, but the exact recursion reads them from the scenario).
-fn scenario_with_x0(s: &Scenario, x0: &InitialState) -> Scenario {
-    let mut c = s.clone();
-    c.simulation.x0 = x0.clone();
-    c
 }

@@ -1110,3 +1110,27 @@ fn null_numbers_carry_their_reasons() {
         }
     }
 }
+
+#[cfg(unix)]
+#[test]
+fn a_closed_pipe_ends_output_without_a_panic() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rcons"))
+        .args(["analyze", "--json", "--no-exact"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("rcons starts");
+    // Close the reading end at once, before rcons writes.
+    drop(child.stdout.take());
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .expect("stderr")
+        .read_to_string(&mut err)
+        .expect("stderr is read");
+    let _ = child.wait().expect("rcons ends");
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -235,3 +235,56 @@ pub fn design(
         mare_note,
     })
 }
+
+/// The MARE design beside the exact-optimal one (`rcons design`, the
+/// Python `design`): the optimiser's result, the theorem that applies to
+/// the MARE gain and the `σ²_max` it certifies, and the scenario's `σ²_max`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    /// The exact-optimal gain with the MARE gain's figures beside it.
+    pub optimal_gain: optimal::OptimalGain,
+    /// The theorem that covers the scenario (1, 2, 3 or null).
+    pub theorem: Option<u8>,
+    /// The largest `σ²_max` the theorem certifies for the MARE gain (null
+    /// when it certifies nothing).
+    pub mare_certified_sigma2_max: Option<f64>,
+    /// The scenario's `σ²_max` (the theorem's channel figure).
+    pub sigma2_max: f64,
+    /// The analysis of the MARE design (theorems only).
+    #[serde(skip)]
+    pub mare: crate::analysis::Analysis,
+}
+
+/// Designs the exact-optimal gain for `objective`, whatever the scenario's
+/// `protocol.gain` says, beside the MARE gain.
+///
+/// # Errors
+///
+/// The design's error (no MARE solution, no spectrum for an α rule).
+pub fn compare(s: &Scenario, objective: crate::scenario::Objective) -> Result<Comparison, DesignError> {
+    use crate::analysis::{AnalyzeOptions, analyze_with};
+    let no_exact = AnalyzeOptions {
+        exact: false,
+        ..AnalyzeOptions::default()
+    };
+    let mut s = s.clone();
+    // The MARE design, for the theorem's certified σ²_max.
+    s.protocol.gain = GainRule::Mare;
+    let mare = analyze_with(&s, no_exact)?.0;
+    s.protocol.gain = GainRule::ExactOptimal(objective);
+    let optimised = analyze_with(&s, no_exact)?.0;
+    let optimal_gain = optimised
+        .optimal_gain
+        .expect("an exact-optimal gain rule gives an optimisation result");
+    let certified = mare
+        .sufficient
+        .certified_sigma2_max
+        .filter(|_| mare.sufficient.certified == Some(true));
+    Ok(Comparison {
+        optimal_gain,
+        theorem: mare.sufficient.theorem,
+        mare_certified_sigma2_max: certified,
+        sigma2_max: mare.channels.sigma2_max,
+        mare,
+    })
+}

@@ -232,6 +232,14 @@ impl Objective {
             Objective::Delivery => "delivery",
         }
     }
+
+    /// The objective of a name of the scenario file (`"critical-scale"`,
+    /// `"decay"`, `"delivery"`).
+    pub fn from_name(name: &str) -> Option<Objective> {
+        [Objective::CriticalScale, Objective::Decay, Objective::Delivery]
+            .into_iter()
+            .find(|o| o.name() == name)
+    }
 }
 
 /// How δ̆ is chosen.

@@ -108,18 +108,19 @@ pub(super) fn validate_protocol(
 fn validate_gain(raw: &raw::RawProtocol, agent: &Agent, lines: &Lines) -> Result<GainRule, ScenarioError> {
     let objective = match &raw.objective {
         None => None,
-        Some(v) => Some(match v.get_ref() {
-            toml::Value::String(s) if s == "critical-scale" => Objective::CriticalScale,
-            toml::Value::String(s) if s == "decay" => Objective::Decay,
-            toml::Value::String(s) if s == "delivery" => Objective::Delivery,
-            other => {
-                return Err(invalid(
+        Some(v) => {
+            let name = v.get_ref().as_str();
+            Some(name.and_then(Objective::from_name).ok_or_else(|| {
+                invalid(
                     "protocol.objective",
                     lines.of(v),
-                    format!("expected \"critical-scale\", \"decay\" or \"delivery\"; found {other}"),
-                ));
-            }
-        }),
+                    format!(
+                        "expected \"critical-scale\", \"decay\" or \"delivery\"; found {}",
+                        v.get_ref()
+                    ),
+                )
+            })?)
+        }
     };
     let (n, m) = (agent.states(), agent.inputs());
     let gain = match &raw.gain {

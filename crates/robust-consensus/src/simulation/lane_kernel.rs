@@ -232,7 +232,7 @@ impl Simulator {
                 }
                 next_rec += 1;
             }
-            if last || !alive.iter().any(|&a| a) {
+            if last || !alive.iter().any(|&a| a) || (k % STOP_CHECK_STEPS == 0 && opts.stopped()) {
                 break;
             }
         }

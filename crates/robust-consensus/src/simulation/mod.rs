@@ -122,6 +122,7 @@
 
 pub mod lanes;
 pub mod output;
+pub mod plan;
 mod relay;
 pub mod stats;
 
@@ -198,6 +199,21 @@ pub struct RunOptions {
     /// already runs simulations in parallel (a sweep's points), so that no
     /// extra threads compete for the cores. The bits are the same either way.
     pub helper_threads: bool,
+    /// Set from another thread to stop the runs early: [`Simulator::run`]
+    /// then returns [`RunError::Stopped`] within a few steps of every block
+    /// in flight (the Python module's Ctrl-C). `None`: run to the end.
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+}
+
+/// Why [`Simulator::run`] returned no result.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RunError {
+    /// A big buffer could not be allocated.
+    #[error(transparent)]
+    OutOfMemory(#[from] OutOfMemory),
+    /// [`RunOptions::stop`] was set.
+    #[error("stopped on request")]
+    Stopped,
 }
 
 impl RunOptions {
@@ -215,9 +231,21 @@ impl RunOptions {
             save_runs: 0,
             relative_stride: output::relative_stride(s.graph.agents(), s.agent.states(), set.steps),
             helper_threads: true,
+            stop: None,
         }
     }
+
+    /// Whether [`RunOptions::stop`] is set (checked every
+    /// [`STOP_CHECK_STEPS`] steps by the kernels).
+    pub fn stopped(&self) -> bool {
+        self.stop
+            .as_ref()
+            .is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed))
+    }
 }
+
+/// The kernels look at [`RunOptions::stop`] every this many steps.
+pub const STOP_CHECK_STEPS: usize = 16;
 
 /// The inner loop chosen for a scenario.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -431,14 +459,15 @@ impl Simulator {
     ///
     /// # Errors
     ///
-    /// [`OutOfMemory`] when a big buffer (states, recorded statistics)
-    /// cannot be allocated: every one is reserved fallibly, so an estimate
-    /// that was too low ends in an error, not an abort.
+    /// [`RunError::OutOfMemory`] when a big buffer (states, recorded
+    /// statistics) cannot be allocated: every one is reserved fallibly, so
+    /// an estimate that was too low ends in an error, not an abort.
+    /// [`RunError::Stopped`] when [`RunOptions::stop`] was set.
     pub fn run(
         &self,
         opts: &RunOptions,
         progress: &(dyn Fn(usize) + Sync),
-    ) -> Result<SimulationResult, OutOfMemory> {
+    ) -> Result<SimulationResult, RunError> {
         let start = Instant::now();
         let stride = opts.relative_stride.max(1);
         let recorded: Vec<usize> = (0..=opts.steps).step_by(stride).collect();
@@ -454,10 +483,19 @@ impl Simulator {
         let mut saved = Vec::new();
         let mut b0 = 0;
         while b0 < blocks {
+            if opts.stopped() {
+                return Err(RunError::Stopped);
+            }
             let b1 = (b0 + wave).min(blocks);
             let parts: Vec<Result<BlockResult, OutOfMemory>> = (b0..b1)
                 .into_par_iter()
                 .map(|b| {
+                    if opts.stopped() {
+                        return Ok(BlockResult {
+                            runs: Vec::new(),
+                            relative: Vec::new(),
+                        });
+                    }
                     let r0 = b * RUNS_PER_BLOCK;
                     let r1 = (r0 + RUNS_PER_BLOCK).min(opts.runs);
                     let res = self.block(r0..r1, opts, &recorded, helped);
@@ -466,6 +504,10 @@ impl Simulator {
                     res
                 })
                 .collect();
+            // A stopped block's records are cut short: merge none of them.
+            if opts.stopped() {
+                return Err(RunError::Stopped);
+            }
             for part in parts {
                 let part = part?;
                 stats.merge_relative(&part.relative);

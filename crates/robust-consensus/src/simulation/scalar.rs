@@ -63,7 +63,7 @@ impl Simulator {
                 }
                 next_rec += 1;
             }
-            if k == opts.steps {
+            if k == opts.steps || (k % STOP_CHECK_STEPS == 0 && opts.stopped()) {
                 break;
             }
             self.step(&x, &mut xn, &mut y, &mut u, &mut gains, &mut bad, &mut rng);
