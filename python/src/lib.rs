@@ -38,6 +38,11 @@ use robust_consensus::simulation::{RunError, Simulator};
 use robust_consensus::sweep::Sweep;
 
 use run::{Control, interruptible};
+
+/// mimalloc: the linear algebra allocates many small matrices (a 2×2 MARE
+/// spends half its time in glibc's aligned malloc and free otherwise).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use scenario::PyScenario;
 
 fn matrix(a: &PyReadonlyArray2<'_, f64>) -> Matrix {
@@ -62,6 +67,24 @@ fn array<'py>(py: Python<'py>, v: Vec<f64>, shape: &[usize]) -> PyResult<Bound<'
     Ok(PyArray1::from_vec(py, v).reshape(shape)?.into_any())
 }
 
+/// Runs `f` with faer's global parallelism sequential, then restores it.
+///
+/// faer's operators use the global setting, `Par::rayon(0)` by default;
+/// from a thread outside the rayon pool every small product then waits on
+/// a cross-thread latch: a 2×2 MARE took 140 µs that way, 30 µs without.
+/// The MARE is solved with the GIL held, so no other call of this module
+/// starts meanwhile; a worker of an earlier call that is still running (an
+/// exact analysis left behind by Ctrl-C, or a simulation started by
+/// another Python thread) may see the sequential setting for those
+/// microseconds: faer then runs its products on one thread.
+fn sequential<T>(f: impl FnOnce() -> T) -> T {
+    let before = faer::get_global_parallelism();
+    faer::set_global_parallelism(faer::Par::Seq);
+    let out = f();
+    faer::set_global_parallelism(before);
+    out
+}
+
 /// Solves `P = AᵀPA + Q − γ·AᵀPB(BᵀPB + R)⁻¹BᵀPA`; returns `P`, `K`,
 /// residuals, iterations and `γ` in a dict.
 #[pyfunction]
@@ -74,9 +97,12 @@ fn mare<'py>(
     r: PyReadonlyArray2<'py, f64>,
     gamma: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let problem = Mare::new(matrix(&a), matrix(&b), matrix(&q), matrix(&r), gamma)
-        .map_err(|e| errors::riccati(py, &e, ""))?;
-    let sol = problem.solve().map_err(|e| errors::riccati(py, &e, ""))?;
+    let (problem, sol) = sequential(|| {
+        let problem = Mare::new(matrix(&a), matrix(&b), matrix(&q), matrix(&r), gamma)?;
+        let sol = problem.solve()?;
+        Ok((problem, sol))
+    })
+    .map_err(|e| errors::riccati(py, &e, ""))?;
     let out = PyDict::new(py);
     out.set_item("P", array2(py, &sol.p)?)?;
     out.set_item("K", array2(py, &sol.k)?)?;
