@@ -152,13 +152,20 @@ def test_other_threads_run_during_simulate():
 
 
 def test_keyboard_interrupt_stops_a_long_simulation():
+    # A process started in the background by a non-interactive shell (as CI
+    # may be) inherits SIGINT ignored, and Python then leaves it ignored:
+    # install Python's own handler, as an interactive session has it.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
     start = time.monotonic()
     timer.start()
-    with pytest.raises(KeyboardInterrupt):
-        rc.simulate(_long(), runs=4000, steps=1000, seed=1)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            rc.simulate(_long(), runs=4000, steps=1000, seed=1)
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     elapsed = time.monotonic() - start
-    timer.cancel()
     print(f"KeyboardInterrupt {elapsed - 1.0:.3f} s after SIGINT")
     # Not a timing target: the run itself would take minutes.
     assert elapsed < 30

@@ -56,3 +56,17 @@ def test_design_objective_is_checked():
     with pytest.raises(rc.ArgumentError) as e:
         rc.design(rc.Scenario.paper(), objective="fastest")
     assert e.value.argument == "objective"
+
+
+def test_gain_as_a_replace_path_and_a_sweep_axis():
+    s = rc.Scenario.from_file(str(EXAMPLES / "design" / "unstable-cycle.toml"))
+    mare = rc.exact(s.replace({"protocol.gain": "mare"}))
+    best = rc.exact(s.replace({"protocol.gain": "exact-optimal"}))
+    # The README's figure: the optimised gain tolerates 3.29× the MARE gain's variance.
+    assert best.critical_sigma2_max / mare.critical_sigma2_max == pytest.approx(3.29, abs=0.01)
+    with pytest.raises(rc.ScenarioError) as e:
+        s.replace({"protocol.gain": "best"})
+    assert e.value.field == "protocol.gain"
+    t = rc.sweep(rc.Scenario.from_file(str(EXAMPLES / "sweeps" / "design-variance.toml")))
+    assert list(t["protocol.gain"][:2]) == ["mare", "exact-optimal"]
+    assert t["critical_sigma2_max"][1] == pytest.approx(best.critical_sigma2_max, rel=1e-9)

@@ -15,6 +15,15 @@
 //!   conservatism for the design;
 //! * three or more axes: no figure (the summary says so).
 //!
+//! A `protocol.gain` axis (words: `"mare"`, `"exact-optimal"`) is not drawn
+//! as a coordinate: the figure of the other one or two axes gets one curve,
+//! or one exact boundary ρ = 1, per gain (the MARE gain's in black, the
+//! exact-optimal gain's in magenta), the heat map showing the first gain's
+//! ρ, and the theorem's lines those of the MARE gain (the theorems certify
+//! no other gain). So `channel.variance × protocol.alpha × protocol.gain`
+//! draws the exact boundary of the optimal design beside the MARE design's
+//! and the theorem's.
+//!
 //! An axis whose values are log-spaced is drawn as `log10(value)`.
 
 use std::collections::BTreeMap;
@@ -34,10 +43,13 @@ pub struct Figures {
     pub note: Option<String>,
 }
 
-/// Numeric columns of the rows: "" and text are NaN, booleans 0/1.
+/// Numeric columns of the rows: "" and text are NaN, booleans 0/1; the
+/// cells as written beside them (for word axes).
+#[derive(Clone)]
 pub struct Columns {
     names: Vec<String>,
     values: Vec<Vec<f64>>,
+    cells: Vec<Vec<String>>,
 }
 
 impl Columns {
@@ -45,6 +57,7 @@ impl Columns {
     pub fn parse(header: &str, rows: &BTreeMap<usize, String>) -> Self {
         let names: Vec<String> = header.split(',').map(str::to_string).collect();
         let mut values = vec![Vec::with_capacity(rows.len()); names.len()];
+        let mut cells = vec![Vec::with_capacity(rows.len()); names.len()];
         for row in rows.values() {
             for (k, f) in row.split(',').enumerate().take(names.len()) {
                 values[k].push(match f {
@@ -52,16 +65,57 @@ impl Columns {
                     "false" => 0.0,
                     _ => f.parse().unwrap_or(f64::NAN),
                 });
+                cells[k].push(f.to_string());
             }
         }
-        Columns { names, values }
+        Columns { names, values, cells }
     }
 
     fn get(&self, name: &str) -> Option<&[f64]> {
         let i = self.names.iter().position(|n| n == name)?;
         Some(&self.values[i])
     }
+
+    /// The distinct words of a column of words (a `protocol.gain` axis), in
+    /// order of appearance; empty for a numeric column.
+    fn words(&self, name: &str) -> Vec<String> {
+        let Some(i) = self.names.iter().position(|n| n == name) else {
+            return Vec::new();
+        };
+        let mut out: Vec<String> = Vec::new();
+        for (v, c) in self.values[i].iter().zip(&self.cells[i]) {
+            if !v.is_nan() || c.is_empty() {
+                return Vec::new();
+            }
+            if !out.contains(c) {
+                out.push(c.clone());
+            }
+        }
+        out
+    }
+
+    /// The rows whose column `name` holds `word`.
+    fn subset(&self, name: &str, word: &str) -> Columns {
+        let i = self.names.iter().position(|n| n == name).unwrap_or(0);
+        let keep: Vec<bool> = self.cells[i].iter().map(|c| c == word).collect();
+        let pick = |col: &Vec<f64>| col.iter().zip(&keep).filter(|p| *p.1).map(|p| *p.0).collect();
+        let pick_cells = |col: &Vec<String>| {
+            col.iter()
+                .zip(&keep)
+                .filter(|p| *p.1)
+                .map(|p| p.0.clone())
+                .collect()
+        };
+        Columns {
+            names: self.names.clone(),
+            values: self.values.iter().map(pick).collect(),
+            cells: self.cells.iter().map(pick_cells).collect(),
+        }
+    }
 }
+
+/// The rows split by the words of a word axis (one group without one).
+type Groups = Vec<(String, Columns)>;
 
 /// Points where the exact analysis says stable, and all points.
 pub fn stable_count(c: &Columns) -> (Option<usize>, usize) {
@@ -112,7 +166,32 @@ fn range(vals: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
 pub fn figures(dir: &Path, axes: &[(String, Vec<f64>)], c: &Columns) -> Result<Figures, String> {
     register();
     let mut files = Vec::new();
-    match axes {
+    let words: Vec<(usize, Vec<String>)> = axes
+        .iter()
+        .enumerate()
+        .map(|(i, (name, _))| (i, c.words(name)))
+        .filter(|(_, w)| !w.is_empty())
+        .collect();
+    let groups: Groups = match words.as_slice() {
+        [] => vec![(String::new(), c.clone())],
+        [(i, w)] => w
+            .iter()
+            .map(|word| (word.clone(), c.subset(&axes[*i].0, word)))
+            .collect(),
+        _ => {
+            return Ok(Figures {
+                files,
+                note: Some("more than one axis of words: no figure (see results.csv)".into()),
+            });
+        }
+    };
+    let numeric: Vec<&(String, Vec<f64>)> = axes
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !words.iter().any(|(j, _)| j == i))
+        .map(|(_, a)| a)
+        .collect();
+    match numeric.as_slice() {
         [(name, values)] => {
             let (x, label) = coordinate(name, values);
             for ext in ["svg", "png"] {
@@ -122,14 +201,14 @@ pub fn figures(dir: &Path, axes: &[(String, Vec<f64>)], c: &Columns) -> Result<F
                         SVGBackend::new(&p, (1000, 1100)).into_drawing_area(),
                         &x,
                         &label,
-                        c,
+                        &groups,
                     )?;
                 } else {
                     one_axis(
                         BitMapBackend::new(&p, (1000, 1100)).into_drawing_area(),
                         &x,
                         &label,
-                        c,
+                        &groups,
                     )?;
                 }
                 files.push(p);
@@ -153,14 +232,14 @@ pub fn figures(dir: &Path, axes: &[(String, Vec<f64>)], c: &Columns) -> Result<F
                         SVGBackend::new(&p, (1100, 850)).into_drawing_area(),
                         (&x, &lx),
                         (&y, &ly),
-                        c,
+                        &groups,
                     )?;
                 } else {
                     map(
                         BitMapBackend::new(&p, (1100, 850)).into_drawing_area(),
                         (&x, &lx),
                         (&y, &ly),
-                        c,
+                        &groups,
                     )?;
                 }
                 files.push(p);
@@ -175,6 +254,32 @@ pub fn figures(dir: &Path, axes: &[(String, Vec<f64>)], c: &Columns) -> Result<F
             )),
         }),
     }
+}
+
+/// The colour of the `g`-th gain's curves and boundaries.
+fn group_color(g: usize, first: RGBColor) -> RGBColor {
+    match g {
+        0 => first,
+        1 => RGBColor(200, 0, 160),
+        _ => RGBColor(140, 86, 75),
+    }
+}
+
+/// A label with its gain, where the figure has several.
+fn with_word(label: &str, word: &str) -> String {
+    if word.is_empty() {
+        label.to_string()
+    } else {
+        format!("{label} (gain {word})")
+    }
+}
+
+/// The group the theorem's lines come from: the MARE gain's, or the only one.
+fn theorem_group(groups: &Groups) -> &Columns {
+    groups
+        .iter()
+        .find(|(w, _)| w == "mare")
+        .map_or(&groups[0].1, |g| &g.1)
 }
 
 type Series<'a> = (&'a str, Option<&'a [f64]>, RGBColor, bool);
@@ -255,7 +360,7 @@ where
         .map_err(err)
 }
 
-fn one_axis<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, x: &[f64], xlabel: &str, c: &Columns) -> Res
+fn one_axis<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, x: &[f64], xlabel: &str, groups: &Groups) -> Res
 where
     DB::ErrorType: 'static,
 {
@@ -270,42 +375,56 @@ where
     let blue = RGBColor(31, 119, 180);
     let orange = RGBColor(255, 127, 14);
     let green = RGBColor(44, 160, 44);
+    let c = theorem_group(groups);
     let delta2: Option<Vec<f64>> = c.get("delta").map(|d| d.iter().map(|v| v * v).collect());
+    let rho_labels: Vec<String> = groups
+        .iter()
+        .map(|(w, _)| with_word("exact ρ of the second-moment operator", w))
+        .collect();
+    let rho: Vec<Series> = groups
+        .iter()
+        .enumerate()
+        .map(|(g, (_, cg))| {
+            (
+                rho_labels[g].as_str(),
+                cg.get("spectral_radius"),
+                group_color(g, blue),
+                true,
+            )
+        })
+        .collect();
     panel(
         &panels[0],
         x,
         xlabel,
         "spectral radius ρ",
-        &[(
-            "exact ρ of the second-moment operator",
-            c.get("spectral_radius"),
-            blue,
-            true,
-        )],
+        &rho,
         Some((1.0, "ρ = 1 (mean-square stability boundary)")),
     )?;
-    panel(
-        &panels[1],
-        x,
-        xlabel,
-        "channel variance",
-        &[
+    let crit_labels: Vec<String> = groups
+        .iter()
+        .map(|(w, _)| with_word("exact critical s*·σ²_max", w))
+        .collect();
+    let mut variance: Vec<Series> = groups
+        .iter()
+        .enumerate()
+        .map(|(g, (_, cg))| {
             (
-                "exact critical s*·σ²_max",
-                c.get("critical_sigma2_max"),
-                blue,
+                crit_labels[g].as_str(),
+                cg.get("critical_sigma2_max"),
+                group_color(g, blue),
                 true,
-            ),
-            (
-                "theorem: certified σ²_max",
-                c.get("certified_sigma2_max"),
-                orange,
-                true,
-            ),
-            ("scenario σ²_max", c.get("sigma2_max"), green, false),
-        ],
-        None,
-    )?;
+            )
+        })
+        .collect();
+    variance.push((
+        "theorem: certified σ²_max",
+        c.get("certified_sigma2_max"),
+        orange,
+        true,
+    ));
+    variance.push(("scenario σ²_max", c.get("sigma2_max"), green, false));
+    panel(&panels[1], x, xlabel, "channel variance", &variance, None)?;
     panel(
         &panels[2],
         x,
@@ -407,7 +526,7 @@ fn map<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     (x, xlabel): (&[f64], &str),
     (y, ylabel): (&[f64], &str),
-    c: &Columns,
+    groups: &Groups,
 ) -> Res
 where
     DB::ErrorType: 'static,
@@ -421,7 +540,7 @@ where
         .map_err(err)?;
     let (main, bar) = root.split_horizontally(960);
     let ny = y.len();
-    let rho = c.get("spectral_radius").unwrap_or(&[]);
+    let rho = groups[0].1.get("spectral_radius").unwrap_or(&[]);
     let span = rho
         .iter()
         .filter(|v| v.is_finite())
@@ -452,19 +571,26 @@ where
             })
         }))
         .map_err(err)?;
-    let exact: Vec<f64> = rho.iter().map(|r| r - 1.0).collect();
-    let segments = contour(x, y, &exact);
-    let mut drawn = chart
-        .draw_series(
-            segments
-                .iter()
-                .map(|s| PathElement::new(s.to_vec(), BLACK.stroke_width(3))),
-        )
-        .map_err(err)?;
-    drawn = drawn
-        .label("exact boundary ρ = 1")
-        .legend(|(a, b)| PathElement::new(vec![(a, b), (a + 20, b)], BLACK.stroke_width(3)));
-    let _ = drawn;
+    for (g, (word, cg)) in groups.iter().enumerate() {
+        let exact: Vec<f64> = cg
+            .get("spectral_radius")
+            .unwrap_or(&[])
+            .iter()
+            .map(|r| r - 1.0)
+            .collect();
+        let segments = contour(x, y, &exact);
+        let colour = group_color(g, BLACK);
+        chart
+            .draw_series(
+                segments
+                    .iter()
+                    .map(|s| PathElement::new(s.to_vec(), colour.stroke_width(3))),
+            )
+            .map_err(err)?
+            .label(with_word("exact boundary ρ = 1", word))
+            .legend(move |(a, b)| PathElement::new(vec![(a, b), (a + 20, b)], colour.stroke_width(3)));
+    }
+    let c = theorem_group(groups);
     if let (Some(lhs), Some(rhs), Some(delta)) = (c.get("lhs"), c.get("rhs"), c.get("delta")) {
         let green = RGBColor(0, 140, 60);
         let certified: Vec<f64> = lhs.iter().zip(delta).map(|(l, d)| l / (d * d) - 1.0).collect();

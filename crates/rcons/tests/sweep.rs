@@ -623,3 +623,53 @@ fn bad_sweep_definitions_and_shards_exit_2_naming_them() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("SLURM_ARRAY_TASK_ID"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_gain_axis_sweeps_the_mare_and_the_exact_optimal_design() {
+    // 884 points, half of them optimised on the sweep's worker threads
+    // (each optimisation once waited for a pool of its own there, running
+    // other points meanwhile, nested until the stack overflowed).
+    let dir = scratch("gain-axis");
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/sweeps/design-map.toml");
+    let out = dir.join("map");
+    let o = sweep(&file, &out, &["--threads", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = results(&out);
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let g = header
+        .iter()
+        .position(|h| *h == "protocol.gain")
+        .expect("gain column");
+    let c = header.iter().position(|h| *h == "certified").unwrap();
+    let s = header.iter().position(|h| *h == "critical_sigma2_max").unwrap();
+    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 26 * 17 * 2);
+    for pair in rows.chunks(2) {
+        assert_eq!((pair[0][g], pair[1][g]), ("mare", "exact-optimal"));
+        // The theorems certify no gain but the MARE's (without noise there
+        // is nothing to optimise, and the MARE gain is kept).
+        if pair[1][1] != "0" {
+            assert_eq!(pair[1][c], "false", "{pair:?}");
+        }
+        // The optimised gain tolerates at least the MARE gain's variance.
+        if let (Ok(m), Ok(o)) = (pair[0][s].parse::<f64>(), pair[1][s].parse::<f64>()) {
+            assert!(o >= m * (1.0 - 1e-6), "{pair:?}");
+        }
+    }
+    assert!(out.join("stability_map.png").exists());
+    // A word outside the set is refused with the axis named.
+    let bad = write(
+        &dir,
+        "bad.toml",
+        &std::fs::read_to_string(&file)
+            .unwrap()
+            .replace("[\"mare\", \"exact-optimal\"]", "[\"mare\", \"best\"]"),
+    );
+    let o = sweep(&bad, &dir.join("bad"), &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("protocol.gain") && stderr(&o).contains("best"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -67,6 +67,55 @@ fn one_fading_link_reaches_the_mean_square_capacity() {
 }
 
 #[test]
+fn the_mare_gain_with_delta_near_its_limit_approaches_the_capacity() {
+    // The same link with the paper's design: the MARE gain, α optimal for
+    // Theorem 2 and δ̆ just below 1/M(A). With one pinned follower λ = 1,
+    // so the theorem asks σ²/(1 + σ²) ≤ δ̆² < 1/M(A)²: its largest σ²_max
+    // over α tends to 1/(M(A)² − 1) as δ̆ → 1/M(A); and the exact analysis
+    // of the designed gain at a variance near capacity tolerates it too.
+    for (a, b, mahler) in [
+        ("[[1.5]]", "[[1.0]]", 1.5),
+        ("[[1.2, 1.0], [0.0, 1.1]]", "[[0.0], [1.0]]", 1.2 * 1.1),
+    ] {
+        let capacity = 1.0 / (mahler * mahler - 1.0);
+        let mut last = 0.0;
+        for eps in [1e-2, 1e-4, 1e-6] {
+            let variance = capacity * (1.0 - eps);
+            // δ̆² just above the theorem's σ²/(1 + σ²) ≈ (1 − ε/(1 + c))/M(A)².
+            let delta = (1.0 - eps / (4.0 * (1.0 + capacity))) / mahler;
+            let text = one_link(a, b, variance)
+                .replace("alpha = 1.0", "alpha = \"optimal\"")
+                .replace("delta = 0.3", &format!("delta = {delta}"))
+                .replace("gain = \"exact-optimal\"\n", "");
+            let (an, _) = analyse(&scenario(&text));
+            let sf = &an.sufficient;
+            assert_eq!(sf.certified, Some(true), "{a} ε = {eps}");
+            let certified = sf.certified_sigma2_max.unwrap();
+            assert!(
+                certified <= capacity * (1.0 + 1e-12) && certified >= variance,
+                "{a}: {certified} vs {capacity}"
+            );
+            assert!(certified >= last, "{a}: the certified σ²_max grows as δ̆ → 1/M(A)");
+            last = certified;
+            let ex = an.exact.expect("exact analysis");
+            let exact = ex.critical_sigma2_max.unwrap();
+            assert!(
+                exact >= certified * (1.0 - 1e-9),
+                "{a}: the exact margin covers the certified one"
+            );
+            assert!(
+                exact <= capacity * (1.0 + 1e-6),
+                "{a}: no gain beats the capacity: {exact}"
+            );
+        }
+        assert!(
+            (capacity - last) <= 1e-5 * capacity,
+            "{a}: the certified σ²_max {last} approaches the capacity {capacity}"
+        );
+    }
+}
+
+#[test]
 fn optimiser_beats_a_brute_force_grid_over_both_gain_entries() {
     // An unstable 2-state agent (M(A) = 1.155) on a 4-cycle: the objective
     // is bounded. Grid over F = αK in a box holding the stabilising gains,

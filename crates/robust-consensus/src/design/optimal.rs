@@ -354,8 +354,13 @@ fn nelder_mead(problem: &Problem<'_>, x0: &[f64], rel: f64, floor: f64) -> (Vec<
 pub fn optimise(s: &Scenario, d: &Design, objective: Objective, sigma2_max: f64) -> OptimalGain {
     // Small networks: one thread (the parallel products and the pool's
     // hand-offs cost more than they save there: 3.7 ms against 0.4 ms an
-    // evaluation on the paper's example, measured).
+    // evaluation on the paper's example, measured). Not from a worker of a
+    // pool (a sweep's points): a worker that waits for another pool runs
+    // its own pool's jobs meanwhile, other points, each of which would wait
+    // the same way, nested until the stack overflows (seen on a sweep of
+    // 884 exact-optimal points); there the points already fill the cores.
     if s.graph.agents() <= SEQUENTIAL_AGENTS
+        && rayon::current_thread_index().is_none()
         && let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(1).build()
     {
         return pool.install(|| optimise_here(s, d, objective, sigma2_max));

@@ -15,6 +15,12 @@
 //! a log range `from·(to/from)^(i/(steps − 1))`, with `from, to > 0`.
 //! Integer fields take integer values: a range over one is rounded to the
 //! nearest integers, which must all differ.
+//!
+//! One field takes words, not numbers: `"protocol.gain" = ["mare",
+//! "exact-optimal"]` (a list, no range), so one sweep holds the MARE design
+//! and the exact-optimal one side by side. Its [`Axis::values`] are the
+//! positions `0, 1, …` of its [`Axis::labels`], and `results.csv` holds the
+//! words.
 
 use toml::Value;
 
@@ -43,14 +49,20 @@ pub enum FieldKind {
     Float,
     /// An integer.
     Integer,
+    /// A word of a fixed set (`protocol.gain`); the values are positions in
+    /// [`Axis::labels`].
+    Text,
 }
+
+/// The words `protocol.gain` may take on an axis.
+pub const GAIN_WORDS: [&str; 2] = ["mare", "exact-optimal"];
 
 impl FieldKind {
     /// A value of this kind as written in `results.csv`.
     pub fn format(self, v: f64) -> String {
         match self {
             FieldKind::Integer => format!("{}", v as i64),
-            FieldKind::Float => super::number(v),
+            FieldKind::Float | FieldKind::Text => super::number(v),
         }
     }
 }
@@ -82,7 +94,7 @@ const MODEL_PARAMETERS: [&str; 9] = [
 pub const NUMERIC_FIELDS: &str = "agent.A[i][j], agent.B[i][j], graph.{agents, seed, rows, cols, neighbors, degree, p, rewire, radius}, \
 channel.{variance, delivery, half_width, k_factor, omega, p_good_to_bad, p_bad_to_good, loss_good, loss_bad, input_variance}, \
 channel.link[k].<model parameter>, channel.input[k].variance, protocol.{alpha, delta, Q}, protocol.Q[i][j], \
-simulation.{runs, steps, seed, x0_scale}, simulation.x0[i][j]";
+simulation.{runs, steps, seed, x0_scale}, simulation.x0[i][j]; and protocol.gain = [\"mare\", \"exact-optimal\"]";
 
 fn parse_path(name: &str) -> Option<Vec<Segment>> {
     let mut out = Vec::new();
@@ -129,6 +141,7 @@ fn field_kind(name: &str, path: &[Segment]) -> Result<FieldKind, AxisError> {
         [("channel", 0), ("link", 1), (k, 0)] if MODEL_PARAMETERS.contains(k) => Some(FLOAT),
         [("channel", 0), ("input", 1), ("variance", 0)] => Some(FLOAT),
         [("protocol", 0), ("alpha" | "delta", 0)] => Some(FLOAT),
+        [("protocol", 0), ("gain", 0)] => Some(FieldKind::Text),
         [("protocol", 0), ("Q", 0 | 2)] => Some(FLOAT),
         [("simulation", 0), ("runs" | "steps" | "seed", 0)] => Some(INT),
         [("simulation", 0), ("x0_scale", 0)] => Some(FLOAT),
@@ -152,6 +165,8 @@ pub struct Axis {
     pub values: Vec<f64>,
     /// The field's kind (integer values for integer fields).
     pub kind: FieldKind,
+    /// The words of a [`FieldKind::Text`] axis (empty otherwise).
+    pub labels: Vec<String>,
     path: Vec<Segment>,
 }
 
@@ -169,6 +184,9 @@ impl Axis {
             }
         })?;
         let kind = field_kind(name, &path)?;
+        if kind == FieldKind::Text {
+            return text_axis(name, spec, path);
+        }
         let values = match spec {
             Value::Array(items) => {
                 if items.is_empty() {
@@ -202,7 +220,7 @@ impl Axis {
             return Err(err(name, format!("{v} is not a finite number")));
         }
         let values = match kind {
-            FieldKind::Float => values,
+            FieldKind::Float | FieldKind::Text => values,
             FieldKind::Integer => {
                 let rounded: Vec<f64> = values.iter().map(|v| v.round()).collect();
                 if matches!(spec, Value::Array(_))
@@ -229,13 +247,17 @@ impl Axis {
             name: name.to_string(),
             values,
             kind,
+            labels: Vec::new(),
             path,
         })
     }
 
     /// The `i`-th value as it appears in `results.csv`.
     pub fn format(&self, i: usize) -> String {
-        self.kind.format(self.values[i])
+        match self.kind {
+            FieldKind::Text => self.labels[i].clone(),
+            k => k.format(self.values[i]),
+        }
     }
 
     /// Writes the `i`-th value into a scenario table.
@@ -243,6 +265,7 @@ impl Axis {
         let value = match self.kind {
             FieldKind::Integer => Value::Integer(self.values[i] as i64),
             FieldKind::Float => Value::Float(self.values[i]),
+            FieldKind::Text => Value::String(self.labels[i].clone()),
         };
         let name = &self.name;
         let mut here = table;
@@ -311,6 +334,47 @@ impl Axis {
         }
         unreachable!("the loop returns at the last segment")
     }
+}
+
+/// `protocol.gain = ["mare", "exact-optimal"]`: a list of distinct words
+/// of [`GAIN_WORDS`].
+fn text_axis(name: &str, spec: &Value, path: Vec<Segment>) -> Result<Axis, AxisError> {
+    let words = format!("\"{}\"", GAIN_WORDS.join("\", \""));
+    let Value::Array(items) = spec else {
+        return Err(err(
+            name,
+            format!("is {}; give a list of gains, e.g. [{words}]", spec.type_str()),
+        ));
+    };
+    if items.is_empty() {
+        return Err(err(name, "the list of values is empty"));
+    }
+    let mut labels: Vec<String> = Vec::with_capacity(items.len());
+    for (i, v) in items.iter().enumerate() {
+        let word = match v {
+            Value::String(w) if GAIN_WORDS.contains(&w.as_str()) => w.clone(),
+            other => {
+                return Err(err(
+                    name,
+                    format!(
+                        "value {} is {other}; the gains an axis can take are {words}",
+                        i + 1
+                    ),
+                ));
+            }
+        };
+        if labels.contains(&word) {
+            return Err(err(name, format!("the value \"{word}\" repeats")));
+        }
+        labels.push(word);
+    }
+    Ok(Axis {
+        name: name.to_string(),
+        values: (0..labels.len()).map(|i| i as f64).collect(),
+        kind: FieldKind::Text,
+        labels,
+        path,
+    })
 }
 
 fn range(name: &str, t: &toml::Table) -> Result<Vec<f64>, AxisError> {
@@ -406,6 +470,29 @@ mod tests {
     fn axis(name: &str, spec: &str) -> Result<Axis, AxisError> {
         let v: toml::Table = toml::from_str(&format!("x = {spec}")).unwrap();
         Axis::parse(name, &v["x"])
+    }
+
+    #[test]
+    fn the_gain_axis_takes_words() {
+        let a = axis("protocol.gain", r#"["mare", "exact-optimal"]"#).unwrap();
+        assert_eq!(a.kind, FieldKind::Text);
+        assert_eq!(a.values, vec![0.0, 1.0]);
+        assert_eq!(
+            (a.format(0), a.format(1)),
+            ("mare".into(), "exact-optimal".into())
+        );
+        let mut t: toml::Table = toml::from_str("[protocol]\nalpha = 0.2").unwrap();
+        a.set(&mut t, 1).unwrap();
+        assert_eq!(t["protocol"]["gain"].as_str(), Some("exact-optimal"));
+        for bad in [
+            r#"["mare", "mare"]"#,
+            r#"["best"]"#,
+            "[1.0]",
+            "[]",
+            "{ from = 0, to = 1, steps = 2 }",
+        ] {
+            assert!(axis("protocol.gain", bad).is_err(), "{bad}");
+        }
     }
 
     #[test]

@@ -348,11 +348,20 @@ impl Sweep {
         json!({
             "scenario": self.canonical,
             "edges_file_fnv1a64": self.edges_digest,
-            "axes": self.axes.iter().map(|a| json!({
-                "name": a.name,
-                "kind": a.kind,
-                "values": a.values,
-            })).collect::<Vec<_>>(),
+            "axes": self.axes.iter().map(|a| if a.kind == FieldKind::Text {
+                json!({
+                    "name": a.name,
+                    "kind": a.kind,
+                    "values": a.values,
+                    "labels": a.labels,
+                })
+            } else {
+                json!({
+                    "name": a.name,
+                    "kind": a.kind,
+                    "values": a.values,
+                })
+            }).collect::<Vec<_>>(),
             "monte_carlo": self.monte_carlo,
             "exact": self.exact,
             "columns": self.header(),

@@ -248,6 +248,7 @@ impl Layout {
             let name = a.get("name")?.as_str()?.to_string();
             let kind = match a.get("kind")?.as_str()? {
                 "integer" => super::FieldKind::Integer,
+                "text" => super::FieldKind::Text,
                 _ => super::FieldKind::Float,
             };
             let values: Vec<f64> = a
@@ -257,7 +258,21 @@ impl Layout {
                 .map(|v| v.as_f64())
                 .collect::<Option<_>>()?;
             points = points.checked_mul(values.len())?;
-            axis_values.push(values.iter().map(|&v| kind.format(v)).collect());
+            let written: Vec<String> = if kind == super::FieldKind::Text {
+                let labels: Vec<String> = a
+                    .get("labels")?
+                    .as_array()?
+                    .iter()
+                    .map(|v| v.as_str().map(str::to_string))
+                    .collect::<Option<_>>()?;
+                if labels.len() != values.len() {
+                    return None;
+                }
+                labels
+            } else {
+                values.iter().map(|&v| kind.format(v)).collect()
+            };
+            axis_values.push(written);
             axes.push((name, values));
         }
         Some(Layout {
