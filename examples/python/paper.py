@@ -40,6 +40,7 @@ for v in (0.5, 1.5, 2.0, 2.4, 2.5):
 
 # Monte Carlo, 1000 runs from the paper's initial states.
 sim = rc.simulate(s, runs=1000, seed=1)
+assert sim.exact is not None  # N·n = 12: the exact D(k) is computed
 k = sim.steps
 fig, ax = plt.subplots(figsize=(6.4, 4.0))
 ax.fill_between(k, sim.interval[:, 0], sim.interval[:, 1], alpha=0.3, label="95 % interval (batch means)")

@@ -332,6 +332,8 @@ class ExactResult:
         recursion, starting from ``x0`` (``N × n``) or from the scenario's
         initial states (a random start: its covariance)."""
         t = _count("steps", steps)
+        if t is None:
+            raise ArgumentTypeError("steps: an integer number of steps is required", argument="steps")
         x = None if x0 is None else _matrix("x0", x0)
         return _core.trajectory(self.scenario, t, x)
 
@@ -452,7 +454,7 @@ class Table(dict):
     def to_pandas(self) -> Any:
         """The table as a ``pandas.DataFrame`` (needs pandas)."""
         try:
-            import pandas as pd  # type: ignore[import-not-found]
+            import pandas as pd  # type: ignore[import-not-found,import-untyped,unused-ignore]
         except ImportError as e:  # pragma: no cover - depends on the environment
             raise ImportError("Table.to_pandas() needs pandas: pip install pandas") from e
         return pd.DataFrame(dict(self))
