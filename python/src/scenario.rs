@@ -35,7 +35,18 @@ pub struct PyScenario {
 
 impl PyScenario {
     fn new(py: Python<'_>, text: String, base: PathBuf) -> PyResult<Self> {
-        let inner = Scenario::from_toml(&text, &base).map_err(|e| errors::scenario(py, &e))?;
+        Self::validated(py, text, base, true)
+    }
+
+    /// `lines`: whether the text is the user's (a dict's TOML is not: its
+    /// line numbers would mean nothing, and the errors name the field only).
+    fn validated(py: Python<'_>, text: String, base: PathBuf, lines: bool) -> PyResult<Self> {
+        let inner = Scenario::from_toml(&text, &base).map_err(|e| match &e {
+            robust_consensus::scenario::ScenarioError::Invalid { field, problem, .. } if !lines => {
+                errors::scenario_field(py, format!("{field}: {problem}"), Some(field.clone()), None)
+            }
+            _ => errors::scenario(py, &e),
+        })?;
         Ok(PyScenario {
             text,
             base,
@@ -82,7 +93,7 @@ impl PyScenario {
             return Err(errors::argument(py, "d", "must be a dict of sections"));
         };
         let text = toml::to_string(&table).map_err(|e| errors::argument(py, "d", e))?;
-        Self::new(py, text, base_dir.unwrap_or_else(|| PathBuf::from(".")))
+        Self::validated(py, text, base_dir.unwrap_or_else(|| PathBuf::from(".")), false)
     }
 
     /// The scenario as TOML text (the text it was read from, or the table
@@ -113,7 +124,7 @@ impl PyScenario {
                 .map_err(|e| errors::scenario_field(py, e.to_string(), Some(name.clone()), None))?;
         }
         let text = toml::to_string(&table).map_err(|e| errors::argument(py, "changes", e))?;
-        Self::new(py, text, self.base.clone())
+        Self::validated(py, text, self.base.clone(), false)
     }
 
     /// Number of agents ``N``.

@@ -75,6 +75,8 @@ def test_dict_errors():
     with pytest.raises(rc.ScenarioError) as e:
         rc.Scenario.from_dict(d)
     assert e.value.field.startswith("agent.A")
+    # No line numbers of the TOML written from the dict.
+    assert e.value.line is None and "line" not in str(e.value)
     d = PAPER.to_dict()
     d["agent"]["A"] = [[1.0, None], [0.0, 1.0]]
     with pytest.raises(rc.ArgumentError) as e:
