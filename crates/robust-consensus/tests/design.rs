@@ -258,3 +258,32 @@ fn a_vanishing_gain_is_reported_unbounded_for_marginal_agents() {
     assert_eq!(d.gain_rule, "exact-optimal");
     assert!(o.local_check.unwrap().holds);
 }
+
+#[test]
+fn side_by_side_evaluations_give_the_same_optimum() {
+    // Six gain entries (L-BFGS on forward differences): optimised from the
+    // main thread (gradients and the local check on one pool per core) and
+    // from inside a pool (one point after the other): the same bits.
+    let s = scenario(
+        "[agent]\nA = [[1.05, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 1.02]]\nB = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]\n\
+         [graph]\ntopology = \"undirected\"\nagents = 5\nfamily = \"cycle\"\n[channel]\nvariance = 0.1\n\
+         [protocol]\nalpha = 0.2\ndelta = 0.3\n",
+    );
+    let (an, d) = analyse(&s);
+    let sigma2 = an.channels.sigma2_max;
+    let opt = robust_consensus::scenario::Objective::Decay;
+    let here = robust_consensus::design::optimal::optimise(&s, &d, opt, sigma2);
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    let inside = pool.install(|| robust_consensus::design::optimal::optimise(&s, &d, opt, sigma2));
+    assert!(here.iterations > 0 && here.evaluations > 20, "{here:?}");
+    assert_eq!(here.optimal.k, inside.optimal.k);
+    assert_eq!(
+        here.optimal.spectral_radius.to_bits(),
+        inside.optimal.spectral_radius.to_bits()
+    );
+    assert_eq!(here.evaluations, inside.evaluations);
+    assert_eq!(
+        here.local_check.as_ref().map(|c| c.best_improvement.to_bits()),
+        inside.local_check.as_ref().map(|c| c.best_improvement.to_bits())
+    );
+}

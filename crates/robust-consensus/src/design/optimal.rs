@@ -29,7 +29,12 @@
 //! evaluations there, so L-BFGS (argmin, backtracking Armijo line search) on
 //! forward-difference gradients (step `1e-6` relative; the exact analysis
 //! is accurate to about `1e-11`) from the MARE gain, at most 60
-//! iterations. The analytic gradient from the Perron pair is not used yet. Each runs Nelder–Mead (initial simplex steps of 10 %
+//! iterations. The analytic gradient from the Perron pair is not used yet.
+//! The `m·n` evaluations of a forward-difference gradient and the probes of
+//! the local check are independent: on networks of up to 64 agents (outside
+//! a pool of threads, i.e. not in a sweep) they run side by side, one
+//! one-thread pool per core, each evaluation on one thread as before, so
+//! the values and the result are the same bits. Each runs Nelder–Mead (initial simplex steps of 10 %
 //! of each entry, or of `‖F₀‖/√(mn)` for a zero entry) until the standard
 //! deviation of the simplex values falls below `1e-13·(1 + |f|)`; the best
 //! is restarted with a fresh simplex (steps of 1 %) until a restart
@@ -136,9 +141,80 @@ struct Problem<'a> {
     collapse_norm: f64,
     collapsed: std::cell::Cell<bool>,
     last: std::cell::RefCell<Option<(Vec<f64>, f64)>>,
+    /// One-thread pools that evaluate batches of points side by side
+    /// ([`Problem::values`]); empty: one point after the other.
+    lanes: Vec<rayon::ThreadPool>,
+}
+
+/// What one evaluation needs: shared by the threads of a batch.
+#[derive(Clone, Copy)]
+struct Evaluator<'a> {
+    s: &'a Scenario,
+    template: &'a Design,
+    objective: Objective,
+    m: usize,
+    n: usize,
 }
 
 impl Problem<'_> {
+    fn evaluator(&self) -> Evaluator<'_> {
+        Evaluator {
+            s: self.s,
+            template: self.template,
+            objective: self.objective,
+            m: self.m,
+            n: self.n,
+        }
+    }
+
+    fn design_of(&self, f: &[f64]) -> Design {
+        self.evaluator().design_of(f)
+    }
+
+    fn exact_of(&self, f: &[f64]) -> Option<Exact> {
+        self.evaluator().exact_of(f)
+    }
+
+    /// The objective at every point of a batch (forward differences, the
+    /// local check), on the [`Problem::lanes`] side by side: point `i` on
+    /// lane `i mod lanes`, each evaluation on one thread as in a sequential
+    /// run, so the values are the same bits either way.
+    fn values(&self, points: &[Vec<f64>]) -> Vec<f64> {
+        self.evaluations.set(self.evaluations.get() + points.len());
+        let ev = self.evaluator();
+        if self.lanes.len() < 2 || points.len() < 2 {
+            return points.iter().map(|p| ev.value(p)).collect();
+        }
+        let k = self.lanes.len();
+        let mut out = vec![f64::NAN; points.len()];
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = self
+                .lanes
+                .iter()
+                .enumerate()
+                .map(|(t, pool)| {
+                    scope.spawn(move || {
+                        pool.install(|| {
+                            (t..points.len())
+                                .step_by(k)
+                                .map(|i| (i, ev.value(&points[i])))
+                                .collect::<Vec<_>>()
+                        })
+                    })
+                })
+                .collect();
+            for h in handles {
+                match h.join() {
+                    Ok(part) => part.into_iter().for_each(|(i, v)| out[i] = v),
+                    Err(panic) => std::panic::resume_unwind(panic),
+                }
+            }
+        });
+        out
+    }
+}
+
+impl Evaluator<'_> {
     fn design_of(&self, f: &[f64]) -> Design {
         let mut d = self.template.clone();
         d.alpha = 1.0;
@@ -153,21 +229,7 @@ impl Problem<'_> {
     }
 
     /// The objective (minimised; module docs).
-    /// The objective, the last point's value reused (L-BFGS asks for the
-    /// cost and then the gradient at the same point).
     fn value(&self, f: &[f64]) -> f64 {
-        if let Some((p, v)) = self.last.borrow().as_ref()
-            && p.as_slice() == f
-        {
-            return *v;
-        }
-        let v = self.value_inner(f);
-        *self.last.borrow_mut() = Some((f.to_vec(), v));
-        v
-    }
-
-    fn value_inner(&self, f: &[f64]) -> f64 {
-        self.evaluations.set(self.evaluations.get() + 1);
         if f.iter().any(|v| !v.is_finite()) {
             return f64::INFINITY;
         }
@@ -198,6 +260,22 @@ impl Problem<'_> {
                 }
             }
         }
+    }
+}
+
+impl Problem<'_> {
+    /// The objective, the last point's value reused (L-BFGS asks for the
+    /// cost and then the gradient at the same point).
+    fn value(&self, f: &[f64]) -> f64 {
+        if let Some((p, v)) = self.last.borrow().as_ref()
+            && p.as_slice() == f
+        {
+            return *v;
+        }
+        self.evaluations.set(self.evaluations.get() + 1);
+        let v = self.evaluator().value(f);
+        *self.last.borrow_mut() = Some((f.to_vec(), v));
+        v
     }
 
     fn figures(&self, f: &[f64], alpha: f64, sigma2_max: f64, delivery: bool) -> GainFigures {
@@ -269,14 +347,27 @@ impl Gradient for Smooth<'_, '_> {
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Self::Param) -> Result<Vec<f64>, ArgminError> {
         let f0 = Cost(self.problem).cost(p)?;
-        let mut g = vec![0.0; p.len()];
+        let mut points = Vec::with_capacity(p.len());
+        let mut steps = Vec::with_capacity(p.len());
         for i in 0..p.len() {
             let h = 1e-6 * if p[i] != 0.0 { p[i].abs() } else { self.scale };
             let mut q = p.clone();
             q[i] += h;
-            let h = q[i] - p[i];
-            g[i] = (Cost(self.problem).cost(&q)? - f0) / h;
+            steps.push(q[i] - p[i]);
+            if q.iter().map(|t| t * t).sum::<f64>().sqrt() < self.problem.collapse_norm {
+                self.problem.collapsed.set(true);
+                return Err(ArgminError::msg("the gain vanishes"));
+            }
+            points.push(q);
         }
+        // The m·n evaluations side by side (Problem::values); NaN as +∞,
+        // as Cost does.
+        let values = self.problem.values(&points);
+        let g: Vec<f64> = values
+            .iter()
+            .zip(&steps)
+            .map(|(v, h)| (if v.is_nan() { f64::INFINITY } else { *v } - f0) / h)
+            .collect();
         if g.iter().any(|v| !v.is_finite()) {
             return Err(ArgminError::msg("the objective is not finite near this gain"));
         }
@@ -359,19 +450,31 @@ pub fn optimise(s: &Scenario, d: &Design, objective: Objective, sigma2_max: f64)
     // its own pool's jobs meanwhile, other points, each of which would wait
     // the same way, nested until the stack overflows (seen on a sweep of
     // 884 exact-optimal points); there the points already fill the cores.
+    // The batches of a gradient or of the local check then run on one
+    // one-thread pool per core side by side ([`Problem::values`]).
     if s.graph.agents() <= SEQUENTIAL_AGENTS
         && rayon::current_thread_index().is_none()
         && let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(1).build()
     {
-        return pool.install(|| optimise_here(s, d, objective, sigma2_max));
+        let cores = rayon::current_num_threads();
+        let lanes: Vec<rayon::ThreadPool> = (0..cores)
+            .filter_map(|_| rayon::ThreadPoolBuilder::new().num_threads(1).build().ok())
+            .collect();
+        return pool.install(|| optimise_here(s, d, objective, sigma2_max, lanes));
     }
-    optimise_here(s, d, objective, sigma2_max)
+    optimise_here(s, d, objective, sigma2_max, Vec::new())
 }
 
 /// Networks up to this many agents are optimised on one thread.
 const SEQUENTIAL_AGENTS: usize = 64;
 
-fn optimise_here(s: &Scenario, d: &Design, objective: Objective, sigma2_max: f64) -> OptimalGain {
+fn optimise_here(
+    s: &Scenario,
+    d: &Design,
+    objective: Objective,
+    sigma2_max: f64,
+    lanes: Vec<rayon::ThreadPool>,
+) -> OptimalGain {
     let (m, n) = (d.k.nrows(), d.k.ncols());
     let alpha = d.alpha;
     let f0: Vec<f64> = (0..m * n).map(|i| alpha * d.k[(i / n, i % n)]).collect();
@@ -386,6 +489,7 @@ fn optimise_here(s: &Scenario, d: &Design, objective: Objective, sigma2_max: f64
         collapse_norm: COLLAPSE * norm0,
         collapsed: std::cell::Cell::new(false),
         last: std::cell::RefCell::new(None),
+        lanes,
     };
     let floor = (norm0 / ((m * n) as f64).sqrt()).max(1e-12);
     let delivery = objective == Objective::Delivery || s.channels.is_dropout();
@@ -546,13 +650,8 @@ fn local_check(problem: &Problem<'_>, x: &[f64], v: f64, rng: &mut ChaCha8Rng) -
     let d = x.len();
     let norm = x.iter().map(|t| t * t).sum::<f64>().sqrt().max(1e-300);
     let tol = 1e-9 * (1.0 + v.abs());
-    let mut probes = 0;
-    let mut best_improvement = f64::NEG_INFINITY;
-    let mut probe = |p: Vec<f64>| {
-        probes += 1;
-        let imp = v - problem.value(&p);
-        best_improvement = best_improvement.max(imp);
-    };
+    let mut points = Vec::with_capacity(2 * d + 8);
+    let mut probe = |p: Vec<f64>| points.push(p);
     for i in 0..d {
         let h = if x[i] != 0.0 {
             STEP * x[i].abs()
@@ -577,10 +676,15 @@ fn local_check(problem: &Problem<'_>, x: &[f64], v: f64, rng: &mut ChaCha8Rng) -
             );
         }
     }
+    // All probes side by side (Problem::values).
+    let best_improvement = problem
+        .values(&points)
+        .iter()
+        .fold(f64::NEG_INFINITY, |b, fp| b.max(v - fp));
     LocalCheck {
         holds: best_improvement <= tol,
         step: STEP,
-        probes,
+        probes: points.len(),
         best_improvement,
     }
 }
