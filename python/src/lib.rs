@@ -29,7 +29,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 use robust_consensus::analysis::{AnalyzeOptions, analyze_with};
-use robust_consensus::exact::{BestAlphaPolicy, Exact, ExactOptions, initial_covariance, model_of};
+use robust_consensus::exact::{BestAlphaPolicy, ExactOptions};
 use robust_consensus::linalg::Matrix;
 use robust_consensus::riccati::Mare;
 use robust_consensus::scenario::{InitialState, Objective, Scenario};
@@ -193,9 +193,7 @@ fn trajectory<'py>(
             ..AnalyzeOptions::default()
         };
         let (_, design) = analyze_with(&s, no_exact).map_err(|e| e.to_string())?;
-        let m = model_of(&s, &s.channels, &design).map_err(|e| e.to_string())?;
-        let x0 = initial_covariance(&s, &m);
-        Ok(Exact::new(m).mean_square_trajectory(&x0, steps))
+        plan::exact_trajectory(&s, &design, &s.simulation.x0, steps).map_err(|e| e.to_string())
     })?
     .map_err(|e| errors::raise(py, "NotCovered", e, &[]))?;
     Ok(PyArray1::from_vec(py, d).into_any())
@@ -254,23 +252,10 @@ fn simulate<'py>(
     let total = opts.runs;
     let worker = control.clone();
     let out = interruptible(py, progress.as_ref(), total, &control, move || {
-        let (needed, saved) = plan::memory_needed(&s, &opts, overrides.thread_count());
-        let memory = robust_consensus::limits::machine_memory();
-        if needed > 0.8 * memory {
-            return Err(SimFailure::Memory(format!(
-                "{} runs × {} steps on {} agents (save_runs {}): the simulation needs about {} ({} for the saved runs); this machine lets the process use {}",
-                opts.runs,
-                opts.steps,
-                s.graph.agents(),
-                opts.save_runs,
-                robust_consensus::limits::gigabytes(needed),
-                robust_consensus::limits::gigabytes(saved),
-                robust_consensus::limits::gigabytes(memory)
-            )));
-        }
+        let threads = overrides.thread_count();
+        plan::check_memory(&s, &opts, threads, "save_runs").map_err(SimFailure::Memory)?;
         let (analysis, design) = plan::prepare(&s).map_err(SimFailure::Design)?;
         let sim = Simulator::new(&s, &design, overrides.sampling);
-        let threads = overrides.thread_count();
         let pool = run::pool(Some(threads)).map_err(SimFailure::Memory)?;
         let done = Arc::clone(&worker.done);
         let result = pool

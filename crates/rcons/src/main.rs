@@ -252,6 +252,16 @@ fn compact_numbers(msg: &str) -> String {
     out
 }
 
+/// Prints `v` as pretty JSON on stdout (`--json`).
+fn print_json(v: &impl serde::Serialize) -> Result<(), Failure> {
+    let text = serde_json::to_string_pretty(v).map_err(|e| Failure {
+        status: 1,
+        message: e.to_string(),
+    })?;
+    println!("{text}");
+    Ok(())
+}
+
 /// Refuses an output folder that cannot take the `files`, before any
 /// work: a file where the folder should be, a folder where a file should
 /// be, a folder that cannot be written. Creates the folder.
@@ -388,11 +398,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     .map_err(|e| bad_input(format!("cannot write {}: {e}", path.display())))?;
             }
             if json {
-                let text = serde_json::to_string_pretty(&analysis).map_err(|e| Failure {
-                    status: 1,
-                    message: e.to_string(),
-                })?;
-                println!("{text}");
+                print_json(&analysis)?;
             } else {
                 print!("{}", report::analysis(&analysis, &source));
             }
@@ -416,11 +422,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             };
             let cmp = robust_consensus::design::compare(&scenario, objective).map_err(bad_input)?;
             if json {
-                let text = serde_json::to_string_pretty(&cmp).map_err(|e| Failure {
-                    status: 1,
-                    message: e.to_string(),
-                })?;
-                println!("{text}");
+                print_json(&cmp)?;
             } else {
                 print!(
                     "{}",

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use robust_consensus::limits;
 use robust_consensus::scenario::{InitialState, Scenario};
 use robust_consensus::simulation::output::{self, Summary};
 use robust_consensus::simulation::plan::{self, Overrides};
@@ -72,29 +71,14 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
     let sim = Simulator::new(&scenario, &design, sampling);
     let opts = overrides.options(&scenario);
     // Memory before any work.
-    let (needed, saved) = plan::memory_needed(&scenario, &opts, overrides.thread_count());
-    let memory = limits::machine_memory();
-    if needed > 0.8 * memory {
-        return Err(bad_input(format!(
-            "{} runs × {} steps on {} agents (--save-runs {}): the simulation needs about {} ({} for the saved runs); this machine lets the process use {}",
-            opts.runs,
-            opts.steps,
-            scenario.graph.agents(),
-            opts.save_runs,
-            limits::gigabytes(needed),
-            limits::gigabytes(saved),
-            limits::gigabytes(memory)
-        )));
-    }
+    let threads = overrides.thread_count();
+    plan::check_memory(&scenario, &opts, threads, "--save-runs").map_err(bad_input)?;
     std::fs::create_dir_all(&args.out).map_err(|e| {
         bad_input(format!(
             "--out {}: cannot create the folder: {e}",
             args.out.display()
         ))
     })?;
-    let threads = args
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()

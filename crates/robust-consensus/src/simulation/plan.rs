@@ -8,7 +8,9 @@
 
 use crate::analysis::{AnalyzeOptions, analyze_with};
 use crate::design::{Design, DesignError};
-use crate::exact::{Exact, ExactReport, TRAJECTORY_DIMENSION_LIMIT, initial_covariance, model_of};
+use crate::exact::{
+    Exact, ExactReport, NotCovered, TRAJECTORY_DIMENSION_LIMIT, initial_covariance, model_of,
+};
 use crate::limits;
 use crate::scenario::{InitialState, Scenario};
 
@@ -113,6 +115,32 @@ pub fn memory_needed(s: &Scenario, opts: &RunOptions, threads: usize) -> (f64, f
     (saved + recorded, saved)
 }
 
+/// Refuses a run set that needs more than 80 % of the memory the process
+/// may use ([`memory_needed`]), before any work: the message names the
+/// sizes, with `save_flag` the caller's name of `save_runs`
+/// (`--save-runs`, `save_runs`).
+///
+/// # Errors
+///
+/// The message.
+pub fn check_memory(s: &Scenario, opts: &RunOptions, threads: usize, save_flag: &str) -> Result<(), String> {
+    let (needed, saved) = memory_needed(s, opts, threads);
+    let memory = limits::machine_memory();
+    if needed > 0.8 * memory {
+        return Err(format!(
+            "{} runs × {} steps on {} agents ({save_flag} {}): the simulation needs about {} ({} for the saved runs); this machine lets the process use {}",
+            opts.runs,
+            opts.steps,
+            s.graph.agents(),
+            opts.save_runs,
+            limits::gigabytes(needed),
+            limits::gigabytes(saved),
+            limits::gigabytes(memory)
+        ));
+    }
+    Ok(())
+}
+
 /// The analysis a simulation starts from (theorems and the exact analysis
 /// with default options) and its design.
 ///
@@ -148,12 +176,26 @@ pub fn exact_mean_square(
         Some(_) if dim > TRAJECTORY_DIMENSION_LIMIT => Err(format!(
             "exact D(k) not computed: N·n = {dim} exceeds {TRAJECTORY_DIMENSION_LIMIT} (its cost grows as (N·n)² per step)"
         )),
-        Some(_) => {
-            let m = model_of(s, &s.channels, design).map_err(|e| format!("exact D(k) not available: {e}"))?;
-            let x0 = initial_covariance(&with_x0(s, &opts.x0), &m);
-            Ok(Exact::new(m).mean_square_trajectory(&x0, opts.steps))
-        }
+        Some(_) => exact_trajectory(s, design, &opts.x0, opts.steps)
+            .map_err(|e| format!("exact D(k) not available: {e}")),
     }
+}
+
+/// The exact `D(k)`, `k = 0..=steps`, of the second-moment recursion from
+/// the initial states `x0` (a random start: its covariance), at any size.
+///
+/// # Errors
+///
+/// Where the exact analysis does not cover the scenario.
+pub fn exact_trajectory(
+    s: &Scenario,
+    design: &Design,
+    x0: &InitialState,
+    steps: usize,
+) -> Result<Vec<f64>, NotCovered> {
+    let m = model_of(s, &s.channels, design)?;
+    let cov = initial_covariance(&with_x0(s, x0), &m);
+    Ok(Exact::new(m).mean_square_trajectory(&cov, steps))
 }
 
 /// The scenario with the run's initial states (the exact recursion reads
