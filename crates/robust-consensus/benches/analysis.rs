@@ -62,8 +62,8 @@ fn analysis(c: &mut Criterion) {
 }
 
 /// The exact-optimal gain (whole `analyze_with`, design included): the
-/// paper's example for the decay (its s* has no optimum), and the bounded
-/// unstable-agent case for s*.
+/// paper's example for the decay (its s* has no optimum), the bounded
+/// unstable-agent case for s*, and the multi-input drones for the decay.
 fn optimal_gain(c: &mut Criterion) {
     let mut group = c.benchmark_group("design");
     group.sample_size(10);
@@ -77,6 +77,11 @@ fn optimal_gain(c: &mut Criterion) {
         (
             "unstable-cycle-critical-scale",
             Scenario::from_file(&dir.join("design/unstable-cycle.toml")).unwrap(),
+        ),
+        // n = 6, m = 3 on 20 agents: about 12 s an iteration (issue target 30 s).
+        (
+            "drones-20-decay",
+            Scenario::from_file(&dir.join("design/drones-20.toml")).unwrap(),
         ),
     ];
     let opts = robust_consensus::analysis::AnalyzeOptions {

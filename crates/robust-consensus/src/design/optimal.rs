@@ -29,7 +29,17 @@
 //! evaluations there, so L-BFGS (argmin, backtracking Armijo line search) on
 //! forward-difference gradients (step `1e-6` relative; the exact analysis
 //! is accurate to about `1e-11`) from the MARE gain, at most 60
-//! iterations. The analytic gradient from the Perron pair is not used yet.
+//! iterations, then once more from its best point with the memory
+//! cleared. The line search backtracks by halves and gives up after 24
+//! trial points (the run then ends with its best point): the decay
+//! objective is nonsmooth where it is pinned at the mean decay
+//! `max_k ρ(A + λ_k BF)²`, several eigenvalues active at once (on the
+//! drone example ρ(T) and ρ(T₀) agree to 1e-5 at the optimum), and there a
+//! forward-difference direction need not descend; the default contraction
+//! of 0.9 spent 274 evaluations on one such failed search. At such a kink
+//! the local check below can fail: the result is then reported as a
+//! point L-BFGS could not improve, not as a verified local optimum. The
+//! analytic gradient from the Perron pair is not used yet.
 //! The `m·n` evaluations of a forward-difference gradient and the probes of
 //! the local check are independent: on networks of up to 64 agents (outside
 //! a pool of threads, i.e. not in a sweep) they run side by side, one
@@ -332,12 +342,20 @@ impl CostFunction for Cost<'_, '_> {
 struct Smooth<'a, 'b> {
     problem: &'a Problem<'b>,
     scale: f64,
+    /// Trial points since the last gradient (the line search's).
+    trials: std::cell::Cell<usize>,
 }
 
 impl CostFunction for Smooth<'_, '_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, p: &Self::Param) -> Result<f64, ArgminError> {
+        let t = self.trials.get() + 1;
+        self.trials.set(t);
+        if t > LINE_SEARCH_TRIALS {
+            // Ends this L-BFGS run with its best point (module docs).
+            return Err(ArgminError::msg("the line search found no decrease"));
+        }
         Cost(self.problem).cost(p)
     }
 }
@@ -346,6 +364,7 @@ impl Gradient for Smooth<'_, '_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Self::Param) -> Result<Vec<f64>, ArgminError> {
+        self.trials.set(0);
         let f0 = Cost(self.problem).cost(p)?;
         let mut points = Vec::with_capacity(p.len());
         let mut steps = Vec::with_capacity(p.len());
@@ -379,6 +398,14 @@ impl Gradient for Smooth<'_, '_> {
 /// evaluations of the exact analysis).
 const LBFGS_ITERATIONS: u64 = 60;
 
+/// L-BFGS runs after the first, each from the best point so far, while
+/// they improve it by more than `1e-12` relative.
+const LBFGS_RESTARTS: usize = 1;
+
+/// The most trial points of one backtracking line search (contraction
+/// 1/2: steps down to `2⁻²⁴` of the first, module docs).
+const LINE_SEARCH_TRIALS: usize = 24;
+
 /// The best point of a finished run with its value and the iterations;
 /// the start `x0` (value `f0`) when the run found nothing better.
 fn best_of<G>(st: &IterState<Vec<f64>, G, (), (), (), f64>, x0: &[f64], f0: f64) -> (Vec<f64>, f64, u64) {
@@ -399,13 +426,21 @@ fn lbfgs(problem: &Problem<'_>, x0: &[f64], scale: f64) -> (Vec<f64>, f64, u64) 
     let Ok(armijo) = ArmijoCondition::new(1e-4) else {
         return (x0.to_vec(), f0, 0);
     };
-    let solver = LBFGS::new(BacktrackingLineSearch::new(armijo), 7)
+    let Ok(line_search) = BacktrackingLineSearch::new(armijo).rho(0.5) else {
+        return (x0.to_vec(), f0, 0);
+    };
+    let solver = LBFGS::new(line_search, 7)
         .with_tolerance_grad(1e-10)
         .and_then(|s| s.with_tolerance_cost(1e-13 * (1.0 + f0.abs().min(1e300))));
     let Ok(solver) = solver else {
         return (x0.to_vec(), f0, 0);
     };
-    let run = Executor::new(Smooth { problem, scale }, solver)
+    let smooth = Smooth {
+        problem,
+        scale,
+        trials: std::cell::Cell::new(0),
+    };
+    let run = Executor::new(smooth, solver)
         .configure(|state| state.param(x0.to_vec()).max_iters(LBFGS_ITERATIONS))
         .run();
     match run {
@@ -549,10 +584,16 @@ fn optimise_here(
             best = (p, v);
         }
     }
-    // Restarts from the best with a fresh, smaller simplex (small problems:
-    // Nelder–Mead in 18 dimensions takes thousands of evaluations).
-    for _ in 0..if small { 20 } else { 0 } {
-        let (p, v, it) = nelder_mead(&problem, &best.0, 0.01, 0.01 * floor);
+    // Restarts from the best: small problems with a fresh, smaller simplex
+    // (Nelder–Mead in 18 dimensions takes thousands of evaluations), larger
+    // ones with a fresh L-BFGS (its memory cleared: it stops at a kink,
+    // module docs).
+    for _ in 0..if small { 20 } else { LBFGS_RESTARTS } {
+        let (p, v, it) = if small {
+            nelder_mead(&problem, &best.0, 0.01, 0.01 * floor)
+        } else {
+            lbfgs(&problem, &best.0, floor)
+        };
         iterations += it;
         let gain = best.1 - v;
         if v < best.1 {

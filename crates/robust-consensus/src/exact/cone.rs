@@ -27,7 +27,8 @@
 //! largest absolute row sum) from the identity blocks, and where it stalls
 //! from inverse iteration `(σI − M)⁻¹` (σ above the upper bound), which also
 //! maps the cone into itself; iterates are kept in the cone by clamping
-//! each block's eigenvalues. A reducible map is cut into the irreducible
+//! the eigenvalues of each block that is not positive definite (a block
+//! with a Cholesky factor is kept as it is). A reducible map is cut into the irreducible
 //! diagonal blocks of the Frobenius normal form of its group pattern
 //! ([`super::frobenius`]), as for `m = 1`.
 //!
@@ -451,38 +452,44 @@ fn estimates(y: &[f64], x: &[f64], lay: &Layout) -> Option<(f64, f64)> {
     Some((lo, hi))
 }
 
-/// Keeps every block of `x` in the cone: eigenvalues clamped at `floor`
-/// times the largest one of all blocks; then max-diagonal normalised.
-/// False when `x` has no positive part.
+/// Keeps every block of `x` in the cone: a positive definite block (one
+/// with a Cholesky factor) stays as it is, the others have their
+/// eigenvalues clamped at `floor` times the largest diagonal entry of all
+/// blocks; then max-diagonal normalised. False when `x` has no positive
+/// part. (The eigendecomposition of every block, clamped or not, took a
+/// fifth of an exact-optimal design's time.)
 fn into_cone(x: &mut [f64], lay: &Layout, floor: f64) -> bool {
     let (m, q) = (lay.m, lay.q());
     let blocks = x.len() / q;
-    let mut parts = Vec::with_capacity(blocks);
-    let mut top = 0.0f64;
-    for h in 0..blocks {
-        let mut a = lay.full(x, h);
-        if a.iter().any(|v| !v.is_finite()) {
-            return false;
-        }
-        let mut u = vec![0.0; m * m];
-        let s = jacobi(&mut a, m, Some(&mut u));
-        top = top.max(s.iter().copied().fold(0.0, f64::max));
-        parts.push((u, s));
+    if x.iter().any(|v| !v.is_finite()) {
+        return false;
     }
+    let diagonal: Vec<usize> = (0..q).filter(|&i| lay.pairs[i].0 == lay.pairs[i].1).collect();
+    let max_diagonal = |x: &[f64]| {
+        (0..blocks)
+            .flat_map(|h| diagonal.iter().map(move |&i| x[h * q + i]))
+            .fold(0.0f64, f64::max)
+    };
+    let top = max_diagonal(x);
     if !(top > 0.0 && top.is_finite()) {
         return false;
     }
-    let mut norm = 0.0f64;
-    for (h, (u, s)) in parts.iter().enumerate() {
+    for h in 0..blocks {
+        let mut a = lay.full(x, h);
+        if cholesky(&a, m).is_some() {
+            continue;
+        }
+        let mut u = vec![0.0; m * m];
+        let s = jacobi(&mut a, m, Some(&mut u));
         for (i, &(p, pp)) in lay.pairs.iter().enumerate() {
-            let v: f64 = (0..m)
+            x[h * q + i] = (0..m)
                 .map(|k| u[p * m + k] * s[k].max(floor * top) * u[pp * m + k])
                 .sum();
-            x[h * q + i] = v;
-            if p == pp {
-                norm = norm.max(v);
-            }
         }
+    }
+    let norm = max_diagonal(x);
+    if !(norm > 0.0 && norm.is_finite()) {
+        return false;
     }
     x.iter_mut().for_each(|v| *v /= norm);
     true

@@ -15,9 +15,29 @@
 //! (`Z^{pq}` for `W = e_p e_qᵀ`) `= Σ_t θ^{−(t+1)} (K F_kᵗ B)[r,p] (K F_lᵗ B)[s,q]`:
 //! a Gram matrix on the index `(mode, r, p)`, positive semidefinite, which
 //! `kernel_factor` factors by pivoted Cholesky, `κ ≈ Σ_σ g_σ g_σᵀ`, to
-//! 1e-15 of its largest diagonal entry (each pivot column comes from one
-//! `n² × n²` elimination per mode with `m` right-hand sides; the `m²`
-//! columns of a mode are computed together and kept).
+//! 1e-15 of its largest diagonal entry (the `m²` columns of a mode are
+//! computed together and kept; `κ(l, k) = κ(k, l)ᵀ` is taken from a mode
+//! already kept instead of being solved again).
+//!
+//! # The blocks `κ(k, l)`
+//!
+//! Where both modes' mean closed loops diagonalise well, `F = V Λ V⁻¹`
+//! with `‖V‖_F ‖V⁻¹‖_F ≤ 10 n` (faer's eigendecomposition), the series
+//! sums in closed form:
+//!
+//! `κ(k, l)[(r,p),(s,q)] = Re Σ_{i,j} e_ki[r,p] e_lj[s,q] / (θ − λ_ki λ_lj)`,
+//! `e_ki[r,p] = (K v_ki)_r (w_kiᵀ B)_p`
+//!
+//! (`w_kiᵀ` row `i` of `V_k⁻¹`): `n²m² + nm⁴` complex products a block
+//! against an `n² × n²` elimination with `m²` right-hand sides (about
+//! 27 000 products for a drone's `n = 6`, `m = 3`). Otherwise (equal or
+//! nearly equal eigenvalues with nearly parallel eigenvectors: a
+//! double integrator's Jordan block barely moved by a weak mode) the
+//! Stein equation `Z − F_k Z F_lᵀ/θ = b_p b_qᵀ/θ` is solved by Gaussian
+//! elimination on its Kronecker form. The test
+//! `the_diagonal_kernel_matches_the_kronecker_elimination` holds the two to
+//! 1e-12 of the block's largest entry up to the limit (5e-13 measured at
+//! `20 n`, 2e-10 at `2000 n`: the error grows as the conditioning).
 //!
 //! # Few products of size `N`
 //!
@@ -57,6 +77,8 @@ use rayon::prelude::*;
 use super::model::MomentModel;
 use super::operator::{Reduced, modal_product, pairs, pivoted_cholesky, stein_pair};
 use crate::linalg::Matrix;
+use faer::c64;
+use faer::linalg::solvers::DenseSolveCore;
 
 /// `κ(k, l)` as an `m² × m²` block, entry `(r·m + p)·m² + s·m + q`
 /// (None: a Stein equation is singular).
@@ -110,6 +132,75 @@ fn kernel_block(
     }
 }
 
+/// One mode's mean closed loop diagonalised, `F = V diag(λ) V⁻¹`, with the
+/// kernel's factors `e_i[r·m + p] = (K v_i)_r (w_iᵀ B)_p` (`w_iᵀ` row `i`
+/// of `V⁻¹`; module docs).
+struct Diagonal {
+    lambda: Vec<c64>,
+    /// `n × m²`, row `i` at `i·m²`.
+    e: Vec<c64>,
+}
+
+/// Eigenvector matrices with `‖V‖_F ‖V⁻¹‖_F` above this many times `n`
+/// (its least value) leave the mode to the Kronecker elimination.
+const CONDITION_LIMIT: f64 = 10.0;
+
+/// [`Diagonal`] of `F` (row-major), None where the eigenvector matrix is
+/// ill-conditioned (near-defective `F`, e.g. equal eigenvalues of decoupled
+/// identical axes) or the eigensolver fails.
+fn diagonalise(model: &MomentModel, f: &[f64]) -> Option<Diagonal> {
+    let (n, m) = (model.n, model.m);
+    let m2 = m * m;
+    let fm = Matrix::from_fn(n, n, |r, c| f[r * n + c]);
+    let eig = fm.eigen().ok()?;
+    let v = eig.U();
+    let s = eig.S().column_vector();
+    let vinv = v.partial_piv_lu().inverse();
+    let cond = v.norm_l2() * vinv.norm_l2();
+    if cond.is_nan() || cond > CONDITION_LIMIT * n as f64 {
+        return None;
+    }
+    let mut e = vec![c64::new(0.0, 0.0); n * m2];
+    for i in 0..n {
+        for r in 0..m {
+            let kv: c64 = (0..n).map(|a| v[(a, i)] * model.k[r * n + a]).sum();
+            for p in 0..m {
+                let wb: c64 = (0..n).map(|a| vinv[(i, a)] * model.b[p * n + a]).sum();
+                e[i * m2 + r * m + p] = kv * wb;
+            }
+        }
+    }
+    Some(Diagonal {
+        lambda: (0..n).map(|i| s[i]).collect(),
+        e,
+    })
+}
+
+/// [`kernel_block`] from two diagonalised modes:
+/// `κ(k, l)[(r,p),(s,q)] = Re Σ_ij e_ki[rp] e_lj[sq] / (θ − λ_ki λ_lj)`
+/// (module docs).
+fn kernel_block_diagonal(dk: &Diagonal, dl: &Diagonal, m2: usize, theta: f64) -> Option<Vec<f64>> {
+    let n = dk.lambda.len();
+    let mut out = vec![0.0; m2 * m2];
+    let mut g = vec![c64::new(0.0, 0.0); m2];
+    for i in 0..n {
+        g.iter_mut().for_each(|x| *x = c64::new(0.0, 0.0));
+        for j in 0..n {
+            let d = c64::new(1.0, 0.0) / (c64::new(theta, 0.0) - dk.lambda[i] * dl.lambda[j]);
+            for (gs, es) in g.iter_mut().zip(&dl.e[j * m2..(j + 1) * m2]) {
+                *gs += d * es;
+            }
+        }
+        for rp in 0..m2 {
+            let a = dk.e[i * m2 + rp];
+            for (o, gs) in out[rp * m2..(rp + 1) * m2].iter_mut().zip(&g) {
+                *o += (a * gs).re;
+            }
+        }
+    }
+    out.iter().all(|v| v.is_finite()).then_some(out)
+}
+
 /// The pivoted-Cholesky factor of `κ` on the index `(mode, r, p)`: columns
 /// of length `modes·m²`, to relative accuracy `tol` on its diagonal; and
 /// which `(r, p)` (index `r·m + p`) are not identically zero.
@@ -130,9 +221,14 @@ fn kernel_factor(
         .collect();
     let modes = lambda.len();
     let dim = modes * m2;
+    let diagonal: Vec<Option<Diagonal>> = f.par_iter().map(|fk| diagonalise(model, fk)).collect();
+    let block = |k: usize, l: usize, w: &mut Vec<f64>| match (&diagonal[k], &diagonal[l]) {
+        (Some(dk), Some(dl)) => kernel_block_diagonal(dk, dl, m2, theta),
+        _ => kernel_block(model, &f[k], &f[l], theta, w),
+    };
     let diag_blocks: Vec<Option<Vec<f64>>> = (0..modes)
         .into_par_iter()
-        .map_init(Vec::new, |w, k| kernel_block(model, &f[k], &f[k], theta, w))
+        .map_init(Vec::new, |w, k| block(k, k, w))
         .collect();
     let mut diag = vec![0.0; dim];
     for (k, b) in diag_blocks.iter().enumerate() {
@@ -154,16 +250,33 @@ fn kernel_factor(
     let mut cache: std::collections::HashMap<usize, Vec<f64>> = std::collections::HashMap::new();
     let cols = pivoted_cholesky(diag, tol, |p| {
         let (l, sq) = (p / m2, p % m2);
-        if let std::collections::hash_map::Entry::Vacant(e) = cache.entry(l) {
-            let blocks: Vec<Option<Vec<f64>>> = (0..modes)
+        if !cache.contains_key(&l) {
+            // κ is symmetric: κ(k, l) = κ(l, k)ᵀ, so the blocks of a mode
+            // already cached, and the diagonal block, are not solved again.
+            let m4 = m2 * m2;
+            let fresh: Vec<Option<Vec<f64>>> = (0..modes)
                 .into_par_iter()
-                .map_init(Vec::new, |w, k| kernel_block(model, &f[k], &f[l], theta, w))
+                .map_init(Vec::new, |w, k| {
+                    if k == l || cache.contains_key(&k) {
+                        Some(Vec::new())
+                    } else {
+                        block(k, l, w)
+                    }
+                })
                 .collect();
-            let mut all = Vec::with_capacity(modes * m2 * m2);
-            for b in blocks {
-                all.extend_from_slice(&b?);
+            let mut all = Vec::with_capacity(modes * m4);
+            for (k, b) in fresh.into_iter().enumerate() {
+                let b = b?;
+                if k == l {
+                    all.extend_from_slice(diag_blocks[l].as_ref()?);
+                } else if let Some(other) = cache.get(&k) {
+                    let kl = &other[l * m4..(l + 1) * m4];
+                    all.extend((0..m4).map(|e| kl[(e % m2) * m2 + e / m2]));
+                } else {
+                    all.extend_from_slice(&b);
+                }
             }
-            e.insert(all);
+            cache.insert(l, all);
         }
         let block = &cache[&l];
         Some(
@@ -371,4 +484,84 @@ pub(super) fn modal(
         red.m2 = Matrix::from_fn(gq, gq, |i, j| rows2[i * gq + j]);
     }
     Some(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::exact::model::Coordinates;
+    use rand::{Rng, SeedableRng};
+
+    fn model(n: usize, m: usize, rng: &mut impl Rng) -> MomentModel {
+        MomentModel {
+            agents: 1,
+            n,
+            a: Matrix::zeros(n, n),
+            m,
+            b: (0..n * m).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            k: (0..n * m).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            alpha: 1.0,
+            laplacian: Vec::new(),
+            projected: false,
+            coordinates: Coordinates::Projected,
+            symmetric: true,
+            groups: Vec::new(),
+            terms: Vec::new(),
+        }
+    }
+
+    /// Three double-integrator blocks `[[c, 0.1], [0, c]]` moved by `eps`:
+    /// eigenvector matrices from well-conditioned (`eps` large) to
+    /// near-defective.
+    fn near_jordan(n: usize, eps: f64, rng: &mut impl Rng) -> Vec<f64> {
+        let mut f = vec![0.0; n * n];
+        for i in 0..n {
+            f[i * n + i] = 0.97;
+            if i % 2 == 0 && i + 1 < n {
+                f[i * n + i + 1] = 0.1;
+            }
+        }
+        f.iter_mut().for_each(|x| *x += eps * rng.random_range(-1.0..1.0));
+        f
+    }
+
+    /// The diagonal kernel block against the Kronecker elimination (a
+    /// second algorithm), for every accepted mode: to 1e-12 of the largest
+    /// entry; and an exactly defective mode is left to the elimination.
+    #[test]
+    fn the_diagonal_kernel_matches_the_kronecker_elimination() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut accepted = 0;
+        for (n, m) in [(6, 3), (4, 2), (5, 2), (2, 2)] {
+            for trial in 0..100 {
+                let md = model(n, m, &mut rng);
+                let eps = 10f64.powf(-(trial as f64) * 6.0 / 100.0);
+                let f = near_jordan(n, eps, &mut rng);
+                let g: Vec<f64> = (0..n * n)
+                    .map(|i| 0.3 * rng.random_range(-1.0..1.0) + if i % (n + 1) == 0 { 0.5 } else { 0.0 })
+                    .collect();
+                let (Some(dk), Some(dl)) = (diagonalise(&md, &f), diagonalise(&md, &g)) else {
+                    continue;
+                };
+                accepted += 1;
+                let mut w = Vec::new();
+                // θ above the pairs' mean dynamics (near it both algorithms
+                // lose the digits the Stein equation's conditioning costs).
+                let radius = |d: &Diagonal| d.lambda.iter().map(|l| l.norm()).fold(0.0, f64::max);
+                let top = radius(&dk).max(radius(&dl));
+                for theta in [1.1 * top * top, 2.0 * top * top] {
+                    for (a, b, da, db) in [(&f, &g, &dk, &dl), (&f, &f, &dk, &dk), (&g, &f, &dl, &dk)] {
+                        let r = kernel_block(&md, a, b, theta, &mut w).unwrap();
+                        let e = kernel_block_diagonal(da, db, m * m, theta).unwrap();
+                        let top = r.iter().fold(0.0f64, |x, y| x.max(y.abs()));
+                        let err = r.iter().zip(&e).fold(0.0f64, |x, (p, q)| x.max((p - q).abs()));
+                        assert!(err <= 1e-12 * top, "n {n} m {m} eps {eps:e}: {err:e} of {top:e}");
+                    }
+                }
+            }
+        }
+        assert!(accepted > 150, "{accepted}");
+        let md = model(6, 3, &mut rng);
+        assert!(diagonalise(&md, &near_jordan(6, 0.0, &mut rng)).is_none());
+    }
 }
