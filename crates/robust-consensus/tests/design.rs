@@ -67,6 +67,35 @@ fn one_fading_link_reaches_the_mean_square_capacity() {
 }
 
 #[test]
+fn two_inputs_on_one_fading_link_reach_the_worst_mode_capacity() {
+    // One scalar channel multiplying the whole input, m = 2, n = 3 (six gain
+    // entries: the L-BFGS path). For an eigenvalue λ of A with left
+    // eigenvector w, z = wᵀx obeys z⁺ = λz + (1 + Δ)v, v = wᵀBFx, and
+    // E[z⁺² | x] = (λz + v)² + σ²v² ≥ λ²σ²z²/(1 + σ²): mean-square
+    // stability needs σ² < 1/(|λ|² − 1) for every unstable λ, whatever the
+    // number of inputs. Two inputs that reach the two unstable modes
+    // separately attain it: the largest tolerable variance is
+    // 1/(max|λ|² − 1), above the single-input 1/(M(A)² − 1).
+    let s = scenario(&one_link(
+        "[[1.2, 1.0, 0.3], [0.0, 1.1, 0.2], [0.0, 0.0, 0.5]]",
+        "[[0.0, 1.0], [1.0, 0.0], [0.5, 1.0]]",
+        0.2,
+    ));
+    let (an, _) = analyse(&s);
+    let o = an.optimal_gain.expect("optimised");
+    assert!(o.unbounded.is_none(), "{:?}", o.unbounded);
+    let capacity = 1.0 / (1.2f64 * 1.2 - 1.0);
+    let got = o.optimal.critical_sigma2_max.unwrap();
+    assert!(
+        (got - capacity).abs() <= 1e-6 * capacity,
+        "critical σ² {got} against 1/(max|λ|² − 1) = {capacity}"
+    );
+    assert!(got > 1.0 / (1.32f64 * 1.32 - 1.0));
+    assert!(o.local_check.as_ref().unwrap().holds);
+    assert!(o.mare.critical_sigma2_max.unwrap() < got);
+}
+
+#[test]
 fn the_mare_gain_with_delta_near_its_limit_approaches_the_capacity() {
     // The same link with the paper's design: the MARE gain, α optimal for
     // Theorem 2 and δ̆ just below 1/M(A). With one pinned follower λ = 1,

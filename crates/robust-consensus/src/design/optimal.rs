@@ -497,6 +497,17 @@ pub fn optimise(s: &Scenario, d: &Design, objective: Objective, sigma2_max: f64)
             .collect();
         return pool.install(|| optimise_here(s, d, objective, sigma2_max, lanes));
     }
+    // Larger networks from outside a pool: on a worker of a pool of all
+    // cores, so that each evaluation's many parallel loops are joins inside
+    // the pool rather than jobs injected from outside, each of which puts
+    // the calling thread to sleep and wakes it again.
+    if rayon::current_thread_index().is_none()
+        && let Ok(pool) = rayon::ThreadPoolBuilder::new()
+            .num_threads(rayon::current_num_threads())
+            .build()
+    {
+        return pool.install(|| optimise_here(s, d, objective, sigma2_max, Vec::new()));
+    }
     optimise_here(s, d, objective, sigma2_max, Vec::new())
 }
 
