@@ -260,10 +260,11 @@ impl Exact {
         model.alpha = alpha;
         let modes = self.structure.mode_eigenvalues(&model);
         let (mean_radius, idx) = operator::mean_radius(&model, &modes);
+        let structure = self.structure.for_model(&model);
         Exact {
             slowest_mode: modes.get(idx).copied().unwrap_or((0.0, 0.0)),
             model,
-            structure: self.structure.clone(),
+            structure,
             mean_radius,
         }
     }

@@ -135,6 +135,7 @@ fn kernel_block(
 /// One mode's mean closed loop diagonalised, `F = V diag(λ) V⁻¹`, with the
 /// kernel's factors `e_i[r·m + p] = (K v_i)_r (w_iᵀ B)_p` (`w_iᵀ` row `i`
 /// of `V⁻¹`; module docs).
+#[derive(Debug, Clone)]
 struct Diagonal {
     lambda: Vec<c64>,
     /// `n × m²`, row `i` at `i·m²`.
@@ -201,27 +202,63 @@ fn kernel_block_diagonal(dk: &Diagonal, dl: &Diagonal, m2: usize, theta: f64) ->
     out.iter().all(|v| v.is_finite()).then_some(out)
 }
 
+/// The modes' mean closed loops `F_k = A + αλ_k BK` (row-major) with their
+/// [`Diagonal`]s: independent of θ, so built once per model
+/// ([`super::operator::Structure::of`], [`super::Exact::with_alpha`])
+/// rather than at every θ of the root search. Empty for `m = 1`.
+#[derive(Debug, Clone)]
+pub struct MeanLoops {
+    /// The α and `K` they were built for.
+    alpha: f64,
+    k: Vec<f64>,
+    f: Vec<Vec<f64>>,
+    diagonal: Vec<Option<Diagonal>>,
+}
+
+impl MeanLoops {
+    /// The loops of `model` on the modes `lambda` (none for `m = 1`).
+    pub fn of(model: &MomentModel, lambda: &[f64]) -> MeanLoops {
+        let n = model.n;
+        let f: Vec<Vec<f64>> = if model.m > 1 {
+            lambda
+                .iter()
+                .map(|&l| {
+                    let c = model.closed_loop(l);
+                    (0..n * n).map(|i| c[(i / n, i % n)]).collect()
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let diagonal = f.par_iter().map(|fk| diagonalise(model, fk)).collect();
+        MeanLoops {
+            alpha: model.alpha,
+            k: model.k.clone(),
+            f,
+            diagonal,
+        }
+    }
+
+    /// Whether they are the loops of `model` on `modes` modes.
+    fn fit(&self, model: &MomentModel, modes: usize) -> bool {
+        self.alpha == model.alpha && self.k == model.k && self.f.len() == modes
+    }
+}
+
 /// The pivoted-Cholesky factor of `κ` on the index `(mode, r, p)`: columns
 /// of length `modes·m²`, to relative accuracy `tol` on its diagonal; and
 /// which `(r, p)` (index `r·m + p`) are not identically zero.
 fn kernel_factor(
     model: &MomentModel,
     lambda: &[f64],
+    loops: &MeanLoops,
     theta: f64,
     tol: f64,
 ) -> Option<(Vec<Vec<f64>>, Vec<bool>)> {
-    let (n, m) = (model.n, model.m);
-    let m2 = m * m;
-    let f: Vec<Vec<f64>> = lambda
-        .iter()
-        .map(|&l| {
-            let c = model.closed_loop(l);
-            (0..n * n).map(|i| c[(i / n, i % n)]).collect()
-        })
-        .collect();
+    let m2 = model.m * model.m;
+    let (f, diagonal) = (&loops.f, &loops.diagonal);
     let modes = lambda.len();
     let dim = modes * m2;
-    let diagonal: Vec<Option<Diagonal>> = f.par_iter().map(|fk| diagonalise(model, fk)).collect();
     let block = |k: usize, l: usize, w: &mut Vec<f64>| match (&diagonal[k], &diagonal[l]) {
         (Some(dk), Some(dl)) => kernel_block_diagonal(dk, dl, m2, theta),
         _ => kernel_block(model, &f[k], &f[l], theta, w),
@@ -292,10 +329,12 @@ fn kernel_factor(
 const CHUNK_ENTRIES: usize = 1 << 22;
 
 /// `M(θ)` by the modal path for `m > 1` (module docs), into `red`.
+/// `loops` are rebuilt when they are not `model`'s.
 pub(super) fn modal(
     model: &MomentModel,
     lambda: &[f64],
     u: &Matrix,
+    loops: &MeanLoops,
     theta: f64,
     red: &mut Reduced,
 ) -> Option<()> {
@@ -306,7 +345,14 @@ pub(super) fn modal(
     let pairs = pairs(m);
     let q = pairs.len();
     let modes = lambda.len();
-    let (factor, related) = kernel_factor(model, lambda, theta, 1e-15)?;
+    let rebuilt;
+    let loops = if loops.fit(model, modes) {
+        loops
+    } else {
+        rebuilt = MeanLoops::of(model, lambda);
+        &rebuilt
+    };
+    let (factor, related) = kernel_factor(model, lambda, loops, theta, 1e-15)?;
     if factor.is_empty() || modes == 0 {
         return Some(());
     }

@@ -45,6 +45,8 @@ pub enum Structure {
         lambda: Vec<f64>,
         /// Orthonormal eigenvectors (agents × modes).
         u: Matrix,
+        /// The modes' mean closed loops (multi-input path).
+        loops: super::multi_input::MeanLoops,
     },
     /// Time-domain sums with the sparse closed loop.
     Markov,
@@ -81,7 +83,21 @@ impl Structure {
         let modes = if lift { na - 1 } else { na };
         let lambda: Vec<f64> = (0..modes).map(|k| s[k]).collect();
         let u = e.U().subcols(0, modes).to_owned();
-        Structure::Modal { lambda, u }
+        let loops = super::multi_input::MeanLoops::of(model, &lambda);
+        Structure::Modal { lambda, u, loops }
+    }
+
+    /// The same modes for `model` (another α): the mean closed loops
+    /// rebuilt.
+    pub fn for_model(&self, model: &MomentModel) -> Structure {
+        match self {
+            Structure::Modal { lambda, u, .. } => Structure::Modal {
+                lambda: lambda.clone(),
+                u: u.clone(),
+                loops: super::multi_input::MeanLoops::of(model, lambda),
+            },
+            Structure::Markov => Structure::Markov,
+        }
     }
 
     /// The disagreement modes' eigenvalues of `L_μ` (complex for the Markov
@@ -574,10 +590,10 @@ pub fn reduced(model: &MomentModel, structure: &Structure, theta: f64) -> Option
         has_m2,
     };
     match structure {
-        Structure::Modal { lambda, u } if model.m > 1 => {
-            super::multi_input::modal(model, lambda, u, theta, &mut red)?;
+        Structure::Modal { lambda, u, loops } if model.m > 1 => {
+            super::multi_input::modal(model, lambda, u, loops, theta, &mut red)?;
         }
-        Structure::Modal { lambda, u } => {
+        Structure::Modal { lambda, u, .. } => {
             let factor = kernel_factor(model, lambda, theta, 1e-15)?;
             let na = model.agents;
             let mut h = Matrix::zeros(na, na);
