@@ -487,26 +487,27 @@ pub fn optimise(s: &Scenario, d: &Design, objective: Objective, sigma2_max: f64)
     // 884 exact-optimal points); there the points already fill the cores.
     // The batches of a gradient or of the local check then run on one
     // one-thread pool per core side by side ([`Problem::values`]).
-    if s.graph.agents() <= SEQUENTIAL_AGENTS
-        && rayon::current_thread_index().is_none()
-        && let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(1).build()
-    {
-        let cores = rayon::current_num_threads();
-        let lanes: Vec<rayon::ThreadPool> = (0..cores)
-            .filter_map(|_| rayon::ThreadPoolBuilder::new().num_threads(1).build().ok())
-            .collect();
-        return pool.install(|| optimise_here(s, d, objective, sigma2_max, lanes));
-    }
     // Larger networks from outside a pool: on a worker of a pool of all
     // cores, so that each evaluation's many parallel loops are joins inside
     // the pool rather than jobs injected from outside, each of which puts
     // the calling thread to sleep and wakes it again.
-    if rayon::current_thread_index().is_none()
-        && let Ok(pool) = rayon::ThreadPoolBuilder::new()
-            .num_threads(rayon::current_num_threads())
-            .build()
-    {
-        return pool.install(|| optimise_here(s, d, objective, sigma2_max, Vec::new()));
+    if rayon::current_thread_index().is_none() {
+        let cores = rayon::current_num_threads();
+        let small = s.graph.agents() <= SEQUENTIAL_AGENTS;
+        let one_thread = || rayon::ThreadPoolBuilder::new().num_threads(1).build().ok();
+        let pool = if small {
+            one_thread()
+        } else {
+            rayon::ThreadPoolBuilder::new().num_threads(cores).build().ok()
+        };
+        if let Some(pool) = pool {
+            let lanes: Vec<rayon::ThreadPool> = if small {
+                (0..cores).filter_map(|_| one_thread()).collect()
+            } else {
+                Vec::new()
+            };
+            return pool.install(|| optimise_here(s, d, objective, sigma2_max, lanes));
+        }
     }
     optimise_here(s, d, objective, sigma2_max, Vec::new())
 }
