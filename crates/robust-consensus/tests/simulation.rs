@@ -117,7 +117,9 @@ fn outputs_are_bit_identical_for_any_thread_count() {
     );
     // 1100 and 600 agents: the lane blocks have 5 and 3 tiles of 256, and
     // with two or more threads a helper thread takes tiles beside the
-    // block's own, in an order that varies from pass to pass.
+    // block's own, in an order that varies from pass to pass, for the last
+    // blocks, fewer than the threads (21 runs = 3 blocks on 2 threads: two
+    // alone, one shared; 12 runs = 2 blocks on 3 threads: both shared).
     let big_gaussian = scenario(
         "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"undirected\"\nagents = 1100\n\
          family = \"ring-lattice\"\nneighbors = 3\n[channel]\nvariance = 0.5\ninput_variance = 0.02\n\

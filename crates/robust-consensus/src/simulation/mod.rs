@@ -66,11 +66,16 @@
 //! or more threads and two or more tiles, a helper thread shares the
 //! passes of a block: the block's thread takes its tiles one at a time
 //! from the front and the helper from the back, from one shared counter
-//! (a spin handshake per pass), and blocks run ⌊threads/2⌋ at a time: two
-//! threads share every block to the end of every pass whatever their
-//! speeds, so 40 runs (5 blocks of 8) keep both busy, and each thread
-//! keeps nearly the same half of the state in its core's cache. The bits
-//! are the same either way. For the aggregated Gaussian kernel with a
+//! (a spin handshake per pass): two threads share every block to the end
+//! of every pass whatever their speeds, and each thread keeps nearly the
+//! same half of the state in its core's cache. Sharing costs traffic
+//! between the cores (the neighbours' `y` written by the other one at
+//! the previous pass), so blocks run alone, one per thread, while there
+//! is a block for every thread, and only the last ones, fewer than the
+//! threads, get a helper ⌊threads/2⌋ at a time: 40 runs (5 blocks of 8)
+//! on two threads are two rounds of two blocks alone and one shared
+//! block (bench-regular 15 % faster than sharing all five, bench-ring
+//! unchanged). The bits are the same either way. For the aggregated Gaussian kernel with a
 //! state of dimension 1 to 4 the pass is written with AVX-512 intrinsics
 //! (the same operations in the same order as the generic code; the
 //! instruction-set test compares them) and unrolls the links of agents of
@@ -473,12 +478,19 @@ impl Simulator {
         let recorded: Vec<usize> = (0..=opts.steps).step_by(stride).collect();
         let mut stats = Statistics::new(opts.runs, opts.steps, self.agents, self.n, recorded.clone());
         let blocks = opts.runs.div_ceil(RUNS_PER_BLOCK);
-        // A lane block of two or more tiles gets a helper thread that
-        // shares its passes (`lane_block_with`), so ⌊threads/2⌋ blocks run
-        // at a time; otherwise twice as many blocks as threads a wave.
+        // Blocks run alone on a thread each while there is a block for
+        // every thread (twice as many blocks as threads a wave): a block's
+        // state then stays in one core's cache. The last blocks, fewer than
+        // the threads, get a helper thread each where a lane block has two
+        // or more tiles (`lane_block_with`), ⌊threads/2⌋ at a time, so that
+        // no core idles at the end (module docs).
         let threads = rayon::current_num_threads();
-        let helped = opts.helper_threads && self.vectorised() && self.tiles() >= 2 && threads >= 2;
-        let wave = if helped { threads / 2 } else { (threads * 2).max(1) };
+        let can_help = opts.helper_threads && self.vectorised() && self.tiles() >= 2 && threads >= 2;
+        let alone = if can_help {
+            blocks - blocks % threads
+        } else {
+            blocks
+        };
         let done = std::sync::atomic::AtomicUsize::new(0);
         let mut saved = Vec::new();
         let mut b0 = 0;
@@ -486,7 +498,13 @@ impl Simulator {
             if opts.stopped() {
                 return Err(RunError::Stopped);
             }
-            let b1 = (b0 + wave).min(blocks);
+            let helped = b0 >= alone;
+            let (wave, end) = if helped {
+                (threads / 2, blocks)
+            } else {
+                ((threads * 2).max(1), alone)
+            };
+            let b1 = (b0 + wave).min(end);
             let parts: Vec<Result<BlockResult, OutOfMemory>> = (b0..b1)
                 .into_par_iter()
                 .map(|b| {
