@@ -409,6 +409,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             json,
         } => {
             let (scenario, source) = load(file.as_deref())?;
+            scenario
+                .without_switching("the exact-optimal design")
+                .map_err(|e| bad_input(e.to_string()))?;
             let objective = match objective.as_deref() {
                 None => match scenario.protocol.gain {
                     GainRule::ExactOptimal(o) => o,
@@ -489,6 +492,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             per_link_noise,
         } => {
             let scenario = load(file.as_deref())?.0;
+            scenario
+                .without_switching("the Monte Carlo")
+                .map_err(|e| bad_input(e.to_string()))?;
             simulate::run(
                 scenario,
                 simulate::Args {

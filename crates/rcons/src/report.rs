@@ -279,8 +279,52 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
         }
     }
     exact_section(&mut t, a);
+    switching_section(&mut t, a);
     let _ = writeln!(t.out, "\nVerdict: {}", a.verdict);
     t.out
+}
+
+/// The exact analysis of a Markov-switching network.
+fn switching_section(t: &mut Table, a: &Analysis) {
+    let Some(e) = &a.switching else { return };
+    t.section("Exact analysis, Markov switching (coupled second moments)");
+    let modes: Vec<String> = e
+        .modes
+        .iter()
+        .zip(&e.stationary)
+        .map(|(m, p)| format!("{m} {p:.4}"))
+        .collect();
+    t.row("modes, stationary probability", modes.join(", "));
+    if let Some(why) = &e.skipped {
+        t.row("skipped", why);
+        return;
+    }
+    let verdict = match e.mean_square_stable {
+        Some(true) => format!("yes (ρ = {:.6})", e.rho),
+        Some(false) => format!("NO (ρ = {:.6})", e.rho),
+        None => format!("undecided (ρ ≈ {:.9})", e.rho),
+    };
+    t.row("mean-square consensus", verdict);
+    let upper = e
+        .rho_upper
+        .map_or("not shown".to_string(), |u| format!("{u:.10}"));
+    t.row("ρ bracket (verified)", format!("[{:.10}, {upper}]", e.rho_lower));
+    let s_star = match (e.s_star, e.s_star_unbounded) {
+        (_, true) => "unbounded (ρ < 1 checked at a scale of 1e6)".to_string(),
+        (Some(v), _) => format!("{v:.6}"),
+        (None, _) => "not found".to_string(),
+    };
+    t.row("critical variance scale s*", s_star);
+    if let Some([lo, hi]) = e.s_star_bracket {
+        t.row("s* bracket (verified)", format!("[{lo:.9}, {hi:.9}]"));
+    }
+    t.row(
+        "time",
+        format!(
+            "{:.3} s (dense, (N − 1)·n = {}, {} applications of the operator)",
+            e.seconds, e.dimension, e.iterations
+        ),
+    );
 }
 
 /// The exact analysis beside the theorem, one row per question.

@@ -1134,3 +1134,28 @@ fn a_closed_pipe_ends_output_without_a_panic() {
     let _ = child.wait().expect("rcons ends");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// A Markov-switching scenario: `analyze` decides it with the coupled
+/// analysis (exit 0, the section and the verdict); the tools that do not
+/// take switching yet refuse it with exit 2 naming `markov`.
+#[test]
+fn a_switching_network_is_analysed_and_refused_where_not_built() {
+    let file = examples().join("markov/jammed-ring.toml");
+    let j = json(&["analyze", file.to_str().unwrap(), "--json"]);
+    assert!(j["exact"].is_null());
+    let sw = &j["switching"];
+    assert_eq!(sw["modes"].as_array().unwrap().len(), 2);
+    assert_eq!(sw["mean_square_stable"], serde_json::Value::Bool(true));
+    let (lo, hi) = (
+        sw["rho_lower"].as_f64().unwrap(),
+        sw["rho_upper"].as_f64().unwrap(),
+    );
+    assert!(lo <= sw["rho"].as_f64().unwrap() && sw["rho"].as_f64().unwrap() <= hi && hi < 1.0);
+    assert!(j["verdict"].as_str().unwrap().contains("Markov switching"));
+    let out = scratch_dir("markov-sim");
+    let o = rcons(&["simulate", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("markov"), "{}", stderr(&o));
+    let o = rcons(&["design", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+}

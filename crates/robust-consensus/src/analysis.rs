@@ -243,6 +243,11 @@ pub struct Analysis {
     /// The exact-optimal gain (`gain = "exact-optimal"` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub optimal_gain: Option<design::optimal::OptimalGain>,
+    /// The exact analysis of a Markov-switching network (`[markov]`
+    /// only; `exact` is then null: the base network's analysis is not the
+    /// switching network's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub switching: Option<crate::exact::switching::SwitchingReport>,
     /// One-line verdict.
     pub verdict: String,
 }
@@ -432,7 +437,9 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
             ..Default::default()
         },
     };
-    let exact = opts.exact.then(|| {
+    let switching = (opts.exact && s.markov.is_some())
+        .then(|| crate::exact::switching::analyze(s, design.alpha, &design.k));
+    let exact = (opts.exact && s.markov.is_none()).then(|| {
         analyze_exact(
             s,
             &design,
@@ -449,7 +456,10 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
             opts.exact_options,
         )
     });
-    let verdict = verdict(&sufficient, d, exact.as_ref());
+    let verdict = match &switching {
+        Some(sw) => switching_verdict(&sufficient, d, sw),
+        None => verdict(&sufficient, d, exact.as_ref()),
+    };
     Ok((
         Analysis {
             agents,
@@ -459,10 +469,41 @@ pub fn analyze_with(s: &Scenario, opts: AnalyzeOptions) -> Result<(Analysis, des
             sufficient,
             exact,
             optimal_gain,
+            switching,
             verdict,
         },
         design,
     ))
+}
+
+fn switching_verdict(
+    s: &SufficientReport,
+    delta: f64,
+    sw: &crate::exact::switching::SwitchingReport,
+) -> String {
+    let theorem = format!(
+        "{} (the theorem is about the base [graph] and [channel], without switching)",
+        theorem_verdict(s, delta).trim_end_matches('.')
+    );
+    let modes = sw.modes.len();
+    if let Some(why) = &sw.skipped {
+        return format!("exact ({modes} modes): not computed: {why}. {theorem}");
+    }
+    let upper = sw.rho_upper.map_or("∞".to_string(), |u| format!("{u:.9}"));
+    match sw.mean_square_stable {
+        Some(true) => format!(
+            "exact ({modes} modes, Markov switching): mean-square consensus (ρ = {} < 1). {theorem}",
+            shown(sw.rho)
+        ),
+        Some(false) => format!(
+            "exact ({modes} modes, Markov switching): NO mean-square consensus (ρ = {} ≥ 1). {theorem}",
+            shown(sw.rho)
+        ),
+        None => format!(
+            "exact ({modes} modes, Markov switching): undecided (ρ ∈ [{:.9}, {upper}]). {theorem}",
+            sw.rho_lower
+        ),
+    }
 }
 
 fn verdict(s: &SufficientReport, delta: f64, exact: Option<&ExactReport>) -> String {

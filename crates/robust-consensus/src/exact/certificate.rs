@@ -181,10 +181,10 @@ fn field(f: impl Into<String>, r: impl Into<String>) -> CertificateError {
 type SparseVec = Vec<(usize, f64)>;
 
 /// `T` in `e` as dense matrices, built from an [`Operator`].
-struct Dense {
+pub(super) struct Dense {
     n: usize,
-    m: usize,
-    d: usize,
+    pub(super) m: usize,
+    pub(super) d: usize,
     /// `Â`.
     a_hat: Matrix,
     /// `B` and `K`.
@@ -192,7 +192,7 @@ struct Dense {
     k: Matrix,
     /// `(u_c, v_c, w_c)` over the reduced agents: `U_c = u_c ⊗ B`,
     /// `V_c = v_c ⊗ Kᵀ`.
-    terms: Vec<(SparseVec, SparseVec, f64)>,
+    pub(super) terms: Vec<(SparseVec, SparseVec, f64)>,
 }
 
 fn matrix(rows: &[Vec<f64>], name: &str, r: usize, c: usize) -> Result<Matrix, CertificateError> {
@@ -209,7 +209,7 @@ fn matrix(rows: &[Vec<f64>], name: &str, r: usize, c: usize) -> Result<Matrix, C
 }
 
 impl Dense {
-    fn of(op: &Operator) -> Result<Dense, CertificateError> {
+    pub(super) fn of(op: &Operator) -> Result<Dense, CertificateError> {
         let n = op.a.len();
         if n == 0 {
             return Err(field("operator.A", "is empty"));
@@ -425,8 +425,39 @@ impl Dense {
         }
     }
 
+    /// `T(X)` alone ([`Dense::apply`] without the rounding bound).
+    /// Its products run on this thread (the switching analysis applies
+    /// many small operators side by side).
+    pub(super) fn apply_value(&self, x: &Matrix) -> Matrix {
+        use faer::linalg::matmul::matmul;
+        let d = self.d;
+        let mut xa = Matrix::zeros(d, d);
+        matmul(
+            xa.as_mut(),
+            faer::Accum::Replace,
+            x.as_ref(),
+            self.a_hat.transpose(),
+            1.0,
+            faer::Par::Seq,
+        );
+        let mut t = Matrix::zeros(d, d);
+        matmul(
+            t.as_mut(),
+            faer::Accum::Replace,
+            self.a_hat.as_ref(),
+            xa.as_ref(),
+            1.0,
+            faer::Par::Seq,
+        );
+        for (u, v, w) in &self.terms {
+            let core = self.core(x, v, false);
+            self.add_outer(&mut t, u, &core, *w, false);
+        }
+        t
+    }
+
     /// `T(X)` and the entrywise bound `|X|`-propagated for its rounding.
-    fn apply(&self, x: &Matrix) -> (Matrix, Matrix) {
+    pub(super) fn apply(&self, x: &Matrix) -> (Matrix, Matrix) {
         let abs = |m: &Matrix| Matrix::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)].abs());
         let mut t = &self.a_hat * (x * self.a_hat.transpose());
         let (ah, xa) = (abs(&self.a_hat), abs(x));
@@ -460,7 +491,7 @@ impl Dense {
 }
 
 /// `γ_k = k u/(1 − k u)`.
-fn gamma(k: usize) -> f64 {
+pub(super) fn gamma(k: usize) -> f64 {
     let u = 0.5 * f64::EPSILON;
     let g = k as f64 * u;
     g / (1.0 - g)
@@ -477,7 +508,7 @@ fn gamma(k: usize) -> f64 {
 /// `τ > γ_{d+1} d (1 + 2γ) + ‖D⁻¹ err D⁻¹‖_F` proves the bound. τ is taken
 /// as half the scaled matrix's smallest computed eigenvalue when that is
 /// larger, so the margin reported is not needlessly small.
-fn verified_min_eigenvalue(s: &Matrix, err: &Matrix) -> Option<f64> {
+pub(super) fn verified_min_eigenvalue(s: &Matrix, err: &Matrix) -> Option<f64> {
     let d = s.nrows();
     if (0..d).any(|i| !(s[(i, i)] > 0.0 && s[(i, i)].is_finite())) {
         return None;
@@ -789,23 +820,37 @@ fn same(a: &[(usize, f64)], b: &[(usize, f64)]) -> bool {
 
 /// The operator of a scenario's exact model, for a certificate.
 pub fn operator_of(s: &Scenario, model: &MomentModel, alpha: f64, k: &Matrix) -> Operator {
-    let ch = &s.channels;
+    let reference = model.reference().unwrap_or(0);
+    operator_from(s, &s.graph, &s.channels, reference, alpha, k, 1.0)
+}
+
+/// The operator of the scenario's agents on `graph` with channels `ch`,
+/// in the coordinates `e_i = x_i − x_r` (`reference` = r, 0-based), every
+/// variance times `scale`.
+pub fn operator_from(
+    s: &Scenario,
+    graph: &crate::graph::Graph,
+    ch: &crate::channel::Channels,
+    reference: usize,
+    alpha: f64,
+    k: &Matrix,
+    scale: f64,
+) -> Operator {
     let rows = |m: &Matrix| crate::linalg::to_rows(m.as_ref());
     Operator {
         a: rows(&s.agent.a),
         b: rows(&s.agent.b),
         k: rows(k),
         alpha,
-        agents: s.graph.agents(),
-        reference: model.reference().unwrap_or(0) + 1,
-        leader: s.graph.topology() == Topology::LeaderFollower,
+        agents: graph.agents(),
+        reference: reference + 1,
+        leader: graph.topology() == Topology::LeaderFollower,
         coupling: match ch.coupling() {
             Coupling::Independent => "independent",
             Coupling::Reciprocal => "reciprocal",
         }
         .into(),
-        links: s
-            .graph
+        links: graph
             .links()
             .iter()
             .enumerate()
@@ -813,10 +858,10 @@ pub fn operator_of(s: &Scenario, model: &MomentModel, alpha: f64, k: &Matrix) ->
                 from: l.from + 1,
                 to: l.to + 1,
                 mean: ch.link_mean()[li],
-                variance: ch.link_variance()[li],
+                variance: scale * ch.link_variance()[li],
             })
             .collect(),
-        input_variance: ch.input_variance().to_vec(),
+        input_variance: ch.input_variance().iter().map(|v| scale * v).collect(),
     }
 }
 

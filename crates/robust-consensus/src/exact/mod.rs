@@ -179,6 +179,7 @@ pub mod model;
 pub mod multi_input;
 pub mod operator;
 pub mod perron;
+pub mod switching;
 
 use serde::Serialize;
 

@@ -39,6 +39,7 @@
 //! # objective = "critical-scale" # with "exact-optimal": | "decay" | "delivery"
 //!
 //! # [simulation] runs, steps, seed, x0: see SimulationSettings
+//! # [markov]     a network switching between modes: see MarkovSwitching
 //! # [sweep]      axes and options of `rcons sweep`: see crate::sweep
 //! #              (the scenario itself ignores this section)
 //! ```
@@ -98,6 +99,7 @@
 //! | `channel.rs` | `[channel]`: models, coupling, overrides |
 //! | `protocol.rs` | `[protocol]`: α, δ̆, Q, the gain |
 //! | `simulation.rs` | `[simulation]`: runs, steps, seed, initial states |
+//! | `markov.rs` | `[markov]`: the transition matrix, the modes and their overrides |
 //! | `riccati.rs` | the file of `rcons riccati` |
 
 pub mod raw;
@@ -106,6 +108,7 @@ mod agent;
 mod channel;
 mod edges;
 mod graph;
+mod markov;
 mod protocol;
 mod riccati;
 mod simulation;
@@ -114,6 +117,8 @@ use agent::*;
 use channel::*;
 pub use edges::read_edges_csv;
 use graph::*;
+use markov::validate_markov;
+pub use markov::{MarkovSwitching, Mode};
 use protocol::*;
 use riccati::matrix_value;
 pub use riccati::riccati_problem;
@@ -129,6 +134,20 @@ use crate::graph::{Family, Graph, GraphError, Topology};
 use crate::limits;
 use crate::linalg::{Matrix, from_rows, is_positive_definite};
 use raw::RawScenario;
+
+/// The keys of a channel model's parameters, in `[channel]` and
+/// `[[channel.link]]` ([`raw::RawModelParameters`]).
+pub const MODEL_PARAMETERS: [&str; 9] = [
+    "variance",
+    "delivery",
+    "half_width",
+    "k_factor",
+    "omega",
+    "p_good_to_bad",
+    "p_bad_to_good",
+    "loss_good",
+    "loss_bad",
+];
 
 /// The paper's Section 6 scenario (also `examples/paper.toml`).
 pub const PAPER_EXAMPLE: &str = include_str!("paper.toml");
@@ -147,6 +166,9 @@ pub struct Scenario {
     pub protocol: Protocol,
     /// Monte Carlo settings (`[simulation]`).
     pub simulation: SimulationSettings,
+    /// `[markov]`: the modes of a switching network, if any
+    /// ([`MarkovSwitching`]).
+    pub markov: Option<MarkovSwitching>,
 }
 
 /// The initial states of a simulation.
@@ -331,7 +353,7 @@ pub fn user_terms(msg: &str) -> String {
     out.push_str(rest);
     if out.contains("invalid length") || out.contains("invalid type: sequence") {
         out.push_str(
-            "\n(a section is written [name], not [[name]]: only channel.link and channel.input are lists)",
+            "\n(a section is written [name], not [[name]]: only channel.link, channel.input and markov.mode are lists)",
         );
     }
     out
@@ -383,6 +405,25 @@ impl Scenario {
         Self::from_raw(raw, text, base)
     }
 
+    /// An error for the tools that do not take Markov-switching networks
+    /// yet (`what`: the Monte Carlo, sweeps, the exact-optimal design):
+    /// `[markov]` is analysed exactly by [`crate::analysis`] only.
+    ///
+    /// # Errors
+    /// [`ScenarioError::Invalid`] naming `markov` when the scenario has it.
+    pub fn without_switching(&self, what: &str) -> Result<(), ScenarioError> {
+        if self.markov.is_some() {
+            return Err(invalid(
+                "markov",
+                None,
+                format!(
+                    "{what} of Markov-switching networks is not built yet; `rcons analyze` (Python: analyze) decides their mean-square consensus exactly"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// The paper's Section 6 example.
     pub fn paper() -> Self {
         Self::from_toml(PAPER_EXAMPLE, Path::new(".")).expect("the built-in example is valid")
@@ -396,12 +437,24 @@ impl Scenario {
         let channels = validate_channels(&raw.channel, &graph, &lines)?;
         let protocol = validate_protocol(&raw.protocol, &agent, &lines)?;
         let simulation = validate_simulation(&raw.simulation, graph.agents(), agent.states(), &lines)?;
+        let markov = match &raw.markov {
+            Some(m) => Some(validate_markov(m, text, &graph, &lines, base)?),
+            None => None,
+        };
+        if markov.is_some() && matches!(protocol.gain, GainRule::ExactOptimal(_)) {
+            return Err(invalid(
+                "protocol.gain",
+                raw.protocol.gain.as_ref().and_then(|g| lines.of(g)),
+                "\"exact-optimal\" is not found for Markov-switching networks yet: give the gain, or use the MARE gain",
+            ));
+        }
         Ok(Scenario {
             agent,
             graph,
             channels,
             protocol,
             simulation,
+            markov,
         })
     }
 }

@@ -24,6 +24,34 @@ pub struct RawScenario {
     pub simulation: RawSimulation,
     /// `[sweep]`: read by [`crate::sweep`]; the scenario itself ignores it.
     pub sweep: Option<toml::Value>,
+    /// `[markov]`: a switching network ([`super::markov`]).
+    pub markov: Option<RawMarkov>,
+}
+
+/// `[markov]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawMarkov {
+    /// `p_st` by rows.
+    pub transition: Spanned<Vec<Vec<f64>>>,
+    /// The distribution of the first mode.
+    pub initial: Option<Spanned<Vec<f64>>>,
+    /// `[[markov.mode]]`.
+    #[serde(default)]
+    pub mode: Vec<RawMode>,
+}
+
+/// `[[markov.mode]]`: a name and overrides of `[graph]` and `[channel]`
+/// keys (checked when merged, [`super::markov`]).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawMode {
+    /// The mode's name.
+    pub name: Spanned<String>,
+    /// Overrides of `[graph]` keys.
+    pub graph: Option<toml::Table>,
+    /// Overrides of `[channel]` keys.
+    pub channel: Option<toml::Table>,
 }
 
 /// The parameters of a channel model, shared by `[channel]` and

@@ -78,17 +78,7 @@ struct Segment {
 /// the number of `[i]` an entry needs (matrices 2, tables of arrays 1).
 const FLOAT: FieldKind = FieldKind::Float;
 const INT: FieldKind = FieldKind::Integer;
-const MODEL_PARAMETERS: [&str; 9] = [
-    "variance",
-    "delivery",
-    "half_width",
-    "k_factor",
-    "omega",
-    "p_good_to_bad",
-    "p_bad_to_good",
-    "loss_good",
-    "loss_bad",
-];
+use crate::scenario::MODEL_PARAMETERS;
 
 /// The names an axis may use, for messages.
 pub const NUMERIC_FIELDS: &str = "agent.A[i][j], agent.B[i][j], graph.{agents, seed, rows, cols, neighbors, degree, p, rewire, radius}, \

@@ -138,7 +138,7 @@ impl Sweep {
     /// Parses sweep text; `base_dir` resolves `graph.edges_file`.
     pub fn from_toml(text: &str, base_dir: &Path) -> Result<Self, SweepError> {
         // The base scenario must be valid as written (errors with lines).
-        Scenario::from_toml(text, base_dir)?;
+        Scenario::from_toml(text, base_dir)?.without_switching("a sweep")?;
         let mut table: toml::Table = toml::from_str(text).map_err(ScenarioError::from)?;
         let section = match table.remove("sweep") {
             Some(toml::Value::Table(t)) => t,

@@ -1,0 +1,512 @@
+//! Exact mean-square analysis of Markov-switching networks
+//! ([`crate::scenario::MarkovSwitching`]).
+//!
+//! # The coupled operator
+//!
+//! With the network's mode `θ(k)` a Markov chain (`p_st`) independent of
+//! the channels, and white multiplicative link noise inside each mode, the
+//! second moments of the disagreement per mode,
+//! `X_t(k) = E[e(k)e(k)ᵀ 1{θ(k) = t}]`, obey
+//!
+//! ```text
+//! X_t(k+1) = Σ_s p_st T_s(X_s(k))                       (𝒯)
+//! ```
+//!
+//! where `T_s` is the second-moment operator of mode `s` alone (module docs
+//! of [`super`]: its mean closed loop and its noise terms). Mean-square
+//! consensus holds, for every initial state and mode distribution, exactly
+//! when `ρ(𝒯) < 1` (Costa, Fragoso & Marques, *Discrete-Time Markov Jump
+//! Linear Systems*, Thm 3.9). `E‖e(k)‖² = Σ_t tr X_t(k)` decays like `ρ(𝒯)ᵏ`.
+//!
+//! The modes' Laplacians do not commute in general, so the modal path does
+//! not apply across modes. The disagreement is written in the reference
+//! coordinates `e_i = x_i − x_1` of every mode (the quotient by the
+//! consensus subspace, common to all modes; the leader's for
+//! leader-follower networks), and each `T_s` is formed densely as the
+//! certificate checker forms it ([`super::certificate`]): `(N − 1)·n` up to
+//! [`DENSE_LIMIT`].
+//!
+//! # Verified answers
+//!
+//! `𝒯` maps the product of `S` positive semidefinite cones into itself.
+//! The estimate `ρ̂` comes from the power method on `𝒯` (from `X_t = π_t I`,
+//! `π` stationary; [`Coupled::perron`]). The bracket follows from two checked inequalities:
+//!
+//! * **below θ**: `X_t ≻ 0` and `θX_t − 𝒯(X)_t ≻ 0` for every mode `t`
+//!   prove `ρ(𝒯) < θ` (an interior `X` with `𝒯(X) ≺ θX`);
+//! * **at least θ**: `X_t ⪰ 0`, not all zero, with `𝒯(X)_t − θX_t ⪰ 0` for
+//!   every `t` prove `ρ(𝒯) ≥ θ` (the cone version of Collatz–Wielandt).
+//!
+//! Each definiteness is shown by a Cholesky factorisation with its rounding
+//! bounded, and `𝒯(X)` with the entrywise rounding bound of its products
+//! ([`super::certificate`]'s `verified_min_eigenvalue`), so a verdict
+//! follows from numbers this module checked. `X` is the power method's iterate (plus a small multiple of the identity for the first check). At
+//! θ = 1 the first is a Lyapunov certificate of the switching network.
+//! Where neither holds at θ = 1 the verdict is undecided, with the bracket.
+//!
+//! `s*` scales every channel variance of every mode by `s` (input-channel
+//! variances too; the cross terms of link and input noise by `s²`) and is
+//! bracketed the same way: below, a checked `ρ < 1`; above, a checked
+//! `ρ ≥ 1`.
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use super::certificate::{Dense, Operator, gamma, operator_from, verified_min_eigenvalue};
+use crate::channel::Channels;
+use crate::graph::Graph;
+use crate::linalg::Matrix;
+use crate::scenario::{MarkovSwitching, Scenario};
+
+/// The largest `(N − 1)·n` analysed (dense `d × d` moments per mode).
+pub const DENSE_LIMIT: usize = 800;
+
+/// Applications of `𝒯` at most, per estimate of ρ.
+pub const MAX_ITERATIONS: usize = 20_000;
+
+/// Variance scales beyond this count as "no finite s*".
+pub const S_STAR_LIMIT: f64 = 1e6;
+
+/// The exact analysis of a Markov-switching network.
+#[derive(Debug, Clone, Serialize)]
+pub struct SwitchingReport {
+    /// Why nothing was computed, if so.
+    pub skipped: Option<String>,
+    /// The modes' names.
+    pub modes: Vec<String>,
+    /// The chain's stationary distribution.
+    pub stationary: Vec<f64>,
+    /// `(N − 1)·n`, the side of each mode's second moment.
+    pub dimension: usize,
+    /// `ρ̂(𝒯)`, the power method's estimate.
+    pub rho: f64,
+    /// A verified lower bound of `ρ(𝒯)` (0 when nothing better was shown).
+    pub rho_lower: f64,
+    /// A verified upper bound of `ρ(𝒯)`, if one was shown.
+    pub rho_upper: Option<f64>,
+    /// Mean-square consensus: `Some(true)` when `ρ < 1` is verified,
+    /// `Some(false)` when `ρ ≥ 1` is, `None` undecided.
+    pub mean_square_stable: Option<bool>,
+    /// `ŝ*`: the variance scale at which `ρ̂ = 1` (None: not found below
+    /// [`S_STAR_LIMIT`], or the mean dynamics are not stable).
+    pub s_star: Option<f64>,
+    /// A verified bracket of `s*`: at the first scale `ρ < 1` is checked,
+    /// at the second `ρ ≥ 1`.
+    pub s_star_bracket: Option<[f64; 2]>,
+    /// Whether `ρ < 1` was checked at [`S_STAR_LIMIT`] (no finite s*).
+    pub s_star_unbounded: bool,
+    /// Applications of `𝒯` in all.
+    pub iterations: usize,
+    /// Wall time.
+    pub seconds: f64,
+}
+
+/// The operator `𝒯` of a switching network at one variance scale.
+pub struct Coupled {
+    p: Vec<Vec<f64>>,
+    modes: Vec<Dense>,
+    d: usize,
+}
+
+/// The certificate-checker form of one mode's `T_s`, every variance times
+/// `scale`, in the coordinates `e_i = x_i − x_1`.
+pub fn mode_operator(s: &Scenario, graph: &Graph, ch: &Channels, alpha: f64, k: &Matrix, scale: f64) -> Operator {
+    operator_from(s, graph, ch, 0, alpha, k, scale)
+}
+
+impl Coupled {
+    /// `𝒯` of the scenario's modes with the gain `αK`, every variance
+    /// times `scale`.
+    ///
+    /// # Errors
+    /// A mode whose operator cannot be formed (the message says why).
+    pub fn of(
+        s: &Scenario,
+        sw: &MarkovSwitching,
+        alpha: f64,
+        k: &Matrix,
+        scale: f64,
+    ) -> Result<Coupled, String> {
+        let modes = sw
+            .modes
+            .iter()
+            .map(|m| {
+                Dense::of(&mode_operator(s, &m.graph, &m.channels, alpha, k, scale))
+                    .map_err(|e| format!("mode \"{}\": {e}", m.name))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let d = modes.first().map_or(0, |m| m.d);
+        Ok(Coupled {
+            p: sw.transition.clone(),
+            modes,
+            d,
+        })
+    }
+
+    /// `𝒯(X)_t = Σ_s p_st T_s(X_s)`.
+    pub fn apply(&self, x: &[Matrix]) -> Vec<Matrix> {
+        use rayon::prelude::*;
+        let ts: Vec<Matrix> = self
+            .modes
+            .par_iter()
+            .zip(x.par_iter())
+            .map(|(m, xs)| m.apply_value(xs))
+            .collect();
+        self.combine(&ts)
+    }
+
+    fn combine(&self, ts: &[Matrix]) -> Vec<Matrix> {
+        let (d, sn) = (self.d, self.modes.len());
+        (0..sn)
+            .map(|t| {
+                let mut y = Matrix::zeros(d, d);
+                for (s, ts) in ts.iter().enumerate() {
+                    let p = self.p[s][t];
+                    if p != 0.0 {
+                        y += ts * faer::Scale(p);
+                    }
+                }
+                y
+            })
+            .collect()
+    }
+
+    /// `𝒯(X)` and an entrywise bound of its rounding error.
+    fn apply_checked(&self, x: &[Matrix]) -> (Vec<Matrix>, Vec<Matrix>) {
+        let (vals, bounds): (Vec<Matrix>, Vec<Matrix>) =
+            self.modes.iter().zip(x).map(|(m, xs)| m.apply(xs)).unzip();
+        let y = self.combine(&vals);
+        let b = self.combine(&bounds);
+        let worst = self
+            .modes
+            .iter()
+            .map(|m| 2 * m.m + m.terms.len())
+            .max()
+            .unwrap_or(0);
+        let g = gamma(2 * self.d + worst + self.modes.len() + 6);
+        let err = b.iter().map(|bt| bt * faer::Scale(g)).collect();
+        (y, err)
+    }
+
+    /// The Perron pair of `𝒯` by the power method from `start` (or
+    /// `X_t = π_t I`): `(ρ̂, X, applications of 𝒯)`, `X` symmetric with
+    /// total trace 1; it stops when `ρ̂` and `X` have settled to rounding
+    /// or after [`MAX_ITERATIONS`]. (Arnoldi's method was tried: on these
+    /// strongly non-normal operators its Ritz values of largest real part
+    /// lie outside the spectrum, and explicit restarts did not converge.)
+    pub fn perron(&self, start: Option<Vec<Matrix>>, pi: &[f64]) -> (f64, Vec<Matrix>, usize) {
+        let d = self.d;
+        let mut x = start.unwrap_or_else(|| {
+            pi.iter()
+                .map(|&p| Matrix::from_fn(d, d, |i, j| if i == j { p.max(1e-3) } else { 0.0 }))
+                .collect()
+        });
+        normalise(&mut x);
+        let mut rho = 0.0;
+        for it in 1..=MAX_ITERATIONS {
+            let mut y = self.apply(&x);
+            let r: f64 = y.iter().map(trace).sum();
+            if !(r.is_finite() && r > 0.0) {
+                return (r.max(0.0), x, it);
+            }
+            for yt in &mut y {
+                *yt = crate::linalg::symmetrize(yt.as_ref()) * faer::Scale(1.0 / r);
+            }
+            let change = x
+                .iter()
+                .zip(&y)
+                .map(|(a, b)| crate::linalg::max_abs((a - b).as_ref()))
+                .fold(0.0, f64::max);
+            let size = y
+                .iter()
+                .map(|b| crate::linalg::max_abs(b.as_ref()))
+                .fold(0.0, f64::max);
+            let settled = (r - rho).abs() <= 1e-14 * r && change <= 1e-11 * size;
+            rho = r;
+            x = y;
+            if it >= 10 && settled {
+                return (rho, x, it);
+            }
+        }
+        (rho, x, MAX_ITERATIONS)
+    }
+
+    /// Whether `ρ(𝒯) < θ` is verified with `X + εI` (module docs).
+    pub fn below(&self, x: &[Matrix], theta: f64) -> bool {
+        let d = self.d;
+        let mean_diag = x.iter().map(trace).sum::<f64>() / (d * x.len()) as f64;
+        for eps in [0.0, 1e-6, 1e-3] {
+            let xe: Vec<Matrix> = x
+                .iter()
+                .map(|xt| {
+                    Matrix::from_fn(d, d, |i, j| {
+                        xt[(i, j)] + if i == j { eps * mean_diag } else { 0.0 }
+                    })
+                })
+                .collect();
+            let (y, err) = self.apply_checked(&xe);
+            let holds = xe.iter().zip(y.iter().zip(&err)).all(|(xt, (yt, et))| {
+                let s = Matrix::from_fn(d, d, |i, j| theta * xt[(i, j)] - yt[(i, j)]);
+                let e = Matrix::from_fn(d, d, |i, j| {
+                    et[(i, j)] + 2.0 * f64::EPSILON * ((theta * xt[(i, j)]).abs() + yt[(i, j)].abs())
+                });
+                verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some()
+                    && verified_min_eigenvalue(&s, &e).is_some()
+            });
+            if holds {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Whether `ρ(𝒯) ≥ θ` is verified with `X` (module docs).
+    /// Modes whose part of `X` is negligible (below 1e-13 of the total
+    /// trace: transient modes, which the Perron vector leaves) are set to
+    /// exactly zero first, which any `X ⪰ 0` allows.
+    pub fn at_least(&self, x: &[Matrix], theta: f64) -> bool {
+        let d = self.d;
+        let zero = |m: &Matrix| (0..d).all(|j| (0..d).all(|i| m[(i, j)] == 0.0));
+        let total: f64 = x.iter().map(trace).sum();
+        let x: Vec<Matrix> = x
+            .iter()
+            .map(|xt| {
+                if trace(xt) <= 1e-13 * total {
+                    Matrix::zeros(d, d)
+                } else {
+                    xt.clone()
+                }
+            })
+            .collect();
+        let x = &x[..];
+        if x.iter().all(zero) {
+            return false;
+        }
+        let (y, err) = self.apply_checked(x);
+        x.iter().zip(y.iter().zip(&err)).all(|(xt, (yt, et))| {
+            if zero(xt) && zero(yt) {
+                return true;
+            }
+            let s = Matrix::from_fn(d, d, |i, j| yt[(i, j)] - theta * xt[(i, j)]);
+            let e = Matrix::from_fn(d, d, |i, j| {
+                et[(i, j)] + 2.0 * f64::EPSILON * ((theta * xt[(i, j)]).abs() + yt[(i, j)].abs())
+            });
+            (zero(xt) || verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some())
+                && verified_min_eigenvalue(&s, &e).is_some()
+        })
+    }
+}
+
+fn trace(m: &Matrix) -> f64 {
+    (0..m.nrows()).map(|i| m[(i, i)]).sum()
+}
+
+fn normalise(x: &mut [Matrix]) {
+    let t: f64 = x.iter().map(trace).sum();
+    if t > 0.0 && t.is_finite() {
+        for xt in x.iter_mut() {
+            *xt *= faer::Scale(1.0 / t);
+        }
+    }
+}
+
+/// Relative widths tried for the verified brackets, narrowest first.
+const WIDTHS: [f64; 7] = [1e-11, 1e-9, 1e-7, 1e-5, 1e-3, 1e-2, 1e-1];
+
+/// How [`s_star`] estimates ρ: the operator, a warm start, a counter.
+type EstimateFn<'a> = dyn Fn(&Coupled, Option<Vec<Matrix>>, &mut usize) -> Estimate + 'a;
+
+/// One analysis at a variance scale: `(ρ̂, X, iterations)`.
+struct Estimate {
+    rho: f64,
+    x: Vec<Matrix>,
+    iterations: usize,
+}
+
+/// The exact analysis of the scenario's switching network with the gain
+/// `αK` (module docs).
+pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
+    let start = Instant::now();
+    let sw = s.markov.as_ref().expect("a switching scenario");
+    let d = (s.graph.agents() - 1) * s.agent.states();
+    let mut report = SwitchingReport {
+        skipped: None,
+        modes: sw.modes.iter().map(|m| m.name.clone()).collect(),
+        stationary: sw.stationary(),
+        dimension: d,
+        rho: f64::NAN,
+        rho_lower: 0.0,
+        rho_upper: None,
+        mean_square_stable: None,
+        s_star: None,
+        s_star_bracket: None,
+        s_star_unbounded: false,
+        iterations: 0,
+        seconds: 0.0,
+    };
+    if d > DENSE_LIMIT {
+        report.skipped = Some(format!(
+            "(N − 1)·n = {d} exceeds {DENSE_LIMIT}: the coupled operator of a switching network is formed densely, mode by mode"
+        ));
+        return report;
+    }
+    let pi = report.stationary.clone();
+    let at = |scale: f64| Coupled::of(s, sw, alpha, k, scale);
+    let op = match at(1.0) {
+        Ok(op) => op,
+        Err(e) => {
+            report.skipped = Some(e);
+            return report;
+        }
+    };
+    let est = |op: &Coupled, warm: Option<Vec<Matrix>>, its: &mut usize| {
+        let (rho, x, n) = op.perron(warm, &pi);
+        *its += n;
+        Estimate {
+            rho,
+            x,
+            iterations: n,
+        }
+    };
+    let mut its = 0;
+    let e = est(&op, None, &mut its);
+    report.rho = e.rho;
+    for w in WIDTHS {
+        if report.rho_upper.is_none() && op.below(&e.x, e.rho * (1.0 + w)) {
+            report.rho_upper = Some(e.rho * (1.0 + w));
+        }
+        if report.rho_lower == 0.0 && op.at_least(&e.x, e.rho * (1.0 - w)) {
+            report.rho_lower = e.rho * (1.0 - w);
+        }
+        if report.rho_upper.is_some() && report.rho_lower > 0.0 {
+            break;
+        }
+    }
+    report.mean_square_stable = if report.rho_upper.is_some_and(|u| u <= 1.0) || op.below(&e.x, 1.0) {
+        Some(true)
+    } else if report.rho_lower >= 1.0 || op.at_least(&e.x, 1.0) {
+        Some(false)
+    } else {
+        None
+    };
+    let _ = e.iterations;
+    s_star(&mut report, &at, &est, e.x, &mut its);
+    report.iterations = its;
+    report.seconds = start.elapsed().as_secs_f64();
+    report
+}
+
+/// Fills `ŝ*` and its verified bracket: `ρ̂(s)` is increasing in `s`;
+/// bracketed by doubling, then regula falsi on `ln ρ̂`, each power method
+/// started from the last `X`.
+fn s_star(
+    report: &mut SwitchingReport,
+    at: &dyn Fn(f64) -> Result<Coupled, String>,
+    est: &EstimateFn<'_>,
+    x1: Vec<Matrix>,
+    its: &mut usize,
+) {
+    let Ok(zero) = at(0.0) else { return };
+    let e0 = est(&zero, Some(x1.clone()), its);
+    if e0.rho >= 1.0 {
+        // Even the noise-free switching network does not reach consensus.
+        if zero.at_least(&e0.x, 1.0) {
+            report.s_star = Some(0.0);
+            report.s_star_bracket = Some([0.0, 0.0]);
+        }
+        return;
+    }
+    // Bracket [lo, hi] with ρ̂(lo) < 1 ≤ ρ̂(hi), f = ln ρ̂.
+    let f_of = |r: f64| r.max(1e-300).ln();
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    let mut f_lo = f_of(e0.rho);
+    let mut x = x1;
+    let mut x_lo = e0.x.clone();
+    let mut f_hi;
+    loop {
+        let Ok(op) = at(hi) else { return };
+        let e = est(&op, Some(x.clone()), its);
+        x = e.x;
+        if e.rho >= 1.0 {
+            f_hi = f_of(e.rho);
+            break;
+        }
+        lo = hi;
+        f_lo = f_of(e.rho);
+        x_lo = x.clone();
+        if hi >= S_STAR_LIMIT {
+            report.s_star_unbounded = op.below(&x, 1.0);
+            return;
+        }
+        hi *= 2.0;
+    }
+    let mut x_hi = x.clone();
+    // Regula falsi with the Illinois halving: ln ρ̂(s) is smooth and
+    // increasing, so it ends in a few steps where bisection takes forty.
+    let mut side = 0i8;
+    for _ in 0..100 {
+        if hi - lo <= 1e-10 * hi {
+            break;
+        }
+        let mut mid = lo + (hi - lo) * (-f_lo) / (f_hi - f_lo);
+        if !(mid > lo && mid < hi) {
+            mid = 0.5 * (lo + hi);
+        }
+        let Ok(op) = at(mid) else { return };
+        let e = est(&op, Some(x_lo.clone()), its);
+        let fm = f_of(e.rho);
+        if e.rho >= 1.0 {
+            hi = mid;
+            f_hi = fm;
+            x_hi = e.x;
+            if side == 1 {
+                f_lo *= 0.5;
+            }
+            side = 1;
+        } else {
+            lo = mid;
+            f_lo = fm;
+            x_lo = e.x;
+            if side == -1 {
+                f_hi *= 0.5;
+            }
+            side = -1;
+        }
+        if fm.abs() <= 1e-14 {
+            lo = mid;
+            hi = mid;
+        }
+    }
+    let s_hat = 0.5 * (lo + hi);
+    report.s_star = Some(s_hat);
+    // Verified ends: ρ < 1 below, ρ ≥ 1 above.
+    let mut low = None;
+    let mut high = None;
+    for w in WIDTHS {
+        if low.is_none() {
+            let sl = s_hat * (1.0 - w);
+            if let Ok(op) = at(sl) {
+                let e = est(&op, Some(x_lo.clone()), its);
+                if op.below(&e.x, 1.0) {
+                    low = Some(sl);
+                }
+            }
+        }
+        if high.is_none() {
+            let sh = s_hat * (1.0 + w);
+            if let Ok(op) = at(sh) {
+                let e = est(&op, Some(x_hi.clone()), its);
+                if op.at_least(&e.x, 1.0) {
+                    high = Some(sh);
+                }
+            }
+        }
+        if low.is_some() && high.is_some() {
+            break;
+        }
+    }
+    if let (Some(a), Some(b)) = (low, high) {
+        report.s_star_bracket = Some([a, b]);
+    }
+}

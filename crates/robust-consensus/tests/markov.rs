@@ -1,0 +1,254 @@
+//! Markov-switching networks: the exact coupled analysis against an
+//! independent dense reference of the coupled second-moment operator, the
+//! reductions with known answers, and bad `[markov]` sections.
+
+use std::path::Path;
+
+use faer::Mat;
+use robust_consensus::analysis::analyze_with;
+use robust_consensus::exact::switching;
+use robust_consensus::scenario::Scenario;
+
+fn scenario(text: &str) -> Scenario {
+    Scenario::from_toml(text, Path::new(".")).expect("valid scenario")
+}
+
+const HEAD: &str = "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+[graph]\ntopology = \"undirected\"\nagents = 4\nfamily = \"cycle\"\n\
+[channel]\nvariance = 0.2\n\
+[protocol]\nalpha = 0.3\ngain = [[-0.4, -1.1]]\n";
+
+/// The dense reference: `T_s` on `vec(X)` of the full state `x ∈ ℝᴺⁿ`
+/// projected by `Π = (I − 11ᵀ/N) ⊗ I` at every step,
+/// `Π̃(Ā_s ⊗ Ā_s + Σ_c A_c ⊗ A_c)Π̃`, with `Ā_s = I ⊗ A + α L_s ⊗ BK` and
+/// one term `A_c = α σ_ij e_i (e_i − e_j)ᵀ ⊗ BK` per directed link of the
+/// mode (independent Gaussian channels, mean gain 1). Written from the
+/// model's equations, with none of the library's exact code.
+fn dense_mode(s: &Scenario, mode: usize) -> Mat<f64> {
+    let sw = s.markov.as_ref().unwrap();
+    let m = &sw.modes[mode];
+    let (na, n) = (m.graph.agents(), s.agent.states());
+    let d = na * n;
+    let alpha = 0.3;
+    let k = [-0.4, -1.1];
+    let bk = Mat::from_fn(n, n, |r, c| s.agent.b[(r, 0)] * k[c]);
+    let mut lap = Mat::<f64>::zeros(na, na);
+    for l in m.graph.links() {
+        lap[(l.to, l.to)] += 1.0;
+        lap[(l.to, l.from)] -= 1.0;
+    }
+    let kron = |p: &Mat<f64>, q: &Mat<f64>| {
+        Mat::from_fn(p.nrows() * q.nrows(), p.ncols() * q.ncols(), |i, j| {
+            p[(i / q.nrows(), j / q.ncols())] * q[(i % q.nrows(), j % q.ncols())]
+        })
+    };
+    let eye_n = Mat::<f64>::identity(na, na);
+    let mean = kron(&eye_n, &s.agent.a) + kron(&lap, &bk) * faer::Scale(alpha);
+    let mut t = kron(&mean, &mean);
+    for (li, l) in m.graph.links().iter().enumerate() {
+        let sd = m.channels.link_variance()[li].sqrt();
+        let mut e = Mat::<f64>::zeros(na, na);
+        e[(l.to, l.to)] = 1.0;
+        e[(l.to, l.from)] = -1.0;
+        let ac = kron(&e, &bk) * faer::Scale(alpha * sd);
+        t += kron(&ac, &ac);
+    }
+    let pi = Mat::from_fn(na, na, |i, j| f64::from(u8::from(i == j)) - 1.0 / na as f64);
+    let pin = kron(&pi, &Mat::<f64>::identity(n, n));
+    let pp = kron(&pin, &pin);
+    let _ = d;
+    &pp * &t * &pp
+}
+
+/// `ρ` of the coupled reference `[p_st T_s]` (block `(t, s)`).
+fn dense_coupled_rho(s: &Scenario) -> f64 {
+    let sw = s.markov.as_ref().unwrap();
+    let ts: Vec<Mat<f64>> = (0..sw.len()).map(|i| dense_mode(s, i)).collect();
+    let q = ts[0].nrows();
+    let big = Mat::from_fn(q * sw.len(), q * sw.len(), |i, j| {
+        let (t, s_) = (i / q, j / q);
+        sw.transition[s_][t] * ts[s_][(i % q, j % q)]
+    });
+    spectral_radius(&big)
+}
+
+fn spectral_radius(m: &Mat<f64>) -> f64 {
+    let e = m.eigen().expect("eigenvalues");
+    let v = e.S().column_vector();
+    (0..v.nrows()).map(|i| v[i].norm()).fold(0.0, f64::max)
+}
+
+fn switching_report(s: &Scenario) -> switching::SwitchingReport {
+    let (a, _) = analyze_with(s, Default::default()).expect("analysis");
+    assert!(
+        a.exact.is_none(),
+        "a switching network has no single-network exact report"
+    );
+    a.switching.expect("the switching analysis")
+}
+
+fn check_against_reference(s: &Scenario, name: &str) -> switching::SwitchingReport {
+    let r = switching_report(s);
+    let want = dense_coupled_rho(s);
+    assert!(
+        (r.rho - want).abs() <= 1e-8 * want,
+        "{name}: ρ̂ {} vs dense {want}",
+        r.rho
+    );
+    let upper = r.rho_upper.expect("a verified upper bound");
+    assert!(
+        r.rho_lower <= want && want <= upper,
+        "{name}: [{}, {upper}] ∌ {want}",
+        r.rho_lower
+    );
+    assert!(r.rho_lower > 0.0, "{name}: a verified lower bound");
+    r
+}
+
+#[test]
+fn two_modes_with_different_graphs_and_variances_match_the_dense_reference() {
+    let s = scenario(&format!(
+        "{HEAD}[markov]\ntransition = [[0.7, 0.3], [0.4, 0.6]]\n\
+         [[markov.mode]]\nname = \"cycle\"\n\
+         [[markov.mode]]\nname = \"path\"\n[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\nvariance = 0.5\n"
+    ));
+    let r = check_against_reference(&s, "cycle/path");
+    assert_eq!(r.modes, ["cycle", "path"]);
+    // π = (4/7, 3/7) for this chain.
+    assert!((r.stationary[0] - 4.0 / 7.0).abs() < 1e-9);
+    assert_eq!(r.mean_square_stable, Some(r.rho < 1.0));
+}
+
+#[test]
+fn three_modes_one_of_them_a_complete_graph_match_the_dense_reference() {
+    let s = scenario(&format!(
+        "{HEAD}[markov]\ntransition = [[0.5, 0.25, 0.25], [0.1, 0.8, 0.1], [0.3, 0.3, 0.4]]\ninitial = [1.0, 0.0, 0.0]\n\
+         [[markov.mode]]\nname = \"a\"\n\
+         [[markov.mode]]\nname = \"b\"\n[markov.mode.graph]\nfamily = \"complete\"\n[markov.mode.channel]\nvariance = 0.05\n\
+         [[markov.mode]]\nname = \"c\"\n[markov.mode.channel]\nvariance = 0.9\n"
+    ));
+    check_against_reference(&s, "three modes");
+}
+
+#[test]
+fn identical_modes_give_the_single_network_radius() {
+    let single = scenario(HEAD);
+    let (a, _) = analyze_with(&single, Default::default()).unwrap();
+    let want = a.exact.unwrap().spectral_radius.unwrap();
+    let s = scenario(&format!(
+        "{HEAD}[markov]\ntransition = [[0.2, 0.8], [0.6, 0.4]]\n[[markov.mode]]\nname = \"x\"\n[[markov.mode]]\nname = \"y\"\n"
+    ));
+    let r = switching_report(&s);
+    assert!((r.rho - want).abs() <= 1e-9 * want, "{} vs {want}", r.rho);
+    assert!(r.rho_lower <= want && want <= r.rho_upper.unwrap());
+}
+
+#[test]
+fn independent_switching_gives_the_radius_of_the_averaged_model() {
+    // Rows all equal: θ(k) i.i.d. with P(θ = 2) = 0.3, so Σ_t X_t follows
+    // the averaged operator 0.7·T₁ + 0.3·T₂.
+    let s = scenario(&format!(
+        "{HEAD}[markov]\ntransition = [[0.7, 0.3], [0.7, 0.3]]\n\
+         [[markov.mode]]\nname = \"calm\"\n\
+         [[markov.mode]]\nname = \"noisy\"\n[markov.mode.channel]\nvariance = 1.2\n"
+    ));
+    let averaged = dense_mode(&s, 0) * faer::Scale(0.7) + dense_mode(&s, 1) * faer::Scale(0.3);
+    let want = spectral_radius(&averaged);
+    let r = switching_report(&s);
+    assert!((r.rho - want).abs() <= 1e-8 * want, "{} vs {want}", r.rho);
+}
+
+#[test]
+fn a_rarely_visited_bad_mode_keeps_consensus_and_a_trap_does_not() {
+    // Mode 2 (a path with ten times the variance) alone does not reach
+    // consensus; entered with probability 0.05 and left with 0.9 it does.
+    // (A mode whose graph falls apart is not accepted yet: the graph
+    // checks of [graph] apply to every mode.)
+    let bad = "[[markov.mode]]\nname = \"bad\"\n[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\nvariance = 2.0\n";
+    let alone = scenario(&format!("{HEAD}[markov]\ntransition = [[1.0]]\n{bad}"));
+    let r = switching_report(&alone);
+    assert_eq!(
+        r.mean_square_stable,
+        Some(false),
+        "the bad mode alone: ρ = {}",
+        r.rho
+    );
+    let s = scenario(&format!(
+        "{HEAD}[markov]\ntransition = [[0.95, 0.05], [0.9, 0.1]]\n[[markov.mode]]\nname = \"good\"\n{bad}"
+    ));
+    let r = check_against_reference(&s, "rare bad mode");
+    assert_eq!(r.mean_square_stable, Some(true), "ρ = {}", r.rho);
+    // Once in, never out: no consensus.
+    let trap = scenario(&format!(
+        "{HEAD}[markov]\ntransition = [[0.95, 0.05], [0.0, 1.0]]\n[[markov.mode]]\nname = \"good\"\n{bad}"
+    ));
+    let r = check_against_reference(&trap, "trap");
+    assert_eq!(r.mean_square_stable, Some(false), "ρ = {}", r.rho);
+}
+
+#[test]
+fn the_critical_scale_brackets_the_dense_boundary() {
+    let text = |scale: f64| {
+        format!(
+            "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 4\nfamily = \"cycle\"\n\
+             [channel]\nvariance = {}\n[protocol]\nalpha = 0.3\ngain = [[-0.4, -1.1]]\n\
+             [markov]\ntransition = [[0.7, 0.3], [0.4, 0.6]]\n[[markov.mode]]\nname = \"a\"\n\
+             [[markov.mode]]\nname = \"b\"\n[markov.mode.channel]\nvariance = {}\n",
+            0.2 * scale,
+            0.5 * scale
+        )
+    };
+    let r = switching_report(&scenario(&text(1.0)));
+    let [lo, hi] = r.s_star_bracket.expect("a verified s* bracket");
+    assert!(dense_coupled_rho(&scenario(&text(lo))) < 1.0);
+    assert!(dense_coupled_rho(&scenario(&text(hi))) >= 1.0 - 1e-9);
+    assert!(hi - lo <= 1e-6 * hi, "[{lo}, {hi}]");
+}
+
+fn error(text: &str) -> String {
+    Scenario::from_toml(text, Path::new("."))
+        .expect_err("invalid")
+        .to_string()
+}
+
+#[test]
+fn bad_markov_sections_name_the_field() {
+    let modes = "[[markov.mode]]\nname = \"a\"\n[[markov.mode]]\nname = \"b\"\n";
+    let e = error(&format!(
+        "{HEAD}[markov]\ntransition = [[0.7, 0.2], [0.4, 0.6]]\n{modes}"
+    ));
+    assert!(e.contains("markov.transition[1]") && e.contains("sum"), "{e}");
+    let e = error(&format!(
+        "{HEAD}[markov]\ntransition = [[1.2, -0.2], [0.4, 0.6]]\n{modes}"
+    ));
+    assert!(e.contains("markov.transition[1][1]"), "{e}");
+    let e = error(&format!("{HEAD}[markov]\ntransition = [[1.0]]\n{modes}"));
+    assert!(e.contains("markov.transition") && e.contains("2 × 2"), "{e}");
+    let e = error(&format!(
+        "{HEAD}[markov]\ntransition = [[0.5, 0.5], [0.5, 0.5]]\n[[markov.mode]]\nname = \"a\"\n\
+         [[markov.mode]]\nname = \"b\"\n[markov.mode.graph]\nfamly = \"path\"\n"
+    ));
+    assert!(e.contains("markov.mode[2]") && e.contains("famly"), "{e}");
+    let e = error(&format!(
+        "{HEAD}[markov]\ntransition = [[0.5, 0.5], [0.5, 0.5]]\n[[markov.mode]]\nname = \"a\"\n\
+         [[markov.mode]]\nname = \"b\"\n[markov.mode.graph]\nagents = 5\n"
+    ));
+    assert!(e.contains("markov.mode[2]") && e.contains("agents"), "{e}");
+    let e = error(&format!(
+        "{HEAD}[markov]\ntransition = [[0.5, 0.5], [0.5, 0.5]]\ninitial = [0.5, 0.6]\n{modes}"
+    ));
+    assert!(e.contains("markov.initial"), "{e}");
+    let e = error(&format!(
+        "{HEAD}[markov]\ntransition = [[0.5, 0.5], [0.5, 0.5]]\n[[markov.mode]]\nname = \"a\"\n\
+         [[markov.mode]]\nname = \"b\"\n[markov.mode.channel]\nmodel = \"gilbert-elliott\"\np_good_to_bad = 0.1\np_bad_to_good = 0.5\nloss_good = 0.0\nloss_bad = 0.5\n"
+    ));
+    assert!(
+        e.contains("markov.mode[2]") && e.contains("gilbert-elliott"),
+        "{e}"
+    );
+    let e = error(&format!(
+        "{HEAD}[markov]\ntransition = [[0.5, 0.5], [0.5, 0.5]]\n[[markov.mode]]\nname = \"a\"\n[[markov.mode]]\nname = \"a\"\n"
+    ));
+    assert!(e.contains("markov.mode[2].name"), "{e}");
+}
