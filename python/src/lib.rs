@@ -246,8 +246,6 @@ fn simulate<'py>(
         .check()
         .map_err(|e| errors::argument(py, e.name, e.problem.clone()))?;
     let s = Arc::clone(&scenario.inner);
-    s.without_switching("the Monte Carlo")
-        .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
     let control = Control::default();
     let mut opts = overrides.options(&s);
     opts.stop = Some(Arc::clone(&control.stop));

@@ -492,9 +492,6 @@ fn run(cli: Cli) -> Result<(), Failure> {
             per_link_noise,
         } => {
             let scenario = load(file.as_deref())?.0;
-            scenario
-                .without_switching("the Monte Carlo")
-                .map_err(|e| bad_input(e.to_string()))?;
             simulate::run(
                 scenario,
                 simulate::Args {

@@ -138,7 +138,12 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
         .ok();
     let mut files = Vec::new();
     let p = args.out.join("mean_square.csv");
-    output::write_mean_square(&p, &result, exact.as_deref()).map_err(io(&p))?;
+    let mode_names: Vec<String> = scenario
+        .markov
+        .as_ref()
+        .map(|m| m.modes.iter().map(|x| x.name.clone()).collect())
+        .unwrap_or_default();
+    output::write_mean_square(&p, &result, exact.as_deref(), &mode_names).map_err(io(&p))?;
     files.push(p);
     let p = args.out.join("mean_relative.csv");
     output::write_mean_relative(&p, &result, agents, n).map_err(io(&p))?;
@@ -196,7 +201,10 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
         ),
         decay_rate: result.decay_rate,
         decay_window: result.decay_window,
-        exact_spectral_radius: exact_report.and_then(|e| e.spectral_radius),
+        exact_spectral_radius: match &analysis.switching {
+            Some(sw) if sw.skipped.is_none() => Some(sw.rho),
+            _ => exact_report.and_then(|e| e.spectral_radius),
+        },
         largest_run_share: result.largest_share,
         notes,
         relative_stride: opts.relative_stride,
@@ -206,6 +214,11 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
         link_updates: result.link_updates,
         link_updates_per_second: result.link_updates / result.wall_seconds.max(1e-12),
         files: files.iter().map(|p| p.display().to_string()).collect(),
+        mode_occupancy: scenario.markov.as_ref().map(|m| output::ModeOccupancy {
+            modes: mode_names.clone(),
+            per_step: result.mode_occupancy.clone(),
+            stationary: m.stationary(),
+        }),
     };
     let text = serde_json::to_string_pretty(&summary).map_err(internal)?;
     std::fs::write(&summary_path, format!("{text}\n")).map_err(io(&summary_path))?;

@@ -1136,8 +1136,9 @@ fn a_closed_pipe_ends_output_without_a_panic() {
 }
 
 /// A Markov-switching scenario: `analyze` decides it with the coupled
-/// analysis (exit 0, the section and the verdict); the tools that do not
-/// take switching yet refuse it with exit 2 naming `markov`.
+/// analysis (exit 0, the section and the verdict), `simulate` runs it with
+/// the mode occupancy and the exact D(k) beside the estimate; the design
+/// of the exact-optimal gain does not take switching yet (exit 2).
 #[test]
 fn a_switching_network_is_analysed_and_refused_where_not_built() {
     let file = examples().join("markov/jammed-ring.toml");
@@ -1153,9 +1154,28 @@ fn a_switching_network_is_analysed_and_refused_where_not_built() {
     assert!(lo <= sw["rho"].as_f64().unwrap() && sw["rho"].as_f64().unwrap() <= hi && hi < 1.0);
     assert!(j["verdict"].as_str().unwrap().contains("Markov switching"));
     let out = scratch_dir("markov-sim");
-    let o = rcons(&["simulate", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("markov"), "{}", stderr(&o));
+    let o = rcons(&[
+        "simulate",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--runs",
+        "64",
+        "--steps",
+        "20",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("mean_square.csv")).unwrap();
+    assert!(csv.starts_with(
+        "step,mean_square,std_error,interval_low,interval_high,runs,exact,mode_clear,mode_jammed\n"
+    ));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        summary["mode_occupancy"]["per_step"].as_array().unwrap().len(),
+        21
+    );
     let o = rcons(&["design", file.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
 }

@@ -252,3 +252,52 @@ fn bad_markov_sections_name_the_field() {
     ));
     assert!(e.contains("markov.mode[2].name"), "{e}");
 }
+
+#[test]
+fn the_switching_monte_carlo_follows_the_exact_mean_square() {
+    use robust_consensus::simulation::{NoiseSampling, RunOptions, Simulator};
+    let s = scenario(&format!(
+        "{HEAD}[simulation]\nruns = 4000\nsteps = 30\nseed = 11\nx0 = [[1.0, 0.0], [-1.0, 0.5], [0.5, -0.5], [2.0, 1.0]]\n\
+         [markov]\ntransition = [[0.7, 0.3], [0.4, 0.6]]\ninitial = [0.0, 1.0]\n\
+         [[markov.mode]]\nname = \"cycle\"\n\
+         [[markov.mode]]\nname = \"path\"\n[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\nvariance = 0.5\n"
+    ));
+    let (_, design) = analyze_with(&s, Default::default()).unwrap();
+    let opts = RunOptions::from_scenario(&s);
+    let exact = switching::mean_square_trajectory(&s, design.alpha, &design.k, &opts.x0, opts.steps).unwrap();
+    let run = |threads: usize| {
+        let sim = Simulator::new(&s, &design, NoiseSampling::Aggregated);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| sim.run(&opts, &|_| {})).unwrap()
+    };
+    let r = run(2);
+    let inside = (0..=opts.steps)
+        .filter(|&k| r.interval[k][0] <= exact[k] && exact[k] <= r.interval[k][1])
+        .count();
+    assert!(
+        inside >= 27,
+        "the exact D(k) is inside the 95 % interval at {inside} of 31 steps"
+    );
+    for (k, want) in exact.iter().enumerate() {
+        assert!(
+            (r.mean_square[k] - want).abs() <= 5.0 * r.std_error[k].max(1e-12),
+            "step {k}: {} vs exact {want}",
+            r.mean_square[k]
+        );
+    }
+    // θ(0) = "path" in every run; later the occupancy approaches π = (4/7, 3/7).
+    assert_eq!(r.mode_occupancy[0], vec![0.0, 1.0]);
+    assert!(
+        (r.mode_occupancy[30][0] - 4.0 / 7.0).abs() < 0.03,
+        "{:?}",
+        r.mode_occupancy[30]
+    );
+    // The same bits for any thread count.
+    let one = run(1);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&one.mean_square), bits(&r.mean_square));
+    assert_eq!(one.mode_occupancy, r.mode_occupancy);
+}

@@ -111,7 +111,14 @@ pub struct Coupled {
 
 /// The certificate-checker form of one mode's `T_s`, every variance times
 /// `scale`, in the coordinates `e_i = x_i − x_1`.
-pub fn mode_operator(s: &Scenario, graph: &Graph, ch: &Channels, alpha: f64, k: &Matrix, scale: f64) -> Operator {
+pub fn mode_operator(
+    s: &Scenario,
+    graph: &Graph,
+    ch: &Channels,
+    alpha: f64,
+    k: &Matrix,
+    scale: f64,
+) -> Operator {
     operator_from(s, graph, ch, 0, alpha, k, scale)
 }
 
@@ -509,4 +516,80 @@ fn s_star(
     if let (Some(a), Some(b)) = (low, high) {
         report.s_star_bracket = Some([a, b]);
     }
+}
+
+/// The exact `D(k)`, `k = 0..=steps`, of a switching network from the
+/// initial states `x0` (a random start: its covariance) and the scenario's
+/// initial mode distribution: `X_t(0) = P(θ(0) = t)·E[e(0)e(0)ᵀ]`,
+/// `X(k+1) = 𝒯(X(k))`, and `D(k) = Σ_t (tr X_t − ‖Σ_i e_i‖²-part/N)`
+/// (`tr X_t` alone for leader-follower networks, whose `D` is measured
+/// from the leader), in the coordinates `e_i = x_i − x_1`.
+///
+/// # Errors
+/// A mode whose operator cannot be formed, or `(N − 1)·n` beyond
+/// [`DENSE_LIMIT`].
+pub fn mean_square_trajectory(
+    s: &Scenario,
+    alpha: f64,
+    k: &Matrix,
+    x0: &crate::scenario::InitialState,
+    steps: usize,
+) -> Result<Vec<f64>, String> {
+    let sw = s.markov.as_ref().ok_or("not a switching network")?;
+    let (na, n) = (s.graph.agents(), s.agent.states());
+    let d = (na - 1) * n;
+    if d > DENSE_LIMIT {
+        return Err(format!("(N − 1)·n = {d} exceeds {DENSE_LIMIT}"));
+    }
+    let op = Coupled::of(s, sw, alpha, k, 1.0)?;
+    let c = match x0 {
+        crate::scenario::InitialState::Given(v) => {
+            let e: Vec<f64> = (1..na)
+                .flat_map(|i| (0..n).map(move |r| v[i][r] - v[0][r]))
+                .collect();
+            Matrix::from_fn(d, d, |i, j| e[i] * e[j])
+        }
+        crate::scenario::InitialState::Random { scale } => {
+            // e_i = x_i − x_1 with independent N(0, scale²) components:
+            // Cov(e_i, e_j) = scale²(δ_ij + 1) per component.
+            let v = scale * scale;
+            Matrix::from_fn(d, d, |i, j| {
+                if i % n != j % n {
+                    0.0
+                } else if i == j {
+                    2.0 * v
+                } else {
+                    v
+                }
+            })
+        }
+    };
+    let leader = s.graph.topology() == crate::graph::Topology::LeaderFollower;
+    let disagreement = |x: &[Matrix]| -> f64 {
+        x.iter()
+            .map(|xt| {
+                let tr = trace(xt);
+                if leader {
+                    return tr;
+                }
+                let mut sum = 0.0;
+                for i in 0..na - 1 {
+                    for j in 0..na - 1 {
+                        for r in 0..n {
+                            sum += xt[(i * n + r, j * n + r)];
+                        }
+                    }
+                }
+                tr - sum / na as f64
+            })
+            .sum()
+    };
+    let mut x: Vec<Matrix> = sw.initial.iter().map(|&p| &c * faer::Scale(p)).collect();
+    let mut out = Vec::with_capacity(steps + 1);
+    out.push(disagreement(&x));
+    for _ in 0..steps {
+        x = op.apply(&x);
+        out.push(disagreement(&x));
+    }
+    Ok(out)
 }

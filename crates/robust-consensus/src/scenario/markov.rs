@@ -202,7 +202,6 @@ const GRAPH_SOURCE_KEYS: [&str; 11] = [
     "radius",
 ];
 
-
 /// `base` with `over`'s keys, the `dropped` keys of `base` removed first
 /// when `over` names any of the `trigger` keys.
 fn merged(base: Option<&toml::Value>, over: &toml::Table, trigger: &[&str], dropped: &[&str]) -> toml::Table {

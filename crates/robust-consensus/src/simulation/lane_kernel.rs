@@ -9,7 +9,7 @@ impl Simulator {
     /// Whether the lane kernels apply (a deterministic, aggregated-Gaussian
     /// or dropout kernel, and at most [`lanes::MAX_INPUTS`] inputs).
     pub(super) fn vectorised(&self) -> bool {
-        self.m <= lanes::MAX_INPUTS && self.kernel != Kernel::General
+        self.m <= lanes::MAX_INPUTS && self.kernel != Kernel::General && self.switching.is_none()
     }
 
     /// Up to [`LANES`](lanes::LANES) runs side by side (module docs of
@@ -128,6 +128,7 @@ impl Simulator {
                     disagreement: limits::with_capacity(opts.steps + 1, "D(k) of a run")?,
                     diverged_at: None,
                     path: Vec::new(),
+                    modes: Vec::new(),
                 })
             })
             .collect::<Result<_, OutOfMemory>>()?;

@@ -309,6 +309,9 @@ pub struct Simulator {
     leader_follower: bool,
     links: usize,
     per_link_possible: bool,
+    /// The modes of a Markov-switching network (`[markov]`): one compiled
+    /// network per mode, run by the scalar kernel ([`Switching`]).
+    switching: Option<Box<Switching>>,
 }
 
 impl Simulator {
@@ -436,16 +439,62 @@ impl Simulator {
             leader_follower: s.graph.topology() == Topology::LeaderFollower,
             links: links.len(),
             per_link_possible: all_gaussian && !reciprocal && lanes_fit,
+            switching: None,
         }
+        .with_modes(s, design, sampling)
     }
 
-    /// Directed links updated per step.
+    /// With `[markov]`: one compiled network per mode, the chain's
+    /// cumulative rows, and the mean number of links (stationary weights).
+    fn with_modes(mut self, s: &Scenario, design: &Design, sampling: NoiseSampling) -> Self {
+        let Some(sw) = &s.markov else { return self };
+        let modes: Vec<Simulator> = sw
+            .modes
+            .iter()
+            .map(|m| {
+                let mut one = s.clone();
+                one.graph = m.graph.clone();
+                one.channels = m.channels.clone();
+                one.markov = None;
+                Simulator::new(&one, design, sampling)
+            })
+            .collect();
+        let cdf = |row: &[f64]| -> Vec<f64> {
+            let mut acc = 0.0;
+            row.iter()
+                .map(|p| {
+                    acc += p;
+                    acc
+                })
+                .collect()
+        };
+        let pi = sw.stationary();
+        self.links = modes
+            .iter()
+            .zip(&pi)
+            .map(|(m, p)| p * m.links as f64)
+            .sum::<f64>()
+            .round() as usize;
+        self.per_link_possible = false;
+        self.switching = Some(Box::new(Switching {
+            transition: sw.transition.iter().map(|r| cdf(r)).collect(),
+            initial: cdf(&sw.initial),
+            modes,
+        }));
+        self
+    }
+
+    /// Directed links updated per step (a switching network: the mean over
+    /// the modes weighted by the stationary distribution).
     pub fn links(&self) -> usize {
         self.links
     }
 
     /// The name of the inner loop, for the summary.
     pub fn kernel_name(&self) -> &'static str {
+        if self.switching.is_some() {
+            return "Markov switching: the scalar kernel of each step's mode";
+        }
         match self.kernel {
             Kernel::Deterministic => "deterministic (no link noise)",
             Kernel::AggregatedGaussian => "aggregated gaussian (one normal per agent and step)",
@@ -477,6 +526,9 @@ impl Simulator {
         let stride = opts.relative_stride.max(1);
         let recorded: Vec<usize> = (0..=opts.steps).step_by(stride).collect();
         let mut stats = Statistics::new(opts.runs, opts.steps, self.agents, self.n, recorded.clone());
+        if let Some(sw) = &self.switching {
+            stats.count_modes(sw.modes.len());
+        }
         let blocks = opts.runs.div_ceil(RUNS_PER_BLOCK);
         // Blocks run alone on a thread each while there is a block for
         // every thread (twice as many blocks as threads a wave): a block's
@@ -568,6 +620,28 @@ impl Simulator {
 }
 
 use std::sync::atomic::{AtomicU64, Ordering};
+
+/// The modes of a switching network as the scalar kernel runs them.
+#[derive(Debug, Clone)]
+struct Switching {
+    /// Cumulative rows of `p_st`.
+    transition: Vec<Vec<f64>>,
+    /// Cumulative distribution of the first mode.
+    initial: Vec<f64>,
+    /// Each mode's network (same agents and protocol).
+    modes: Vec<Simulator>,
+}
+
+impl Switching {
+    /// The mode of a uniform `u ∈ [0, 1)` under the cumulative `cdf`.
+    fn pick(cdf: &[f64], u: f64) -> usize {
+        cdf.iter().position(|&c| u < c).unwrap_or(cdf.len() - 1)
+    }
+}
+
+/// Mixed into a run's seed for its mode chain, so the chain's draws are
+/// independent of the channels' (and the same for any thread count).
+const MODE_CHAIN_SEED: u64 = 0x6d6f_6465_6368_6e21;
 
 struct BlockResult {
     runs: Vec<RunRecord>,

@@ -8,7 +8,10 @@
 //!   one row per step `k = 0..=T`: the estimate of `D(k)`, its plain standard
 //!   error, the batch-means 95 % interval ([`super::stats`]), the number of
 //!   runs alive at k, and (when computed) the exact `D(k)` of the
-//!   second-moment recursion. Empty cells where a value
+//!   second-moment recursion (for a Markov-switching network, the coupled
+//!   recursion of [`crate::exact::switching`]), then for a switching
+//!   network one column `mode_<name>` per mode: the fraction of the runs
+//!   alive at k that are in that mode. Empty cells where a value
 //!   does not exist (no run alive, a single run).
 //! * **`mean_relative.csv`** — header `step,agent,component,mean`: the mean
 //!   over the runs of `x_i(k) − x_1(k)` (agents and components numbered from
@@ -63,12 +66,24 @@ impl std::fmt::Display for Cell {
     }
 }
 
-/// Writes `mean_square.csv`; `exact` is the exact `D(k)` when computed.
-pub fn write_mean_square(path: &Path, r: &SimulationResult, exact: Option<&[f64]>) -> std::io::Result<()> {
+/// Writes `mean_square.csv`; `exact` is the exact `D(k)` when computed,
+/// `modes` the mode names of a switching network (its occupancy columns).
+pub fn write_mean_square(
+    path: &Path,
+    r: &SimulationResult,
+    exact: Option<&[f64]>,
+    modes: &[String],
+) -> std::io::Result<()> {
     let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
     write!(out, "step,mean_square,std_error,interval_low,interval_high,runs")?;
     if exact.is_some() {
         write!(out, ",exact")?;
+    }
+    let occupancy = !r.mode_occupancy.is_empty();
+    if occupancy {
+        for m in modes {
+            write!(out, ",mode_{m}")?;
+        }
     }
     writeln!(out)?;
     for k in 0..=r.steps {
@@ -84,6 +99,11 @@ pub fn write_mean_square(path: &Path, r: &SimulationResult, exact: Option<&[f64]
         if let Some(e) = exact {
             // No exact value past its end: an empty cell.
             write!(out, ",{}", Cell(e.get(k).copied().unwrap_or(f64::NAN)))?;
+        }
+        if occupancy {
+            for v in &r.mode_occupancy[k] {
+                write!(out, ",{}", Cell(*v))?;
+            }
         }
         writeln!(out)?;
     }
@@ -240,4 +260,19 @@ pub struct Summary<S: Serialize> {
     pub link_updates_per_second: f64,
     /// Files written.
     pub files: Vec<String>,
+    /// A Markov-switching network: the fraction of the runs alive in each
+    /// mode at every step (absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mode_occupancy: Option<ModeOccupancy>,
+}
+
+/// The modes the runs of a switching network were in.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModeOccupancy {
+    /// The modes' names.
+    pub modes: Vec<String>,
+    /// `[k][s]`: the fraction of the runs alive at step `k` in mode `s`.
+    pub per_step: Vec<Vec<f64>>,
+    /// The stationary distribution of the chain, for comparison.
+    pub stationary: Vec<f64>,
 }

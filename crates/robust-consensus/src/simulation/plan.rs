@@ -165,6 +165,21 @@ pub fn exact_mean_square(
     opts: &RunOptions,
 ) -> Result<Vec<f64>, String> {
     let dim = s.graph.agents() * s.agent.states();
+    if s.markov.is_some() {
+        if dim > TRAJECTORY_DIMENSION_LIMIT {
+            return Err(format!(
+                "exact D(k) not computed: N·n = {dim} exceeds {TRAJECTORY_DIMENSION_LIMIT} (its cost grows as (N·n)³ per step and mode)"
+            ));
+        }
+        return crate::exact::switching::mean_square_trajectory(
+            s,
+            design.alpha,
+            &design.k,
+            &opts.x0,
+            opts.steps,
+        )
+        .map_err(|e| format!("exact D(k) not available: {e}"));
+    }
     match exact {
         Some(e) if e.skipped => Err(format!(
             "exact D(k) not available: {}",

@@ -36,6 +36,18 @@ impl Simulator {
         let mut u = limits::filled(na * m, 0.0, "the inputs of a run")?;
         let mut gains = vec![1.0; self.slot_sampler.len()];
         let mut bad = vec![false; self.slot_sampler.len()];
+        // A switching network: the mode chain from its own generator, and
+        // each mode's channel buffers.
+        let sw = self.switching.as_deref();
+        let mut chain = Xoshiro256PlusPlus::seed_from_u64(run_seed(opts.seed ^ MODE_CHAIN_SEED, run as u64));
+        let mut mode = sw.map_or(0, |sw| Switching::pick(&sw.initial, chain.random::<f64>()));
+        let mut mode_buffers: Vec<(Vec<f64>, Vec<bool>)> = sw.map_or(Vec::new(), |sw| {
+            sw.modes
+                .iter()
+                .map(|m| (vec![1.0; m.slot_sampler.len()], vec![false; m.slot_sampler.len()]))
+                .collect()
+        });
+        let mut modes = Vec::new();
         let keep_path = run < opts.save_runs;
         let mut path = if keep_path {
             let mut p = limits::with_capacity((opts.steps + 1) * na * n, "a saved run")?;
@@ -54,6 +66,9 @@ impl Simulator {
                 break;
             }
             disagreement.push(d);
+            if sw.is_some() {
+                modes.push(mode as u8);
+            }
             if next_rec < recorded.len() && recorded[next_rec] == k {
                 let base = next_rec * na * n;
                 for i in 0..na {
@@ -66,7 +81,14 @@ impl Simulator {
             if k == opts.steps || (k % STOP_CHECK_STEPS == 0 && opts.stopped()) {
                 break;
             }
-            self.step(&x, &mut xn, &mut y, &mut u, &mut gains, &mut bad, &mut rng);
+            match sw {
+                Some(sw) => {
+                    let (g, b) = &mut mode_buffers[mode];
+                    sw.modes[mode].step(&x, &mut xn, &mut y, &mut u, g, b, &mut rng);
+                    mode = Switching::pick(&sw.transition[mode], chain.random::<f64>());
+                }
+                None => self.step(&x, &mut xn, &mut y, &mut u, &mut gains, &mut bad, &mut rng),
+            }
             std::mem::swap(&mut x, &mut xn);
             if keep_path {
                 path.extend_from_slice(&x);
@@ -77,6 +99,7 @@ impl Simulator {
             disagreement,
             diverged_at,
             path,
+            modes,
         })
     }
 

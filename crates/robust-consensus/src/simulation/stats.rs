@@ -40,6 +40,9 @@ pub struct RunRecord {
     pub diverged_at: Option<usize>,
     /// The full path (`(T+1) × N × n`, row-major), when saved.
     pub path: Vec<f64>,
+    /// The mode at each step of `disagreement` (Markov switching; empty
+    /// otherwise).
+    pub modes: Vec<u8>,
 }
 
 /// A diverged run.
@@ -68,6 +71,10 @@ pub struct Statistics {
     relative_sum: Vec<f64>,
     last: Vec<f64>,
     diverged: Vec<Divergence>,
+    /// Markov switching: the number of modes, and the runs in each mode at
+    /// each step (`[k·modes + s]`).
+    modes: usize,
+    occupancy: Vec<usize>,
 }
 
 /// The statistics of a run set.
@@ -105,6 +112,9 @@ pub struct SimulationResult {
     pub wall_seconds: f64,
     /// `links × R × T`.
     pub link_updates: f64,
+    /// Markov switching: the fraction of the runs alive at step `k` that
+    /// are in mode `s`, `[k][s]` (empty without switching).
+    pub mode_occupancy: Vec<Vec<f64>>,
 }
 
 /// `t_{0.975, df}` for `df = 1..=19`.
@@ -136,7 +146,16 @@ impl Statistics {
             group_count: vec![0; groups * len],
             last: Vec::with_capacity(runs),
             diverged: Vec::new(),
+            modes: 0,
+            occupancy: Vec::new(),
         }
+    }
+
+    /// Counts the runs in each of `modes` modes at every step (from the
+    /// runs' [`RunRecord::modes`]).
+    pub fn count_modes(&mut self, modes: usize) {
+        self.modes = modes;
+        self.occupancy = vec![0; (self.steps + 1) * modes];
     }
 
     /// The group of run `r`.
@@ -157,6 +176,11 @@ impl Statistics {
         }
         if rec.disagreement.len() == len {
             self.last.push(rec.disagreement[len - 1]);
+        }
+        if self.modes > 0 {
+            for (k, &s) in rec.modes.iter().enumerate() {
+                self.occupancy[k * self.modes + s as usize] += 1;
+            }
         }
         if let Some(step) = rec.diverged_at {
             self.diverged.push(Divergence { run: rec.run, step });
@@ -224,6 +248,18 @@ impl Statistics {
             });
             (sxy / sxx).exp()
         });
+        let mode_occupancy: Vec<Vec<f64>> = if self.modes == 0 {
+            Vec::new()
+        } else {
+            (0..len)
+                .map(|k| {
+                    let r = self.alive[k].max(1) as f64;
+                    (0..self.modes)
+                        .map(|s| self.occupancy[k * self.modes + s] as f64 / r)
+                        .collect()
+                })
+                .collect()
+        };
         let total: f64 = self.last.iter().sum();
         let largest_share = (total > 0.0).then(|| self.last.iter().copied().fold(0.0, f64::max) / total);
         SimulationResult {
@@ -243,6 +279,7 @@ impl Statistics {
             saved,
             wall_seconds,
             link_updates,
+            mode_occupancy,
         }
     }
 }
