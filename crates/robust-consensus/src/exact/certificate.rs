@@ -187,6 +187,9 @@ pub(super) struct Dense {
     pub(super) d: usize,
     /// `Â`.
     a_hat: Matrix,
+    /// `Â`'s nonzero entries by rows (`(column, value)`), for
+    /// [`Dense::apply_value`].
+    a_rows: Vec<SparseVec>,
     /// `B` and `K`.
     b: Matrix,
     k: Matrix,
@@ -356,10 +359,19 @@ impl Dense {
             let ve: SparseVec = v.iter().filter_map(|&(j, c)| red(j).map(|jj| (jj, c))).collect();
             terms.push((ue, ve, w));
         }
+        let a_rows = (0..d)
+            .map(|i| {
+                (0..d)
+                    .filter(|&j| a_hat[(i, j)] != 0.0)
+                    .map(|j| (j, a_hat[(i, j)]))
+                    .collect()
+            })
+            .collect();
         Ok(Dense {
             n,
             m,
             d,
+            a_rows,
             a_hat,
             b,
             k,
@@ -426,29 +438,79 @@ impl Dense {
     }
 
     /// `T(X)` alone ([`Dense::apply`] without the rounding bound).
-    /// Its products run on this thread (the switching analysis applies
-    /// many small operators side by side).
+    /// `ÂXÂᵀ` uses `Â`'s sparsity (the Laplacian's pattern times `n`
+    /// blocks: `2d²·nnz/d` operations instead of `2d³`), on this thread
+    /// (the switching analysis applies many operators side by side).
     pub(super) fn apply_value(&self, x: &Matrix) -> Matrix {
-        use faer::linalg::matmul::matmul;
         let d = self.d;
-        let mut xa = Matrix::zeros(d, d);
-        matmul(
-            xa.as_mut(),
-            faer::Accum::Replace,
-            x.as_ref(),
-            self.a_hat.transpose(),
-            1.0,
-            faer::Par::Seq,
-        );
+        // Z = X Âᵀ: column j of Z is Σ_k Â[j, k] X[:, k].
+        let mut z = Matrix::zeros(d, d);
+        for (j, row) in self.a_rows.iter().enumerate() {
+            let zj = z
+                .col_mut(j)
+                .try_as_col_major_mut()
+                .expect("contiguous")
+                .as_slice_mut();
+            for &(k, a) in row {
+                let xk = x.col(k).try_as_col_major().expect("contiguous").as_slice();
+                for (o, v) in zj.iter_mut().zip(xk) {
+                    *o += a * v;
+                }
+            }
+        }
+        // T = Â Z: T[i, j] = Σ_k Â[i, k] Z[k, j].
         let mut t = Matrix::zeros(d, d);
-        matmul(
-            t.as_mut(),
-            faer::Accum::Replace,
-            self.a_hat.as_ref(),
-            xa.as_ref(),
-            1.0,
-            faer::Par::Seq,
-        );
+        for j in 0..d {
+            let zj = z.col(j).try_as_col_major().expect("contiguous").as_slice();
+            let tj = t
+                .col_mut(j)
+                .try_as_col_major_mut()
+                .expect("contiguous")
+                .as_slice_mut();
+            for (o, row) in tj.iter_mut().zip(&self.a_rows) {
+                *o = row.iter().map(|&(k, a)| a * zj[k]).sum();
+            }
+        }
+        if self.m == 1 {
+            // One input: the core `kᵀ(Σ v_a v_b X_ab)k` is a number and the
+            // outer product adds multiples of `b bᵀ` (no allocation per term).
+            let n = self.n;
+            let (b, k) = (
+                (0..n).map(|r| self.b[(r, 0)]).collect::<Vec<_>>(),
+                (0..n).map(|c| self.k[(0, c)]).collect::<Vec<_>>(),
+            );
+            for (u, v, w) in &self.terms {
+                let mut core = 0.0;
+                for &(a, ca) in v {
+                    for &(bb, cb) in v {
+                        let mut q = 0.0;
+                        for (s, ks) in k.iter().enumerate() {
+                            let mut r = 0.0;
+                            for (tt, kt) in k.iter().enumerate() {
+                                r += x[(a * n + s, bb * n + tt)] * kt;
+                            }
+                            q += ks * r;
+                        }
+                        core += ca * cb * q;
+                    }
+                }
+                let c = w * core;
+                if c == 0.0 {
+                    continue;
+                }
+                for &(a, ca) in u {
+                    for &(bb, cb) in u {
+                        let f = c * ca * cb;
+                        for s in 0..n {
+                            for tt in 0..n {
+                                t[(a * n + s, bb * n + tt)] += f * b[s] * b[tt];
+                            }
+                        }
+                    }
+                }
+            }
+            return t;
+        }
         for (u, v, w) in &self.terms {
             let core = self.core(x, v, false);
             self.add_outer(&mut t, u, &core, *w, false);

@@ -65,6 +65,9 @@ pub const DENSE_LIMIT: usize = 800;
 /// Applications of `𝒯` at most, per estimate of ρ.
 pub const MAX_ITERATIONS: usize = 20_000;
 
+/// From this `(N − 1)·n` on, the modes' operators are applied in parallel.
+pub const PARALLEL_DIMENSION: usize = 100;
+
 /// Variance scales beyond this count as "no finite s*".
 pub const S_STAR_LIMIT: f64 = 1e6;
 
@@ -154,12 +157,20 @@ impl Coupled {
     /// `𝒯(X)_t = Σ_s p_st T_s(X_s)`.
     pub fn apply(&self, x: &[Matrix]) -> Vec<Matrix> {
         use rayon::prelude::*;
-        let ts: Vec<Matrix> = self
-            .modes
-            .par_iter()
-            .zip(x.par_iter())
-            .map(|(m, xs)| m.apply_value(xs))
-            .collect();
+        // Side by side only where a mode's product outweighs waking a thread.
+        let ts: Vec<Matrix> = if self.d >= PARALLEL_DIMENSION {
+            self.modes
+                .par_iter()
+                .zip(x.par_iter())
+                .map(|(m, xs)| m.apply_value(xs))
+                .collect()
+        } else {
+            self.modes
+                .iter()
+                .zip(x)
+                .map(|(m, xs)| m.apply_value(xs))
+                .collect()
+        };
         self.combine(&ts)
     }
 
@@ -202,7 +213,13 @@ impl Coupled {
     /// or after [`MAX_ITERATIONS`]. (Arnoldi's method was tried: on these
     /// strongly non-normal operators its Ritz values of largest real part
     /// lie outside the spectrum, and explicit restarts did not converge.)
-    pub fn perron(&self, start: Option<Vec<Matrix>>, pi: &[f64]) -> (f64, Vec<Matrix>, usize) {
+    /// With `loose`, it stops at `1e-11` relative change of `ρ̂` and `1e-8`
+    /// of `X` (the steps of the s* search, which verify nothing).
+    pub fn perron(&self, start: Option<Vec<Matrix>>, pi: &[f64], loose: bool) -> (f64, Vec<Matrix>, usize) {
+        let (rho_tol, x_tol) = if loose { (1e-11, 1e-8) } else { (1e-14, 1e-11) };
+        // Measured on the jammed ring: 0.5 needs 29 416 applications in all,
+        // 1.0 33 000, no shift 49 000.
+        let shift = 0.5;
         let d = self.d;
         let mut x = start.unwrap_or_else(|| {
             pi.iter()
@@ -217,8 +234,14 @@ impl Coupled {
             if !(r.is_finite() && r > 0.0) {
                 return (r.max(0.0), x, it);
             }
-            for yt in &mut y {
-                *yt = crate::linalg::symmetrize(yt.as_ref()) * faer::Scale(1.0 / r);
+            // The shifted operator 𝒯 + cI (c = the last estimate) has the
+            // same Perron vector, and its other eigenvalues λ + c shrink
+            // relative to ρ + c when λ is complex: the slow rotating
+            // components of oscillating mean dynamics die out faster.
+            let c = if it > 1 { shift * rho } else { 0.0 };
+            for (yt, xt) in y.iter_mut().zip(&x) {
+                *yt = crate::linalg::symmetrize((&*yt + xt * faer::Scale(c)).as_ref())
+                    * faer::Scale(1.0 / (r + c));
             }
             let change = x
                 .iter()
@@ -229,7 +252,7 @@ impl Coupled {
                 .iter()
                 .map(|b| crate::linalg::max_abs(b.as_ref()))
                 .fold(0.0, f64::max);
-            let settled = (r - rho).abs() <= 1e-14 * r && change <= 1e-11 * size;
+            let settled = (r - rho).abs() <= rho_tol * r && change <= x_tol * size;
             rho = r;
             x = y;
             if it >= 10 && settled {
@@ -322,7 +345,7 @@ fn normalise(x: &mut [Matrix]) {
 const WIDTHS: [f64; 7] = [1e-11, 1e-9, 1e-7, 1e-5, 1e-3, 1e-2, 1e-1];
 
 /// How [`s_star`] estimates ρ: the operator, a warm start, a counter.
-type EstimateFn<'a> = dyn Fn(&Coupled, Option<Vec<Matrix>>, &mut usize) -> Estimate + 'a;
+type EstimateFn<'a> = dyn Fn(&Coupled, Option<Vec<Matrix>>, bool, &mut usize) -> Estimate + 'a;
 
 /// One analysis at a variance scale: `(ρ̂, X, iterations)`.
 struct Estimate {
@@ -367,8 +390,8 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
             return report;
         }
     };
-    let est = |op: &Coupled, warm: Option<Vec<Matrix>>, its: &mut usize| {
-        let (rho, x, n) = op.perron(warm, &pi);
+    let est = |op: &Coupled, warm: Option<Vec<Matrix>>, loose: bool, its: &mut usize| {
+        let (rho, x, n) = op.perron(warm, &pi, loose);
         *its += n;
         Estimate {
             rho,
@@ -377,7 +400,7 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         }
     };
     let mut its = 0;
-    let e = est(&op, None, &mut its);
+    let e = est(&op, None, false, &mut its);
     report.rho = e.rho;
     for w in WIDTHS {
         if report.rho_upper.is_none() && op.below(&e.x, e.rho * (1.0 + w)) {
@@ -415,7 +438,7 @@ fn s_star(
     its: &mut usize,
 ) {
     let Ok(zero) = at(0.0) else { return };
-    let e0 = est(&zero, Some(x1.clone()), its);
+    let e0 = est(&zero, Some(x1.clone()), true, its);
     if e0.rho >= 1.0 {
         // Even the noise-free switching network does not reach consensus.
         if zero.at_least(&e0.x, 1.0) {
@@ -433,7 +456,7 @@ fn s_star(
     let mut f_hi;
     loop {
         let Ok(op) = at(hi) else { return };
-        let e = est(&op, Some(x.clone()), its);
+        let e = est(&op, Some(x.clone()), true, its);
         x = e.x;
         if e.rho >= 1.0 {
             f_hi = f_of(e.rho);
@@ -461,7 +484,7 @@ fn s_star(
             mid = 0.5 * (lo + hi);
         }
         let Ok(op) = at(mid) else { return };
-        let e = est(&op, Some(x_lo.clone()), its);
+        let e = est(&op, Some(x_lo.clone()), true, its);
         let fm = f_of(e.rho);
         if e.rho >= 1.0 {
             hi = mid;
@@ -494,7 +517,7 @@ fn s_star(
         if low.is_none() {
             let sl = s_hat * (1.0 - w);
             if let Ok(op) = at(sl) {
-                let e = est(&op, Some(x_lo.clone()), its);
+                let e = est(&op, Some(x_lo.clone()), false, its);
                 if op.below(&e.x, 1.0) {
                     low = Some(sl);
                 }
@@ -503,7 +526,7 @@ fn s_star(
         if high.is_none() {
             let sh = s_hat * (1.0 + w);
             if let Ok(op) = at(sh) {
-                let e = est(&op, Some(x_hi.clone()), its);
+                let e = est(&op, Some(x_hi.clone()), false, its);
                 if op.at_least(&e.x, 1.0) {
                     high = Some(sh);
                 }
