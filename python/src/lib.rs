@@ -313,6 +313,15 @@ fn sim_dict<'py>(py: Python<'py>, o: SimOutput, scenario: &PyScenario) -> PyResu
             None => py.None().into_bound(py),
         },
     )?;
+    // A switching network: the fraction of the runs alive in each mode,
+    // steps × modes (None otherwise).
+    if r.mode_occupancy.is_empty() {
+        d.set_item("mode_occupancy", py.None())?;
+    } else {
+        let s = r.mode_occupancy[0].len();
+        let flat: Vec<f64> = r.mode_occupancy.iter().flatten().copied().collect();
+        d.set_item("mode_occupancy", array(py, flat, &[t + 1, s])?)?;
+    }
     let rec = r.recorded_steps.len();
     d.set_item(
         "relative_steps",

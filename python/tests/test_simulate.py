@@ -172,3 +172,22 @@ def test_keyboard_interrupt_stops_a_long_simulation():
     # The stopped workers are gone: a new call runs normally.
     sim = rc.simulate(rc.Scenario.paper(), runs=8, steps=5, seed=1)
     assert sim.mean_square.shape == (6,)
+
+
+def test_a_switching_network_is_simulated_with_its_mode_occupancy(tmp_path):
+    text = (
+        "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n"
+        "[graph]\ntopology = \"undirected\"\nagents = 4\nfamily = \"cycle\"\n"
+        "[channel]\nvariance = 0.2\n[protocol]\nalpha = 0.3\ngain = [[-0.4, -1.1]]\n"
+        "[simulation]\nruns = 200\nsteps = 20\nseed = 3\n"
+        "[markov]\ntransition = [[0.7, 0.3], [0.4, 0.6]]\ninitial = [1.0, 0.0]\n"
+        "[[markov.mode]]\nname = \"a\"\n[[markov.mode]]\nname = \"b\"\n"
+        "[markov.mode.channel]\nvariance = 0.5\n"
+    )
+    s = rc.Scenario.from_toml(text)
+    r = rc.simulate(s)
+    assert r.mode_occupancy.shape == (21, 2)
+    assert r.mode_occupancy[0].tolist() == [1.0, 0.0]
+    assert r.exact is not None
+    plain = rc.simulate(rc.Scenario.paper(), runs=8, steps=5)
+    assert plain.mode_occupancy is None

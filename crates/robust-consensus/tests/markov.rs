@@ -162,8 +162,6 @@ fn independent_switching_gives_the_radius_of_the_averaged_model() {
 fn a_rarely_visited_bad_mode_keeps_consensus_and_a_trap_does_not() {
     // Mode 2 (a path with ten times the variance) alone does not reach
     // consensus; entered with probability 0.05 and left with 0.9 it does.
-    // (A mode whose graph falls apart is not accepted yet: the graph
-    // checks of [graph] apply to every mode.)
     let bad = "[[markov.mode]]\nname = \"bad\"\n[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\nvariance = 2.0\n";
     let alone = scenario(&format!("{HEAD}[markov]\ntransition = [[1.0]]\n{bad}"));
     let r = switching_report(&alone);
@@ -184,6 +182,37 @@ fn a_rarely_visited_bad_mode_keeps_consensus_and_a_trap_does_not() {
     ));
     let r = check_against_reference(&trap, "trap");
     assert_eq!(r.mean_square_stable, Some(false), "ρ = {}", r.rho);
+}
+
+#[test]
+fn a_rarely_visited_disconnected_mode_keeps_consensus() {
+    // In mode 2 the graph falls apart into {1, 2} and {3, 4}; entered with
+    // probability 0.05 and left with 0.9, the network still agrees.
+    let split = "[[markov.mode]]\nname = \"split\"\n[markov.mode.graph]\nedges = [[1, 2], [3, 4]]\n";
+    let s = scenario(&format!(
+        "{HEAD}[markov]\ntransition = [[0.95, 0.05], [0.9, 0.1]]\n[[markov.mode]]\nname = \"whole\"\n{split}"
+    ));
+    let r = check_against_reference(&s, "split");
+    assert_eq!(r.mean_square_stable, Some(true), "ρ = {}", r.rho);
+    // Split for good: the two halves never agree. The difference of their
+    // means follows A itself (a Jordan block at 1), so ρ = 1 exactly, a
+    // defective root: "no" or "undecided" are the honest answers, never "yes".
+    let stuck = scenario(&format!(
+        "{HEAD}[markov]\ntransition = [[0.95, 0.05], [0.0, 1.0]]\n[[markov.mode]]\nname = \"whole\"\n{split}"
+    ));
+    let r = switching_report(&stuck);
+    assert_ne!(r.mean_square_stable, Some(true), "ρ = {}", r.rho);
+    assert!(
+        r.rho >= 1.0 - 1e-6 && r.rho_upper.is_none_or(|u| u >= 1.0),
+        "ρ = {}",
+        r.rho
+    );
+    // The base [graph] must still be connected (the design's network).
+    let e = error(
+        "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"undirected\"\nagents = 4\nedges = [[1, 2], [3, 4]]\n\
+         [markov]\ntransition = [[1.0]]\n[[markov.mode]]\nname = \"a\"\n",
+    );
+    assert!(e.contains("graph") && e.contains("not connected"), "{e}");
 }
 
 #[test]
@@ -300,4 +329,36 @@ fn the_switching_monte_carlo_follows_the_exact_mean_square() {
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&one.mean_square), bits(&r.mean_square));
     assert_eq!(one.mode_occupancy, r.mode_occupancy);
+}
+
+#[test]
+fn a_transition_probability_is_a_sweep_axis_with_its_row_kept_stochastic() {
+    use robust_consensus::sweep::Sweep;
+    let markov = "[markov]\ntransition = [[0.9, 0.1], [0.4, 0.6]]\n\
+        [[markov.mode]]\nname = \"calm\"\n[[markov.mode]]\nname = \"noisy\"\n[markov.mode.channel]\nvariance = 1.2\n";
+    let sweep = Sweep::from_toml(
+        &format!("{HEAD}{markov}[sweep]\n\"markov.transition[1][2]\" = [0.05, 0.3, 0.6]\n"),
+        Path::new("."),
+    )
+    .expect("a sweep");
+    let header: Vec<String> = sweep.header().split(',').map(str::to_string).collect();
+    let col = header
+        .iter()
+        .position(|h| h == "spectral_radius")
+        .expect("a ρ column");
+    let mut last = 0.0;
+    for (p, enter) in [0.05, 0.3, 0.6].into_iter().enumerate() {
+        let row = sweep.evaluate(p);
+        let rho: f64 = row.split(',').nth(col).unwrap().parse().expect("ρ at the point");
+        // The same point written by hand: p_11 = 1 − p_12.
+        let direct = scenario(&format!(
+            "{HEAD}[markov]\ntransition = [[{}, {enter}], [0.4, 0.6]]\n\
+             [[markov.mode]]\nname = \"calm\"\n[[markov.mode]]\nname = \"noisy\"\n[markov.mode.channel]\nvariance = 1.2\n",
+            1.0 - enter
+        ));
+        let want = dense_coupled_rho(&direct);
+        assert!((rho - want).abs() <= 1e-8 * want, "point {p}: {rho} vs {want}");
+        assert!(rho > last, "ρ grows with the entry probability of the noisy mode");
+        last = rho;
+    }
 }

@@ -376,6 +376,8 @@ class SimulationResult:
       records them);
     * ``runs`` (K, T + 1, N, n) or None: the sample paths of the first
       ``save_runs`` runs (NaN after a divergence);
+    * ``mode_occupancy`` (T + 1, S) or None: for a Markov-switching network
+      (``[markov]``), the fraction of the runs alive in each mode;
     * ``info``: runs, steps, seed, kernel, divergences, decay rate, timing.
 
     The numbers are those of ``rcons simulate`` for the same scenario and
@@ -391,6 +393,7 @@ class SimulationResult:
         self.mean_relative: np.ndarray = d["mean_relative"]
         self.relative_steps: np.ndarray = d["relative_steps"]
         self.runs: Optional[np.ndarray] = d["runs"]
+        self.mode_occupancy: Optional[np.ndarray] = d["mode_occupancy"]
         self.info: Dict[str, Any] = d["info"]
 
     @property

@@ -65,6 +65,9 @@ pub const DENSE_LIMIT: usize = 800;
 /// Applications of `𝒯` at most, per estimate of ρ.
 pub const MAX_ITERATIONS: usize = 20_000;
 
+/// The most terms of the Lyapunov tuple of [`Coupled::below`].
+pub const NEUMANN_TERMS: usize = 3000;
+
 /// From this `(N − 1)·n` on, the modes' operators are applied in parallel.
 pub const PARALLEL_DIMENSION: usize = 100;
 
@@ -262,6 +265,40 @@ impl Coupled {
         (rho, x, MAX_ITERATIONS)
     }
 
+    /// [`Coupled::below`], or, where that fails (a singular `X`: a
+    /// noise-free mode, a transient one), with the Lyapunov tuple
+    /// `X = Σ_{k<K} 𝒯ᵏ(I)/θᵏ`, for which `θX − 𝒯(X) = θI − 𝒯ᴷ(I)/θᴷ⁻¹`
+    /// (at most [`NEUMANN_TERMS`] terms: for θ well above ρ, the verdicts
+    /// at θ = 1).
+    pub fn below_or_lyapunov(&self, x: &[Matrix], theta: f64) -> bool {
+        if self.below(x, theta) {
+            return true;
+        }
+        let d = self.d;
+        let mut term: Vec<Matrix> = vec![Matrix::identity(d, d); self.modes.len()];
+        let mut sum = term.clone();
+        for _ in 0..NEUMANN_TERMS {
+            term = self.apply(&term);
+            for t in term.iter_mut() {
+                *t *= faer::Scale(1.0 / theta);
+            }
+            let big = term
+                .iter()
+                .map(|t| crate::linalg::max_abs(t.as_ref()))
+                .fold(0.0, f64::max);
+            for (sm, t) in sum.iter_mut().zip(&term) {
+                *sm += t;
+            }
+            if !big.is_finite() {
+                return false;
+            }
+            if big <= 1e-6 {
+                return self.below(&sum, theta);
+            }
+        }
+        false
+    }
+
     /// Whether `ρ(𝒯) < θ` is verified with `X + εI` (module docs).
     pub fn below(&self, x: &[Matrix], theta: f64) -> bool {
         let d = self.d;
@@ -413,13 +450,14 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
             break;
         }
     }
-    report.mean_square_stable = if report.rho_upper.is_some_and(|u| u <= 1.0) || op.below(&e.x, 1.0) {
-        Some(true)
-    } else if report.rho_lower >= 1.0 || op.at_least(&e.x, 1.0) {
-        Some(false)
-    } else {
-        None
-    };
+    report.mean_square_stable =
+        if report.rho_upper.is_some_and(|u| u <= 1.0) || op.below_or_lyapunov(&e.x, 1.0) {
+            Some(true)
+        } else if report.rho_lower >= 1.0 || op.at_least(&e.x, 1.0) {
+            Some(false)
+        } else {
+            None
+        };
     let _ = e.iterations;
     s_star(&mut report, &at, &est, e.x, &mut its);
     report.iterations = its;
@@ -466,7 +504,7 @@ fn s_star(
         f_lo = f_of(e.rho);
         x_lo = x.clone();
         if hi >= S_STAR_LIMIT {
-            report.s_star_unbounded = op.below(&x, 1.0);
+            report.s_star_unbounded = op.below_or_lyapunov(&x, 1.0);
             return;
         }
         hi *= 2.0;
@@ -518,7 +556,7 @@ fn s_star(
             let sl = s_hat * (1.0 - w);
             if let Ok(op) = at(sl) {
                 let e = est(&op, Some(x_lo.clone()), false, its);
-                if op.below(&e.x, 1.0) {
+                if op.below_or_lyapunov(&e.x, 1.0) {
                     low = Some(sl);
                 }
             }

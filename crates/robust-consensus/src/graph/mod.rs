@@ -143,18 +143,41 @@ impl Graph {
     /// An undirected graph from 0-based edges (`index` order is kept for
     /// messages). Checks range, self-loops, repeats and connectivity.
     pub fn undirected(agents: usize, edges: &[(usize, usize)]) -> Result<Self, GraphError> {
+        let g = Self::undirected_any(agents, edges)?;
+        g.check_connected()?;
+        Ok(g)
+    }
+
+    /// [`Graph::undirected`] without the connectivity check: the graph of
+    /// one mode of a switching network, which may fall apart while the
+    /// network as a whole still reaches consensus.
+    pub fn undirected_any(agents: usize, edges: &[(usize, usize)]) -> Result<Self, GraphError> {
         if agents == 0 {
             return Err(GraphError::NoAgents);
         }
         let edges = check_undirected(agents, edges)?;
-        let g = Self::from_parts(Topology::Undirected, agents, edges, Vec::new());
-        g.check_connected()?;
-        Ok(g)
+        Ok(Self::from_parts(Topology::Undirected, agents, edges, Vec::new()))
     }
 
     /// A leader-follower graph: `follower_edges` among agents `1..agents`
     /// (0-based, the leader is 0), and the pinned followers.
     pub fn leader_follower(
+        agents: usize,
+        follower_edges: &[(usize, usize)],
+        pinned: &[usize],
+    ) -> Result<Self, GraphError> {
+        let g = Self::leader_follower_any(agents, follower_edges, pinned)?;
+        if let Some(unreached) = g.unreachable_from(0) {
+            return Err(GraphError::LeaderNotRoot {
+                unreached: unreached + 1,
+            });
+        }
+        Ok(g)
+    }
+
+    /// [`Graph::leader_follower`] without the check that the leader reaches
+    /// every follower (a mode of a switching network).
+    pub fn leader_follower_any(
         agents: usize,
         follower_edges: &[(usize, usize)],
         pinned: &[usize],
@@ -183,17 +206,21 @@ impl Graph {
         }
         let mut pinned = pinned.to_vec();
         pinned.sort_unstable();
-        let g = Self::from_parts(Topology::LeaderFollower, agents, edges, pinned);
-        if let Some(unreached) = g.unreachable_from(0) {
-            return Err(GraphError::LeaderNotRoot {
-                unreached: unreached + 1,
-            });
-        }
-        Ok(g)
+        Ok(Self::from_parts(Topology::LeaderFollower, agents, edges, pinned))
     }
 
     /// A directed graph from 0-based links `(from, to)`.
     pub fn directed(agents: usize, arcs: &[(usize, usize)]) -> Result<Self, GraphError> {
+        let g = Self::directed_any(agents, arcs)?;
+        if !g.has_spanning_tree() {
+            return Err(GraphError::NoSpanningTree);
+        }
+        Ok(g)
+    }
+
+    /// [`Graph::directed`] without the spanning-tree check (a mode of a
+    /// switching network).
+    pub fn directed_any(agents: usize, arcs: &[(usize, usize)]) -> Result<Self, GraphError> {
         if agents == 0 {
             return Err(GraphError::NoAgents);
         }
@@ -218,17 +245,13 @@ impl Graph {
             links.push(Link { to, from });
         }
         links.sort_unstable();
-        let g = Graph {
+        Ok(Graph {
             topology: Topology::Directed,
             agents,
             links,
             edges: Vec::new(),
             pinned: Vec::new(),
-        };
-        if !g.has_spanning_tree() {
-            return Err(GraphError::NoSpanningTree);
-        }
-        Ok(g)
+        })
     }
 
     fn from_parts(topology: Topology, agents: usize, edges: Vec<(usize, usize)>, pinned: Vec<usize>) -> Self {

@@ -8,6 +8,18 @@ pub(super) fn validate_graph(
     lines: &Lines,
     base: &Path,
 ) -> Result<Graph, ScenarioError> {
+    validate_graph_with(raw, lines, base, true)
+}
+
+/// [`validate_graph`]; without `connected` the topology's connectivity
+/// assumption is not checked (the graph of one mode of a switching
+/// network, [`super::markov`]).
+pub(super) fn validate_graph_with(
+    raw: &raw::RawGraph,
+    lines: &Lines,
+    base: &Path,
+    connected: bool,
+) -> Result<Graph, ScenarioError> {
     let topology = match raw.topology.get_ref().as_str() {
         "undirected" => Topology::Undirected,
         "leader-follower" => Topology::LeaderFollower,
@@ -186,8 +198,12 @@ pub(super) fn validate_graph(
         other => other,
     };
     match topology {
-        Topology::Undirected => Graph::undirected(agents, &pairs).map_err(|e| wrap(one_based(e))),
-        Topology::Directed => Graph::directed(agents, &pairs).map_err(|e| wrap(one_based(e))),
+        Topology::Undirected if connected => {
+            Graph::undirected(agents, &pairs).map_err(|e| wrap(one_based(e)))
+        }
+        Topology::Undirected => Graph::undirected_any(agents, &pairs).map_err(|e| wrap(one_based(e))),
+        Topology::Directed if connected => Graph::directed(agents, &pairs).map_err(|e| wrap(one_based(e))),
+        Topology::Directed => Graph::directed_any(agents, &pairs).map_err(|e| wrap(one_based(e))),
         Topology::LeaderFollower => {
             let mut pinned = Vec::new();
             if let Some(p) = &raw.pinned {
@@ -226,7 +242,11 @@ pub(super) fn validate_graph(
                     followers.push((u, v));
                 }
             }
-            Graph::leader_follower(agents, &followers, &pinned).map_err(|e| wrap(one_based(e)))
+            if connected {
+                Graph::leader_follower(agents, &followers, &pinned).map_err(|e| wrap(one_based(e)))
+            } else {
+                Graph::leader_follower_any(agents, &followers, &pinned).map_err(|e| wrap(one_based(e)))
+            }
         }
     }
 }

@@ -25,9 +25,10 @@
 //! `degree`, `p`, `rewire`, `radius`); one that names a channel `model`
 //! starts from a `[channel]` without the base's model parameters and
 //! per-link overrides. Every mode has the scenario's `agents` and
-//! `topology` (the agents and the protocol are common to all modes), and
-//! its graph must meet the topology's connectivity assumption like
-//! `[graph]` (a mode whose graph falls apart is not accepted yet).
+//! `topology` (the agents and the protocol are common to all modes). A
+//! mode's graph need not be connected (links vanish as agents move): the
+//! assumption is on the switching network, which the exact analysis
+//! decides; `[graph]` itself, the design's network, must meet it.
 //!
 //! **What the base sections mean.** `[graph]` and `[channel]` are the
 //! defaults the modes override, and the network the protocol is designed
@@ -327,7 +328,7 @@ pub(super) fn validate_markov(
         let at = |e| in_mode(k1, &name, e);
         let rg: raw::RawGraph = toml::from_str(&gt).map_err(|e| at(ScenarioError::Toml(e)))?;
         let rc: raw::RawChannel = toml::from_str(&ct).map_err(|e| at(ScenarioError::Toml(e)))?;
-        let graph = validate_graph(&rg, &Lines(&gt), base).map_err(at)?;
+        let graph = validate_graph_with(&rg, &Lines(&gt), base, false).map_err(at)?;
         if graph.agents() != base_graph.agents() {
             return Err(invalid(
                 format!("markov.mode[{k1}] (\"{name}\").graph.agents"),

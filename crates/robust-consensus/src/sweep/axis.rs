@@ -84,7 +84,7 @@ use crate::scenario::MODEL_PARAMETERS;
 pub const NUMERIC_FIELDS: &str = "agent.A[i][j], agent.B[i][j], graph.{agents, seed, rows, cols, neighbors, degree, p, rewire, radius}, \
 channel.{variance, delivery, half_width, k_factor, omega, p_good_to_bad, p_bad_to_good, loss_good, loss_bad, input_variance}, \
 channel.link[k].<model parameter>, channel.input[k].variance, protocol.{alpha, delta, Q}, protocol.Q[i][j], \
-simulation.{runs, steps, seed, x0_scale}, simulation.x0[i][j]; and protocol.gain = [\"mare\", \"exact-optimal\"]";
+simulation.{runs, steps, seed, x0_scale}, simulation.x0[i][j], markov.transition[i][j]; and protocol.gain = [\"mare\", \"exact-optimal\"]";
 
 fn parse_path(name: &str) -> Option<Vec<Segment>> {
     let mut out = Vec::new();
@@ -136,6 +136,7 @@ fn field_kind(name: &str, path: &[Segment]) -> Result<FieldKind, AxisError> {
         [("simulation", 0), ("runs" | "steps" | "seed", 0)] => Some(INT),
         [("simulation", 0), ("x0_scale", 0)] => Some(FLOAT),
         [("simulation", 0), ("x0", 2)] => Some(FLOAT),
+        [("markov", 0), ("transition", 2)] => Some(FLOAT),
         _ => None,
     };
     kind.ok_or_else(|| {
@@ -144,6 +145,53 @@ fn field_kind(name: &str, path: &[Segment]) -> Result<FieldKind, AxisError> {
             format!("not a numeric field of the scenario; an axis can vary {NUMERIC_FIELDS}"),
         )
     })
+}
+
+/// After an axis set `markov.transition[i][j]`: row `i` made stochastic
+/// again. An off-diagonal entry moves the diagonal, `p_ii = 1 − Σ_{j≠i} p_ij`
+/// (so the axis is "the probability of leaving mode i for mode j", the
+/// rest of the row unchanged); the diagonal entry scales the row's other
+/// entries by `(1 − p_ii)/Σ_{j≠i} p_ij` (their proportions kept). A row that
+/// cannot be made stochastic (a negative diagonal) is left for the
+/// scenario's check to refuse, naming the entry.
+fn keep_stochastic(markov: &mut toml::Table, ij: &[usize], name: &str) -> Result<(), AxisError> {
+    let (i, j) = (ij[0] - 1, ij[1] - 1);
+    let Some(Value::Array(rows)) = markov.get_mut("transition") else {
+        return Err(err(name, "markov.transition is not an array"));
+    };
+    let Some(Value::Array(row)) = rows.get_mut(i) else {
+        return Err(err(name, "markov.transition has no such row"));
+    };
+    let num = |v: &Value| match v {
+        Value::Float(x) => Some(*x),
+        Value::Integer(x) => Some(*x as f64),
+        _ => None,
+    };
+    let vals: Vec<f64> = row
+        .iter()
+        .map(num)
+        .collect::<Option<_>>()
+        .ok_or_else(|| err(name, "markov.transition holds a value that is not a number"))?;
+    if i >= vals.len() {
+        return Err(err(name, "markov.transition is not square"));
+    }
+    let others: f64 = vals
+        .iter()
+        .enumerate()
+        .filter(|&(k, _)| k != i)
+        .map(|(_, v)| v)
+        .sum();
+    if i != j {
+        row[i] = Value::Float(1.0 - others);
+    } else if others > 0.0 {
+        let f = (1.0 - vals[i]) / others;
+        for (k, v) in row.iter_mut().enumerate() {
+            if k != i {
+                *v = Value::Float(vals[k] * f);
+            }
+        }
+    }
+    Ok(())
 }
 
 /// One axis of a sweep: a numeric field and its values.
@@ -250,8 +298,22 @@ impl Axis {
         }
     }
 
-    /// Writes the `i`-th value into a scenario table.
+    /// Writes the `i`-th value into a scenario table (a transition
+    /// probability: its row kept stochastic, [`keep_stochastic`]).
     pub fn set(&self, table: &mut toml::Table, i: usize) -> Result<(), AxisError> {
+        self.put(table, i)?;
+        if let [markov, transition] = self.path.as_slice()
+            && markov.key == "markov"
+            && transition.key == "transition"
+            && let Some(Value::Table(m)) = table.get_mut("markov")
+        {
+            keep_stochastic(m, &transition.indices, &self.name)?;
+        }
+        Ok(())
+    }
+
+    /// Writes value `i` at the axis's field (`set` without the row fix).
+    fn put(&self, table: &mut toml::Table, i: usize) -> Result<(), AxisError> {
         let value = match self.kind {
             FieldKind::Integer => Value::Integer(self.values[i] as i64),
             FieldKind::Float => Value::Float(self.values[i]),

@@ -23,6 +23,16 @@
 //! front. A combination that is invalid only together (say `graph.agents`
 //! too small for `graph.degree`) is recorded in the point's `status`.
 //!
+//! **Markov-switching networks.** `"markov.transition[i][j]"` is an axis
+//! over one transition probability; the row is kept stochastic by the
+//! diagonal (`p_ii = 1 − Σ_{j≠i} p_ij`: the axis is the probability of
+//! leaving mode `i` for mode `j`), or, for `[i][i]`, by scaling the row's
+//! other entries. The metrics `spectral_radius`, `mean_square_stable` and
+//! `critical_scale` are then those of the coupled analysis
+//! ([`crate::exact::switching`]); `critical_sigma2_max` and the theorem's
+//! columns are empty (the theorems do not cover switching). A map over
+//! (the bad mode's entry probability, a variance) draws the exact boundary.
+//!
 //! # Points
 //!
 //! The points are the full grid, numbered from 0 in row-major order: the
@@ -138,7 +148,7 @@ impl Sweep {
     /// Parses sweep text; `base_dir` resolves `graph.edges_file`.
     pub fn from_toml(text: &str, base_dir: &Path) -> Result<Self, SweepError> {
         // The base scenario must be valid as written (errors with lines).
-        Scenario::from_toml(text, base_dir)?.without_switching("a sweep")?;
+        Scenario::from_toml(text, base_dir)?;
         let mut table: toml::Table = toml::from_str(text).map_err(ScenarioError::from)?;
         let section = match table.remove("sweep") {
             Some(toml::Value::Table(t)) => t,
@@ -403,8 +413,16 @@ impl Sweep {
         let (a, design) = analyze_with(s, opts).map_err(|e| format!("no design: {e}"))?;
         let num = |v: Option<f64>| v.map(number).unwrap_or_default();
         let flag = |v: Option<bool>| v.map(|x| x.to_string()).unwrap_or_default();
-        let t = &a.sufficient;
+        // The theorems do not cover a switching network: their columns
+        // stay empty (they would describe the base [graph] alone).
+        let none = crate::analysis::SufficientReport::default();
+        let t = if s.markov.is_some() { &none } else { &a.sufficient };
         let exact = a.exact.as_ref().filter(|e| !e.skipped);
+        // A switching network: the coupled analysis (no critical σ²_max).
+        let switching = a.switching.as_ref().filter(|w| w.skipped.is_none());
+        let rho = switching.map_or(exact.and_then(|e| e.spectral_radius), |w| Some(w.rho));
+        let stable = switching.map_or(exact.and_then(|e| e.mean_square_stable), |w| w.mean_square_stable);
+        let scale = switching.map_or(exact.and_then(|e| e.critical_scale), |w| w.s_star);
         let values = [
             num(Some(design.alpha)),
             num(Some(design.delta)),
@@ -415,9 +433,9 @@ impl Sweep {
             flag(t.certified),
             num(Some(a.channels.sigma2_max)),
             num(t.certified_sigma2_max.filter(|&v| v >= 0.0)),
-            num(exact.and_then(|e| e.spectral_radius)),
-            flag(exact.and_then(|e| e.mean_square_stable)),
-            num(exact.and_then(|e| e.critical_scale)),
+            num(rho),
+            flag(stable),
+            num(scale),
             num(exact.and_then(|e| e.critical_sigma2_max)),
         ];
         let mc = values.len();
