@@ -55,6 +55,11 @@ enum Command {
         /// `rcons verify`; forms it at any size (it costs O(((N−1)n)³)).
         #[arg(long, value_name = "FILE")]
         certificate: Option<PathBuf>,
+        /// A Markov-switching network: the critical value of the transition
+        /// probability from mode I to mode J (1-based, I ≠ J), the row kept
+        /// stochastic by its diagonal, by bisection with a verified bracket.
+        #[arg(long, value_name = "I,J")]
+        critical_transition: Option<String>,
     },
     /// Design the exact-optimal gain (`gain = "exact-optimal"` whatever the
     /// file says) and print it beside the MARE gain: K, s*, ρ, critical
@@ -351,8 +356,35 @@ fn run(cli: Cli) -> Result<(), Failure> {
             no_exact,
             best_alpha,
             certificate,
+            critical_transition,
         } => {
             let (scenario, source) = load(file.as_deref())?;
+            let critical = match critical_transition.as_deref() {
+                None => None,
+                Some(text) => {
+                    let bad = || {
+                        bad_input(format!(
+                            "--critical-transition {text}: expected two mode numbers I,J (1-based), e.g. 1,2"
+                        ))
+                    };
+                    let (i, j) = text.split_once(',').ok_or_else(bad)?;
+                    let (i, j) = (
+                        i.trim().parse::<usize>().map_err(|_| bad())?,
+                        j.trim().parse::<usize>().map_err(|_| bad())?,
+                    );
+                    if scenario.markov.is_none() {
+                        return Err(bad_input(
+                            "--critical-transition needs a Markov-switching scenario ([markov] section)",
+                        ));
+                    }
+                    if no_exact {
+                        return Err(bad_input(
+                            "--critical-transition needs the exact analysis (drop --no-exact)",
+                        ));
+                    }
+                    Some((i, j))
+                }
+            };
             if certificate.is_some() && no_exact {
                 return Err(bad_input(
                     "--certificate needs the exact analysis (drop --no-exact)",
@@ -373,7 +405,18 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     ..ExactOptions::default()
                 },
             };
-            let analysis = analyze_with(&scenario, opts).map_err(bad_input)?.0;
+            let (mut analysis, design) = analyze_with(&scenario, opts).map_err(bad_input)?;
+            if let (Some((i, j)), Some(sw)) = (critical, analysis.switching.as_mut()) {
+                let ct = robust_consensus::exact::switching::critical_transition(
+                    &scenario,
+                    design.alpha,
+                    &design.k,
+                    i,
+                    j,
+                )
+                .map_err(|e| bad_input(format!("--critical-transition: {e}")))?;
+                sw.critical_transition = Some(ct);
+            }
             if let Some(path) = &certificate {
                 let exact = analysis.exact.as_ref();
                 let Some(file) = exact.and_then(|e| e.certificate_file.as_ref()) else {

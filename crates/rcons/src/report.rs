@@ -318,6 +318,24 @@ fn switching_section(t: &mut Table, a: &Analysis) {
     if let Some([lo, hi]) = e.s_star_bracket {
         t.row("s* bracket (verified)", format!("[{lo:.9}, {hi:.9}]"));
     }
+    if let Some(c) = &e.critical_transition {
+        let ends = |v: Option<bool>| match v {
+            Some(true) => "consensus",
+            Some(false) => "no consensus",
+            None => "undecided",
+        };
+        let what = match (c.value, c.bracket) {
+            (Some(v), Some([a, b])) => format!("{v:.9} (verified bracket [{a:.9}, {b:.9}])"),
+            (Some(v), None) => format!("{v:.9} (bracket not verified)"),
+            (None, _) => format!(
+                "none in [{}, {}]: {} at both ends",
+                c.range[0],
+                c.range[1],
+                ends(c.stable_at_ends[0])
+            ),
+        };
+        t.row(&format!("critical p[{}][{}]", c.from, c.to), what);
+    }
     t.row(
         "time",
         format!(

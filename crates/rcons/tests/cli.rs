@@ -1178,4 +1178,22 @@ fn a_switching_network_is_analysed_and_refused_where_not_built() {
     );
     let o = rcons(&["design", file.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
+    // The critical transition probability on request; bad requests exit 2.
+    let j = json(&[
+        "analyze",
+        file.to_str().unwrap(),
+        "--json",
+        "--critical-transition",
+        "1,2",
+    ]);
+    let c = &j["switching"]["critical_transition"];
+    assert_eq!(c["from"], 1);
+    assert_eq!(c["to"], 2);
+    for bad in ["1", "1,1", "a,b", "1,3"] {
+        let o = rcons(&["analyze", file.to_str().unwrap(), "--critical-transition", bad]);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {}", stderr(&o));
+    }
+    let paper = examples().join("paper.toml");
+    let o = rcons(&["analyze", paper.to_str().unwrap(), "--critical-transition", "1,2"]);
+    assert_eq!(o.status.code(), Some(2));
 }

@@ -362,3 +362,24 @@ fn a_transition_probability_is_a_sweep_axis_with_its_row_kept_stochastic() {
         last = rho;
     }
 }
+
+#[test]
+fn the_critical_entry_probability_of_a_bad_mode_brackets_the_dense_boundary() {
+    let text = |p12: f64| {
+        format!(
+            "{HEAD}[markov]\ntransition = [[{}, {p12}], [0.4, 0.6]]\n\
+             [[markov.mode]]\nname = \"calm\"\n[[markov.mode]]\nname = \"bad\"\n[markov.mode.channel]\nvariance = 2.5\n",
+            1.0 - p12
+        )
+    };
+    let s = scenario(&text(0.1));
+    let (_, design) = analyze_with(&s, Default::default()).unwrap();
+    let c = switching::critical_transition(&s, design.alpha, &design.k, 1, 2).expect("a search");
+    assert_eq!(c.range, [0.0, 1.0]);
+    assert_eq!(c.stable_at_ends, [Some(true), Some(false)]);
+    let [a, b] = c.bracket.expect("a verified bracket");
+    assert!(a < b && b - a < 1e-6, "[{a}, {b}]");
+    assert!(dense_coupled_rho(&scenario(&text(a))) < 1.0);
+    assert!(dense_coupled_rho(&scenario(&text(b))) >= 1.0);
+    assert!(switching::critical_transition(&s, design.alpha, &design.k, 1, 1).is_err());
+}

@@ -104,6 +104,10 @@ pub struct SwitchingReport {
     pub s_star_unbounded: bool,
     /// Applications of `𝒯` in all.
     pub iterations: usize,
+    /// The critical value of one transition probability, on request
+    /// ([`critical_transition`]; `rcons analyze --critical-transition i,j`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critical_transition: Option<CriticalTransition>,
     /// Wall time.
     pub seconds: f64,
 }
@@ -410,6 +414,7 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         s_star_bracket: None,
         s_star_unbounded: false,
         iterations: 0,
+        critical_transition: None,
         seconds: 0.0,
     };
     if d > DENSE_LIMIT {
@@ -651,6 +656,121 @@ pub fn mean_square_trajectory(
     for _ in 0..steps {
         x = op.apply(&x);
         out.push(disagreement(&x));
+    }
+    Ok(out)
+}
+
+/// The critical value of one transition probability ([`critical_transition`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct CriticalTransition {
+    /// The modes `i → j` (1-based, as in `markov.transition[i][j]`).
+    pub from: usize,
+    /// The mode entered.
+    pub to: usize,
+    /// The range searched: `p_ij` from 0 to `p_ij + p_ii` (the row kept
+    /// stochastic by its diagonal).
+    pub range: [f64; 2],
+    /// The boundary found, where `ρ̂ = 1` (None: no change of verdict in
+    /// the range).
+    pub value: Option<f64>,
+    /// A verified bracket `[a, b]`, `a < b`: the verdict is checked at both
+    /// ends, consensus on one side and none on the other.
+    pub bracket: Option<[f64; 2]>,
+    /// The verdicts at the ends of the range (`None`: undecided).
+    pub stable_at_ends: [Option<bool>; 2],
+}
+
+/// The value of `p_ij` (`i ≠ j`, 1-based) at which mean-square consensus
+/// of the switching network is lost or gained, the row kept stochastic by
+/// `p_ii`: bisection of `ρ̂(p) − 1` between the ends of the range (which
+/// must have different verdicts; one crossing assumed), then a verified
+/// bracket. `rcons analyze --critical-transition i,j`.
+///
+/// # Errors
+/// Indices out of range or equal, or a mode that cannot be formed.
+pub fn critical_transition(
+    s: &Scenario,
+    alpha: f64,
+    k: &Matrix,
+    from: usize,
+    to: usize,
+) -> Result<CriticalTransition, String> {
+    let sw = s.markov.as_ref().ok_or("the scenario has no [markov] section")?;
+    let sn = sw.len();
+    if !(1..=sn).contains(&from) || !(1..=sn).contains(&to) || from == to {
+        return Err(format!(
+            "markov.transition[{from}][{to}]: modes are 1 to {sn}, and the entry must be off the diagonal"
+        ));
+    }
+    let (i, j) = (from - 1, to - 1);
+    let top = sw.transition[i][i] + sw.transition[i][j];
+    let at = |p: f64| -> Result<Coupled, String> {
+        let mut m = sw.clone();
+        m.transition[i][j] = p;
+        m.transition[i][i] = top - p;
+        let mut one = s.clone();
+        one.markov = Some(m.clone());
+        Coupled::of(&one, &m, alpha, k, 1.0)
+    };
+    let pi = sw.stationary();
+    let verdict = |op: &Coupled, x: &[Matrix]| -> Option<bool> {
+        if op.below_or_lyapunov(x, 1.0) {
+            Some(true)
+        } else if op.at_least(x, 1.0) {
+            Some(false)
+        } else {
+            None
+        }
+    };
+    let (lo_op, hi_op) = (at(0.0)?, at(top)?);
+    let (r_lo, x_lo, _) = lo_op.perron(None, &pi, false);
+    let (r_hi, x_hi, _) = hi_op.perron(None, &pi, false);
+    let ends = [verdict(&lo_op, &x_lo), verdict(&hi_op, &x_hi)];
+    let mut out = CriticalTransition {
+        from,
+        to,
+        range: [0.0, top],
+        value: None,
+        bracket: None,
+        stable_at_ends: ends,
+    };
+    if (r_lo < 1.0) == (r_hi < 1.0) {
+        return Ok(out);
+    }
+    let rising = r_lo < r_hi;
+    let (mut a, mut b) = (0.0, top);
+    let (mut xa, mut xb) = (x_lo, x_hi);
+    while b - a > 1e-10 * top.max(1e-300) {
+        let mid = 0.5 * (a + b);
+        let op = at(mid)?;
+        let (r, x, _) = op.perron(Some(if rising { xa.clone() } else { xb.clone() }), &pi, true);
+        // Move the end on the same side of 1 as the midpoint.
+        if (r < 1.0) == (r_lo < 1.0) {
+            a = mid;
+            xa = x;
+        } else {
+            b = mid;
+            xb = x;
+        }
+    }
+    let p_hat = 0.5 * (a + b);
+    out.value = Some(p_hat);
+    // Verified ends around p̂: the stable side and the unstable side.
+    let stable_low = r_lo < 1.0;
+    for w in WIDTHS {
+        let (pa, pb) = ((p_hat - w * top).max(0.0), (p_hat + w * top).min(top));
+        let (Ok(oa), Ok(ob)) = (at(pa), at(pb)) else { break };
+        let (_, ya, _) = oa.perron(Some(xa.clone()), &pi, false);
+        let (_, yb, _) = ob.perron(Some(xb.clone()), &pi, false);
+        let ok = if stable_low {
+            oa.below_or_lyapunov(&ya, 1.0) && ob.at_least(&yb, 1.0)
+        } else {
+            oa.at_least(&ya, 1.0) && ob.below_or_lyapunov(&yb, 1.0)
+        };
+        if ok {
+            out.bracket = Some([pa, pb]);
+            break;
+        }
     }
     Ok(out)
 }
