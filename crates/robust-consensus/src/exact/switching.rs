@@ -318,12 +318,8 @@ impl Coupled {
                 .collect();
             let (y, err) = self.apply_checked(&xe);
             let holds = xe.iter().zip(y.iter().zip(&err)).all(|(xt, (yt, et))| {
-                let s = Matrix::from_fn(d, d, |i, j| theta * xt[(i, j)] - yt[(i, j)]);
-                let e = Matrix::from_fn(d, d, |i, j| {
-                    et[(i, j)] + 2.0 * f64::EPSILON * ((theta * xt[(i, j)]).abs() + yt[(i, j)].abs())
-                });
                 verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some()
-                    && verified_min_eigenvalue(&s, &e).is_some()
+                    && difference_definite(xt, yt, et, theta, -1.0)
             });
             if holds {
                 return true;
@@ -359,14 +355,23 @@ impl Coupled {
             if zero(xt) && zero(yt) {
                 return true;
             }
-            let s = Matrix::from_fn(d, d, |i, j| yt[(i, j)] - theta * xt[(i, j)]);
-            let e = Matrix::from_fn(d, d, |i, j| {
-                et[(i, j)] + 2.0 * f64::EPSILON * ((theta * xt[(i, j)]).abs() + yt[(i, j)].abs())
-            });
             (zero(xt) || verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some())
-                && verified_min_eigenvalue(&s, &e).is_some()
+                && difference_definite(xt, yt, et, theta, 1.0)
         })
     }
+}
+
+/// Whether `sign·(Y − θX) ≻ 0` is verified, `Y = 𝒯(X)_t` formed with the
+/// entrywise error `err` (the subtraction's rounding added): `sign = −1`
+/// for `θX − 𝒯(X) ≻ 0` ([`Coupled::below`]), `+1` for `𝒯(X) − θX`
+/// ([`Coupled::at_least`]).
+fn difference_definite(x: &Matrix, y: &Matrix, err: &Matrix, theta: f64, sign: f64) -> bool {
+    let d = x.nrows();
+    let s = Matrix::from_fn(d, d, |i, j| sign * (y[(i, j)] - theta * x[(i, j)]));
+    let e = Matrix::from_fn(d, d, |i, j| {
+        err[(i, j)] + 2.0 * f64::EPSILON * ((theta * x[(i, j)]).abs() + y[(i, j)].abs())
+    });
+    verified_min_eigenvalue(&s, &e).is_some()
 }
 
 fn trace(m: &Matrix) -> f64 {
@@ -388,11 +393,10 @@ const WIDTHS: [f64; 7] = [1e-11, 1e-9, 1e-7, 1e-5, 1e-3, 1e-2, 1e-1];
 /// How [`s_star`] estimates ρ: the operator, a warm start, a counter.
 type EstimateFn<'a> = dyn Fn(&Coupled, Option<Vec<Matrix>>, bool, &mut usize) -> Estimate + 'a;
 
-/// One analysis at a variance scale: `(ρ̂, X, iterations)`.
+/// One analysis at a variance scale: `ρ̂` and its `X`.
 struct Estimate {
     rho: f64,
     x: Vec<Matrix>,
-    iterations: usize,
 }
 
 /// The exact analysis of the scenario's switching network with the gain
@@ -435,11 +439,7 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
     let est = |op: &Coupled, warm: Option<Vec<Matrix>>, loose: bool, its: &mut usize| {
         let (rho, x, n) = op.perron(warm, &pi, loose);
         *its += n;
-        Estimate {
-            rho,
-            x,
-            iterations: n,
-        }
+        Estimate { rho, x }
     };
     let mut its = 0;
     let e = est(&op, None, false, &mut its);
@@ -463,7 +463,6 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         } else {
             None
         };
-    let _ = e.iterations;
     s_star(&mut report, &at, &est, e.x, &mut its);
     report.iterations = its;
     report.seconds = start.elapsed().as_secs_f64();
@@ -708,9 +707,7 @@ pub fn critical_transition(
         let mut m = sw.clone();
         m.transition[i][j] = p;
         m.transition[i][i] = top - p;
-        let mut one = s.clone();
-        one.markov = Some(m.clone());
-        Coupled::of(&one, &m, alpha, k, 1.0)
+        Coupled::of(s, &m, alpha, k, 1.0)
     };
     let pi = sw.stationary();
     let verdict = |op: &Coupled, x: &[Matrix]| -> Option<bool> {
