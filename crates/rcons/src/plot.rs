@@ -5,7 +5,10 @@
 //!   agent `i = 2..N` (at most [`MAX_AGENT_LINES`] agents, evenly chosen, the
 //!   title says so when thinned).
 //! * `mean_square.{svg,png}` — `D(k)` on a logarithmic axis with the
-//!   batch-means interval as a band and, when computed, the exact `D(k)`.
+//!   batch-means interval as a band and, when computed, the exact `D(k)`;
+//!   for a Markov-switching network the steps shaded by the dominant mode
+//!   (the mode that most of the runs alive are in at that step, from
+//!   `SimulationResult::mode_occupancy`), one light colour per mode.
 //!
 //! Text uses DejaVu Sans, embedded (assets/, Bitstream Vera licence), so no
 //! system font library is needed.
@@ -37,12 +40,14 @@ pub(crate) fn err<E: std::fmt::Display>(e: E) -> String {
 }
 
 /// Draws both figures in SVG and PNG into `dir`; returns the files written.
+/// `modes` names the modes of a switching network (empty otherwise).
 pub fn figures(
     dir: &Path,
     r: &SimulationResult,
     agents: usize,
     n: usize,
     exact: Option<&[f64]>,
+    modes: &[String],
 ) -> Result<Vec<PathBuf>, String> {
     register();
     let mut files = Vec::new();
@@ -62,9 +67,19 @@ pub fn figures(
         files.push(p);
         let p = dir.join(format!("mean_square.{ext}"));
         if ext == "svg" {
-            mean_square(SVGBackend::new(&p, (1000, 600)).into_drawing_area(), r, exact)?;
+            mean_square(
+                SVGBackend::new(&p, (1000, 600)).into_drawing_area(),
+                r,
+                exact,
+                modes,
+            )?;
         } else {
-            mean_square(BitMapBackend::new(&p, (1000, 600)).into_drawing_area(), r, exact)?;
+            mean_square(
+                BitMapBackend::new(&p, (1000, 600)).into_drawing_area(),
+                r,
+                exact,
+                modes,
+            )?;
         }
         files.push(p);
     }
@@ -165,10 +180,40 @@ where
     root.present().map_err(err)
 }
 
+/// The steps `[k₀, k₁)` of each stretch with one dominant mode (the
+/// largest occupancy, the first on a tie), in step order.
+fn dominant_stretches(occupancy: &[Vec<f64>]) -> Vec<(usize, usize, usize)> {
+    let dominant = |o: &[f64]| {
+        (0..o.len()).fold(None, |best: Option<usize>, s| match best {
+            Some(b) if o[b] >= o[s] => Some(b),
+            _ if o[s] > 0.0 => Some(s),
+            _ => best,
+        })
+    };
+    let mut out: Vec<(usize, usize, usize)> = Vec::new();
+    for (k, o) in occupancy.iter().enumerate() {
+        let Some(s) = dominant(o) else { continue };
+        match out.last_mut() {
+            Some(last) if last.2 == s && last.1 == k => last.1 = k + 1,
+            _ => out.push((k, k + 1, s)),
+        }
+    }
+    out
+}
+
+/// Light colours of the modes' shading, in mode order (cycled).
+const MODE_COLORS: [RGBColor; 4] = [
+    RGBColor(255, 236, 179),
+    RGBColor(200, 230, 201),
+    RGBColor(225, 190, 231),
+    RGBColor(255, 205, 210),
+];
+
 fn mean_square<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     r: &SimulationResult,
     exact: Option<&[f64]>,
+    modes: &[String],
 ) -> Res
 where
     DB::ErrorType: 'static,
@@ -212,6 +257,30 @@ where
         .axis_desc_style(("sans-serif", 16))
         .draw()
         .map_err(err)?;
+    // A switching network: each step `[k, k + 1)` shaded by the mode most
+    // of the runs alive are in, one legend entry per mode that dominates.
+    if modes.len() >= 2 && r.mode_occupancy.len() == len {
+        let stretches = dominant_stretches(&r.mode_occupancy);
+        for (s, name) in modes.iter().enumerate() {
+            let color = MODE_COLORS[s % MODE_COLORS.len()];
+            let mine: Vec<(usize, usize)> = stretches
+                .iter()
+                .filter(|t| t.2 == s)
+                .map(|t| (t.0, t.1))
+                .collect();
+            if mine.is_empty() {
+                continue;
+            }
+            let right = r.steps.max(1) as f64;
+            chart
+                .draw_series(mine.into_iter().map(|(k0, k1)| {
+                    Rectangle::new([(k0 as f64, lo), ((k1 as f64).min(right), hi)], color.filled())
+                }))
+                .map_err(err)?
+                .label(format!("most runs in mode {name}"))
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.filled()));
+        }
+    }
     let band_color = RGBColor(70, 130, 180);
     let upper: Vec<(f64, f64)> = (0..len)
         .step_by(every)
@@ -263,4 +332,26 @@ where
         .draw()
         .map_err(err)?;
     root.present().map_err(err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::dominant_stretches;
+
+    #[test]
+    fn the_steps_are_cut_into_stretches_of_one_dominant_mode() {
+        let occupancy = [
+            vec![0.9, 0.1],
+            vec![0.6, 0.4],
+            vec![0.4, 0.6],
+            vec![0.5, 0.5], // a tie: the first mode
+            vec![0.0, 0.0], // no run alive: no shading
+            vec![0.2, 0.8],
+        ];
+        let occupancy: Vec<Vec<f64>> = occupancy.to_vec();
+        assert_eq!(
+            dominant_stretches(&occupancy),
+            [(0, 2, 0), (2, 3, 1), (3, 4, 0), (5, 6, 1)]
+        );
+    }
 }

@@ -295,6 +295,9 @@ fn switching_section(t: &mut Table, a: &Analysis) {
         .map(|(m, p)| format!("{m} {p:.4}"))
         .collect();
     t.row("modes, stationary probability", modes.join(", "));
+    for w in &e.warnings {
+        t.row("warning", w);
+    }
     if let Some(why) = &e.skipped {
         t.row("skipped", why);
         return;

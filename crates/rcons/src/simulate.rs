@@ -153,7 +153,10 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
         output::write_runs(&p, &result, agents, n).map_err(io(&p))?;
         files.push(p);
     }
-    files.extend(crate::plot::figures(&args.out, &result, agents, n, exact.as_deref()).map_err(internal)?);
+    files.extend(
+        crate::plot::figures(&args.out, &result, agents, n, exact.as_deref(), &mode_names)
+            .map_err(internal)?,
+    );
     if agents - 1 > crate::plot::MAX_AGENT_LINES {
         notes.push(format!(
             "trajectories figure shows {} of the {} followers' lines",

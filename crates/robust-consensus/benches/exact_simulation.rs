@@ -49,6 +49,9 @@ fn simulation(c: &mut Criterion) {
         "bench-ring-dropout",
         "bench-drones",
         "bench-drones-dropout",
+        // Markov switching between the ring and a thinner ring: the lane
+        // pass on the modes' union of links, masked per lane.
+        "markov/bench-ring-switching",
     ] {
         let s = Scenario::from_file(&examples().join(format!("{name}.toml"))).unwrap();
         let d = analyze_with(&s, no_exact()).unwrap().1;
@@ -57,7 +60,7 @@ fn simulation(c: &mut Criterion) {
         opts.runs = 8;
         opts.steps = 100;
         // 8 runs × 100 steps × 60 000 links = 4.8e7 link updates per iteration.
-        group.bench_function(format!("{name}-8x100"), |b| {
+        group.bench_function(format!("{}-8x100", name.trim_start_matches("markov/")), |b| {
             b.iter(|| sim.run(&opts, &|_| {}).unwrap())
         });
     }

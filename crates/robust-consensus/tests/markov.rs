@@ -182,6 +182,14 @@ fn a_rarely_visited_bad_mode_keeps_consensus_and_a_trap_does_not() {
     ));
     let r = check_against_reference(&trap, "trap");
     assert_eq!(r.mean_square_stable, Some(false), "ρ = {}", r.rho);
+    // The report warns that the chain is reducible.
+    assert!(
+        r.warnings
+            .iter()
+            .any(|w| w.contains("1 of 2 modes are transient")),
+        "{:?}",
+        r.warnings
+    );
 }
 
 #[test]
@@ -194,6 +202,7 @@ fn a_rarely_visited_disconnected_mode_keeps_consensus() {
     ));
     let r = check_against_reference(&s, "split");
     assert_eq!(r.mean_square_stable, Some(true), "ρ = {}", r.rho);
+    assert!(r.warnings.is_empty(), "an irreducible chain: {:?}", r.warnings);
     // Split for good: the two halves never agree. The difference of their
     // means follows A itself (a Jordan block at 1), so ρ = 1 exactly, a
     // defective root: "no" or "undecided" are the honest answers, never "yes".
@@ -282,20 +291,22 @@ fn bad_markov_sections_name_the_field() {
     assert!(e.contains("markov.mode[2].name"), "{e}");
 }
 
-#[test]
-fn the_switching_monte_carlo_follows_the_exact_mean_square() {
-    use robust_consensus::simulation::{NoiseSampling, RunOptions, Simulator};
-    let s = scenario(&format!(
-        "{HEAD}[simulation]\nruns = 4000\nsteps = 30\nseed = 11\nx0 = [[1.0, 0.0], [-1.0, 0.5], [0.5, -0.5], [2.0, 1.0]]\n\
-         [markov]\ntransition = [[0.7, 0.3], [0.4, 0.6]]\ninitial = [0.0, 1.0]\n\
-         [[markov.mode]]\nname = \"cycle\"\n\
-         [[markov.mode]]\nname = \"path\"\n[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\nvariance = 0.5\n"
-    ));
-    let (_, design) = analyze_with(&s, Default::default()).unwrap();
-    let opts = RunOptions::from_scenario(&s);
-    let exact = switching::mean_square_trajectory(&s, design.alpha, &design.k, &opts.x0, opts.steps).unwrap();
+/// The Monte Carlo of `s` (4000 runs of 30 steps) against the exact `D(k)`
+/// of the coupled recursion: inside the batch-means interval at 27 or more
+/// of the 31 steps and within 5 standard errors at every step; the same
+/// bits for one and two threads. Returns the mode occupancy.
+fn monte_carlo_follows_the_exact_mean_square(
+    s: &Scenario,
+    sampling: robust_consensus::simulation::NoiseSampling,
+    kernel: &str,
+) -> Vec<Vec<f64>> {
+    use robust_consensus::simulation::{RunOptions, Simulator};
+    let (_, design) = analyze_with(s, Default::default()).unwrap();
+    let opts = RunOptions::from_scenario(s);
+    let exact = switching::mean_square_trajectory(s, design.alpha, &design.k, &opts.x0, opts.steps).unwrap();
+    let sim = Simulator::new(s, &design, sampling);
+    assert!(sim.kernel_name().contains(kernel), "{}", sim.kernel_name());
     let run = |threads: usize| {
-        let sim = Simulator::new(&s, &design, NoiseSampling::Aggregated);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -308,12 +319,12 @@ fn the_switching_monte_carlo_follows_the_exact_mean_square() {
         .count();
     assert!(
         inside >= 27,
-        "the exact D(k) is inside the 95 % interval at {inside} of 31 steps"
+        "{kernel}: the exact D(k) is inside the 95 % interval at {inside} of 31 steps"
     );
     for (k, want) in exact.iter().enumerate() {
         assert!(
             (r.mean_square[k] - want).abs() <= 5.0 * r.std_error[k].max(1e-12),
-            "step {k}: {} vs exact {want}",
+            "{kernel}, step {k}: {} vs exact {want}",
             r.mean_square[k]
         );
     }
@@ -329,6 +340,34 @@ fn the_switching_monte_carlo_follows_the_exact_mean_square() {
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&one.mean_square), bits(&r.mean_square));
     assert_eq!(one.mode_occupancy, r.mode_occupancy);
+    r.mode_occupancy
+}
+
+/// A cycle that switches to a path, the runs from given states in the
+/// path; `channel` the base `[channel]` keys, `path` the path's.
+fn cycle_and_path(channel: &str, path: &str) -> Scenario {
+    scenario(&format!(
+        "{}[simulation]\nruns = 4000\nsteps = 30\nseed = 11\nx0 = [[1.0, 0.0], [-1.0, 0.5], [0.5, -0.5], [2.0, 1.0]]\n\
+         [markov]\ntransition = [[0.7, 0.3], [0.4, 0.6]]\ninitial = [0.0, 1.0]\n\
+         [[markov.mode]]\nname = \"cycle\"\n\
+         [[markov.mode]]\nname = \"path\"\n[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\n{path}\n",
+        HEAD.replace("variance = 0.2\n", channel)
+    ))
+}
+
+#[test]
+fn the_switching_monte_carlo_follows_the_exact_mean_square() {
+    use robust_consensus::simulation::NoiseSampling;
+    let s = cycle_and_path("variance = 0.2\n", "variance = 0.5");
+    // The lane kernels (the modes' union of links, masked per lane) and
+    // the scalar kernel (per-link draws, each step's mode's own tables).
+    let lanes = monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "each lane's mode");
+    let scalar = monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::PerLink, "scalar kernel");
+    // A run's modes come from its own chain, whatever the kernel.
+    assert_eq!(lanes, scalar);
+    // Dropout, a delivery probability per mode (the lanes).
+    let s = cycle_and_path("model = \"dropout\"\ndelivery = 0.9\n", "delivery = 0.6");
+    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "dropout on each lane's mode");
 }
 
 #[test]

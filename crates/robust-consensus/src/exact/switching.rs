@@ -83,6 +83,10 @@ pub struct SwitchingReport {
     pub modes: Vec<String>,
     /// The chain's stationary distribution.
     pub stationary: Vec<f64>,
+    /// Warnings about the chain ([`MarkovSwitching::warnings`]: reducible,
+    /// transient modes).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// `(N − 1)·n`, the side of each mode's second moment.
     pub dimension: usize,
     /// `ρ̂(𝒯)`, the power method's estimate.
@@ -409,6 +413,7 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         skipped: None,
         modes: sw.modes.iter().map(|m| m.name.clone()).collect(),
         stationary: sw.stationary(),
+        warnings: sw.warnings(),
         dimension: d,
         rho: f64::NAN,
         rho_lower: 0.0,

@@ -174,4 +174,6 @@ pub(super) struct GaussianChunk<'a> {
     pub(super) zi: &'a [lanes::V],
     pub(super) first: usize,
     pub(super) centre: &'a [lanes::V],
+    /// The lanes' modes at this step (Markov switching in the lanes).
+    pub(super) modes: Option<&'a LaneStep>,
 }

@@ -9,7 +9,9 @@ impl Simulator {
     /// Whether the lane kernels apply (a deterministic, aggregated-Gaussian
     /// or dropout kernel, and at most [`lanes::MAX_INPUTS`] inputs).
     pub(super) fn vectorised(&self) -> bool {
-        self.m <= lanes::MAX_INPUTS && self.kernel != Kernel::General && self.switching.is_none()
+        self.m <= lanes::MAX_INPUTS
+            && self.kernel != Kernel::General
+            && (self.switching.is_none() || self.lane_modes.is_some())
     }
 
     /// Up to [`LANES`](lanes::LANES) runs side by side (module docs of
@@ -134,6 +136,24 @@ impl Simulator {
             .collect::<Result<_, OutOfMemory>>()?;
         let mut alive = [false; LANES];
         alive[..active].iter_mut().for_each(|a| *a = true);
+        // Markov switching: each lane's mode chain, drawn as the scalar
+        // kernel draws a run's (`modes.rs`).
+        let switching = self.switching.as_deref().zip(self.lane_modes.as_deref());
+        let mut chains: Vec<Xoshiro256PlusPlus> = match switching {
+            Some(_) => (0..LANES)
+                .map(|l| {
+                    let run = (r0 + l.min(active - 1)) as u64;
+                    Xoshiro256PlusPlus::seed_from_u64(run_seed(opts.seed ^ MODE_CHAIN_SEED, run))
+                })
+                .collect(),
+            None => Vec::new(),
+        };
+        let mut mode = [0usize; LANES];
+        if let Some((sw, _)) = switching {
+            for (m, chain) in mode.iter_mut().zip(chains.iter_mut()) {
+                *m = Switching::pick(&sw.initial, chain.random::<f64>());
+            }
+        }
         let saving = r0 < opts.save_runs;
         // x(k) as it was before the step overwrote it, at the steps whose
         // states are recorded or saved: each tile copies its agents' states
@@ -157,6 +177,7 @@ impl Simulator {
             let record_now = next_rec < recorded.len() && recorded[next_rec] == k;
             let last = k == opts.steps;
             let keep = (record_now || saving) && !last;
+            let step = switching.map(|(_, lm)| LaneStep::new(lm, &mode));
             self.lane_centre(&x, &sums, &mut centre);
             // D(k) and the size of x(k), and x(k + 1) unless this is the
             // last step.
@@ -180,6 +201,7 @@ impl Simulator {
                     before: before.as_mut_ptr(),
                     copy: keep,
                     pending: pending.take(),
+                    modes: step.as_ref().map_or(std::ptr::null(), |s| s as *const LaneStep),
                 };
                 match relay {
                     Some(relay) => relay.run(pass, |pass| self.work_tiles(isa, pass, &mut scratch, false)),
@@ -205,6 +227,9 @@ impl Simulator {
                     continue;
                 }
                 rec.disagreement.push(d[l]);
+                if switching.is_some() {
+                    rec.modes.push(mode[l] as u8);
+                }
                 if rec.run < opts.save_runs {
                     rec.path.extend(xk.iter().map(|v| v[l]));
                 }
@@ -235,6 +260,11 @@ impl Simulator {
             }
             if last || !alive.iter().any(|&a| a) || (k % STOP_CHECK_STEPS == 0 && opts.stopped()) {
                 break;
+            }
+            if let Some((sw, _)) = switching {
+                for (m, chain) in mode.iter_mut().zip(chains.iter_mut()) {
+                    *m = Switching::pick(&sw.transition[*m], chain.random::<f64>());
+                }
             }
         }
         if let Some(rec) = pending.take() {
@@ -371,8 +401,11 @@ impl Simulator {
             scratch,
             sums: sums_next,
             rng,
+            modes,
         } = p;
         let Scratch { z, zi, xi } = scratch;
+        // Markov switching in the lanes: each union link's modes.
+        let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
         let mut d = [0.0; LANES];
         let threshold = self.dropout_threshold;
@@ -396,7 +429,13 @@ impl Simulator {
                     zi: &zi[..if zi.is_empty() { 0 } else { c1 - c0 }],
                     first: c0,
                     centre: c,
+                    modes,
                 };
+                if modes.is_some() {
+                    // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
+                    unsafe { self.gaussian_chunk_avx512::<NS, 0, true>(chunk, &mut d, sums_next) };
+                    continue;
+                }
                 let band = if self.band > 0 && self.banded[c0 / CHUNK] {
                     self.band
                 } else {
@@ -405,11 +444,11 @@ impl Simulator {
                 // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
                 unsafe {
                     match band {
-                        0 => self.gaussian_chunk_avx512::<NS, 0>(chunk, &mut d, sums_next),
-                        1 => self.gaussian_chunk_avx512::<NS, 1>(chunk, &mut d, sums_next),
-                        2 => self.gaussian_chunk_avx512::<NS, 2>(chunk, &mut d, sums_next),
-                        3 => self.gaussian_chunk_avx512::<NS, 3>(chunk, &mut d, sums_next),
-                        _ => self.gaussian_chunk_avx512::<NS, 4>(chunk, &mut d, sums_next),
+                        0 => self.gaussian_chunk_avx512::<NS, 0, false>(chunk, &mut d, sums_next),
+                        1 => self.gaussian_chunk_avx512::<NS, 1, false>(chunk, &mut d, sums_next),
+                        2 => self.gaussian_chunk_avx512::<NS, 2, false>(chunk, &mut d, sums_next),
+                        3 => self.gaussian_chunk_avx512::<NS, 3, false>(chunk, &mut d, sums_next),
+                        _ => self.gaussian_chunk_avx512::<NS, 4, false>(chunk, &mut d, sums_next),
                     }
                 };
                 continue;
@@ -419,8 +458,26 @@ impl Simulator {
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
                 let yi = y[i];
                 let mut u = [0.0; LANES];
-                match self.kernel {
-                    Kernel::AggregatedGaussian => {
+                match (self.kernel, modes) {
+                    (Kernel::AggregatedGaussian, Some(step)) => {
+                        u = modes::aggregated_modes(y, &self.in_from[s..e], &mask[s..e], step, &z[i - c0], i);
+                    }
+                    (Kernel::Dropout, Some(step)) => {
+                        for (&j, &mk) in self.in_from[s..e].iter().zip(&mask[s..e]) {
+                            let yj = &y[j as usize];
+                            let r = rng.next_u32();
+                            let k = step.lanes[mk as usize];
+                            for l in 0..LANES {
+                                let g = if r[l] < step.threshold[l] && k >> l & 1 != 0 {
+                                    1.0
+                                } else {
+                                    0.0
+                                };
+                                u[l] += g * (yi[l] - yj[l]);
+                            }
+                        }
+                    }
+                    (Kernel::AggregatedGaussian, None) => {
                         let (from, var) = (&self.in_from[s..e], self.link_var(s, e));
                         #[cfg(target_arch = "x86_64")]
                         if WIDE {
@@ -434,7 +491,7 @@ impl Simulator {
                             u = lanes::aggregated(y, from, var, &z[i - c0], i);
                         }
                     }
-                    Kernel::Dropout => {
+                    (Kernel::Dropout, None) => {
                         for &j in &self.in_from[s..e] {
                             let yj = &y[j as usize];
                             let r = rng.next_u32();
@@ -488,7 +545,7 @@ impl Simulator {
     #[cfg(target_arch = "x86_64")]
     #[inline]
     #[target_feature(enable = "avx512f")]
-    pub(super) fn gaussian_chunk_avx512<const NS: usize, const BAND: usize>(
+    pub(super) fn gaussian_chunk_avx512<const NS: usize, const BAND: usize, const MODES: bool>(
         &self,
         p: GaussianChunk<'_>,
         d: &mut lanes::V,
@@ -513,7 +570,16 @@ impl Simulator {
         for (q, (xq, yq)) in p.x.chunks_exact_mut(NS).zip(p.y_next.iter_mut()).enumerate() {
             let i = p.first + q;
             let yi = load(&p.y[i]);
-            let (s1, s2) = if BAND > 0 {
+            let (s1, s2) = if MODES {
+                // Markov switching: each link's adds masked to the lanes
+                // whose mode has it ([`modes::masked_links_avx512`]).
+                let (s, e) = (self.in_start[i], self.in_start[i + 1]);
+                let (mask, step) = (
+                    &self.lane_modes.as_ref().expect("lane modes").mask,
+                    p.modes.expect("a step"),
+                );
+                modes::masked_scaled_links_avx512(p.y, yi, &self.in_from[s..e], &mask[s..e], step)
+            } else if BAND > 0 {
                 // The same sums with the neighbours at fixed distances,
                 // and the same product by the one variance.
                 let (s1, s2) = band_links_avx512::<BAND>(p.y, yi, i);
@@ -615,6 +681,8 @@ pub(super) struct Part<'a> {
     pub(super) scratch: &'a mut Scratch,
     pub(super) sums: &'a mut [lanes::V],
     pub(super) rng: &'a mut lanes::LaneRng,
+    /// The lanes' modes at this step (Markov switching in the lanes).
+    pub(super) modes: Option<&'a LaneStep>,
 }
 
 /// The relative states of a recorded step, still to be added in: where
@@ -665,6 +733,15 @@ mod tests {
         [graph]\ntopology = \"undirected\"\nagents = 400\nfamily = \"random-geometric\"\nradius = 0.1\nseed = 7\n\
         [channel]\nvariance = 0.4\n[protocol]\nalpha = 0.04\ndelta = 0.9\n";
 
+    /// A ring lattice of 3-state agents that switches to a thinner graph
+    /// (`[channel]` and the second mode's overrides to follow).
+    const SWITCHING_HEAD: &str = "[agent]\nA = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.9]]\nB = [[0.0], [0.0], [1.0]]\n\
+        [graph]\ntopology = \"undirected\"\nagents = 300\nfamily = \"ring-lattice\"\nneighbors = 3\n\
+        [protocol]\nalpha = 0.05\ndelta = 0.9\n";
+    const SWITCHING_MODES: &str = "[markov]\ntransition = [[0.8, 0.2], [0.3, 0.7]]\n\
+        [[markov.mode]]\nname = \"full\"\n[[markov.mode]]\nname = \"thin\"\n\
+        [markov.mode.graph]\nfamily = \"watts-strogatz\"\nneighbors = 2\nrewire = 0.3\nseed = 5\n";
+
     /// The AVX-512, AVX2 and plain builds of the lane kernels give the same
     /// bits (what makes results independent of the machine's vector unit),
     /// for one, two and three inputs.
@@ -697,6 +774,25 @@ mod tests {
             // random geometric graph, one variance; and under dropout.
             DRONES.to_string(),
             DRONES.replace("variance = 0.4", "model = \"dropout\"\ndelivery = 0.7"),
+            // Markov switching in the lanes: two modes with different
+            // graphs (a link table of their union, masked per lane) and
+            // variances, input noise, a state of dimension 3 (the AVX-512
+            // chunks) and of dimension 5 (the generic loop).
+            format!(
+                "{SWITCHING_HEAD}[channel]\nvariance = 0.3\ninput_variance = 0.05\n{SWITCHING_MODES}\
+                 [markov.mode.channel]\nvariance = 0.6\n"
+            ),
+            format!(
+                "{}[channel]\nvariance = 0.3\n{SWITCHING_MODES}",
+                SWITCHING_HEAD
+                    .replace("[[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.9]]", "[[1,0.1,0,0,0],[0,1,0.1,0,0],[0,0,1,0,0],[0,0,0,0.95,0.1],[0,0,0,0,0.9]]")
+                    .replace("[[0.0], [0.0], [1.0]]", "[[0],[0],[0.1],[0],[0.1]]")
+            ),
+            // And under dropout, one delivery per mode.
+            format!(
+                "{SWITCHING_HEAD}[channel]\nmodel = \"dropout\"\ndelivery = 0.9\n{SWITCHING_MODES}\
+                 [markov.mode.channel]\ndelivery = 0.5\n"
+            ),
             // Two inputs, a leader and noise-free links, five states.
             "[agent]\nA = [[1,0.1,0,0,0],[0,1,0.1,0,0],[0,0,1,0,0],[0,0,0,1,0.1],[0,0,0,0,1]]\n\
              B = [[0,0],[0,0],[0.1,0],[0,0],[0,0.1]]\n\

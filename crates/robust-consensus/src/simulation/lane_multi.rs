@@ -155,6 +155,7 @@ impl Simulator {
             scratch,
             sums: sums_next,
             rng,
+            modes: _,
         } = p;
         let Scratch { z, zi, xi } = scratch;
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
@@ -180,6 +181,7 @@ impl Simulator {
                     zi: &zi[..if zi.is_empty() { 0 } else { c1 - c0 }],
                     first: c0,
                     centre: c,
+                    modes: None,
                 };
                 // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
                 unsafe {
@@ -200,6 +202,7 @@ impl Simulator {
                     zi: &zi[..if zi.is_empty() { 0 } else { c1 - c0 }],
                     first: c0,
                     centre: c,
+                    modes: None,
                 };
                 // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
                 unsafe { self.dropout_multi_avx512::<NS, MS>(chunk, rng, &mut d, sums_next) };

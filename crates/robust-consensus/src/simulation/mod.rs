@@ -22,6 +22,7 @@
 //! | `lane_kernel.rs` | the lane kernels: 8 runs side by side, one fused pass per step, and the instruction-set test |
 //! | `lane_multi.rs` | the lane pass of multi-input agents (`2 ≤ m ≤ 8`), with its AVX-512 chunks (`n ≤ 8`, `m ≤ 3`) |
 //! | `isa.rs` | instruction-set detection and the AVX-512 link routines |
+//! | `modes.rs` | Markov switching in the lane kernels: the modes' links merged into one table, masked per lane by each lane's mode |
 //! | `band.rs` | band detection of the link tables (contiguous neighbours) |
 //! | `tiles.rs` | the tile scheduler: tiles of agents shared by two threads, sums in tile order |
 //! | `relay.rs` | the handshake with the helper thread of a lane block |
@@ -83,6 +84,13 @@
 //! `K ≤ 4`: ring lattices, cycles, paths) under one link variance, the
 //! chunks whose agents all have the band read the neighbours at fixed
 //! distances, without the index of each link (11 % off the bench ring).
+//! A Markov-switching network (`[markov]`) runs in the lane kernels on
+//! the union of its modes' links, each link's adds masked to the lanes
+//! whose mode has it (`modes.rs`: single input, one variance or delivery
+//! per mode, Gaussian or dropout in all modes, the same input channels),
+//! else in the scalar kernel, each step with that step's mode's tables.
+//! The mode chain of run `r` is drawn from its own generator seeded from
+//! `(seed, r)` in either kernel.
 //! Multi-input agents (`lane_multi.rs`) keep `y = αK x` as `m` vectors per
 //! agent; their AVX-512 chunks (Gaussian and dropout, `n ≤ 8`, `m ≤ 3`)
 //! skip the zero entries of `A`, `B` and `αK` (as the generic code does) and
@@ -135,6 +143,7 @@ mod band;
 mod isa;
 mod lane_kernel;
 mod lane_multi;
+mod modes;
 mod sampler;
 mod scalar;
 mod tiles;
@@ -157,6 +166,7 @@ use isa::Isa;
 use isa::*;
 use lane_kernel::*;
 use lane_multi::MultiRows;
+use modes::{LaneModes, LaneStep};
 use relay::Relay;
 pub use sampler::Sampler;
 pub use stats::{RunRecord, SimulationResult, Statistics};
@@ -312,6 +322,10 @@ pub struct Simulator {
     /// The modes of a Markov-switching network (`[markov]`): one compiled
     /// network per mode, run by the scalar kernel ([`Switching`]).
     switching: Option<Box<Switching>>,
+    /// Markov switching in the lane kernels: the modes of each union link
+    /// of `in_from` (`modes.rs`); `None` where the scalar kernel runs the
+    /// modes.
+    lane_modes: Option<Box<LaneModes>>,
 }
 
 impl Simulator {
@@ -440,6 +454,7 @@ impl Simulator {
             links: links.len(),
             per_link_possible: all_gaussian && !reciprocal && lanes_fit,
             switching: None,
+            lane_modes: None,
         }
         .with_modes(s, design, sampling)
     }
@@ -476,12 +491,15 @@ impl Simulator {
             .sum::<f64>()
             .round() as usize;
         self.per_link_possible = false;
-        self.switching = Some(Box::new(Switching {
-            transition: sw.transition.iter().map(|r| cdf(r)).collect(),
-            initial: cdf(&sw.initial),
-            modes,
-        }));
-        self
+        let lanes = self.with_lane_modes(&modes);
+        Simulator {
+            switching: Some(Box::new(Switching {
+                transition: sw.transition.iter().map(|r| cdf(r)).collect(),
+                initial: cdf(&sw.initial),
+                modes,
+            })),
+            ..lanes
+        }
     }
 
     /// Directed links updated per step (a switching network: the mean over
@@ -493,7 +511,13 @@ impl Simulator {
     /// The name of the inner loop, for the summary.
     pub fn kernel_name(&self) -> &'static str {
         if self.switching.is_some() {
-            return "Markov switching: the scalar kernel of each step's mode";
+            return match (&self.lane_modes, self.kernel) {
+                (None, _) => "Markov switching: the scalar kernel of each step's mode",
+                (Some(_), Kernel::Dropout) => {
+                    "Markov switching: bernoulli dropout on each lane's mode's links"
+                }
+                (Some(_), _) => "Markov switching: aggregated gaussian on each lane's mode's links",
+            };
         }
         match self.kernel {
             Kernel::Deterministic => "deterministic (no link noise)",
@@ -621,7 +645,8 @@ impl Simulator {
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// The modes of a switching network as the scalar kernel runs them.
+/// The modes of a switching network as the scalar kernel runs them (and
+/// the mode chain, which the lane kernels draw in the same way).
 #[derive(Debug, Clone)]
 struct Switching {
     /// Cumulative rows of `p_st`.

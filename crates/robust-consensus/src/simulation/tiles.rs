@@ -68,6 +68,7 @@ impl Simulator {
                     scratch,
                     sums: std::slice::from_raw_parts_mut(p.sums.add(t * n), n),
                     rng: &mut (*p.rngs.add(t)).0,
+                    modes: p.modes.as_ref(),
                 };
                 *p.d.add(t) = self.lane_pass(isa, part);
             }
@@ -127,4 +128,7 @@ pub(super) struct TilePass {
     pub(super) before: *mut lanes::V,
     pub(super) copy: bool,
     pub(super) pending: Option<PendingRecord>,
+    /// The lanes' modes at this step, or null (Markov switching in the
+    /// lanes; owned by the block, unchanged during the pass).
+    pub(super) modes: *const LaneStep,
 }

@@ -1,0 +1,227 @@
+//! Markov switching in the lane kernels: the modes' link tables merged
+//! into one (their union, each link marked with the modes that have it),
+//! and each step's modes of the lanes.
+//!
+//! The eight runs of a lane block are in eight modes of their own at a
+//! step, so the pass cannot switch its link table per step. It runs the
+//! union of the modes' links instead, and a link counts for lane `l` only
+//! where lane `l`'s mode has it: each union link carries the set of modes
+//! that have it (`mask`, one bit per mode), and each step a table maps
+//! every such set to the lanes whose mode is in it ([`LaneStep`]). A link
+//! absent from a lane's mode adds nothing to that lane's sums (a masked
+//! add, the same operation in the AVX-512 and the portable code, so the
+//! same bits). Each mode's one link variance, or its dropout threshold,
+//! is a per-lane vector of the step.
+//!
+//! Where it applies (else the scalar kernel runs each step's mode, which
+//! takes any switching network): single-input agents, at most eight
+//! modes, in every mode either independent Gaussian links under one
+//! variance (aggregated sampling; a noise-free mode is a variance of 0)
+//! or Bernoulli dropout under one delivery probability, the same kind in
+//! every mode, and the same input channels in every mode. The mode chain
+//! of a run is drawn exactly as the scalar kernel draws it (its own
+//! generator seeded from `(seed, run)`), so a run's modes do not depend on
+//! the kernel.
+
+use super::*;
+
+/// The modes' links merged, for the lane kernels (module docs).
+#[derive(Debug, Clone)]
+pub(super) struct LaneModes {
+    /// For each incoming link of the union (aligned with
+    /// `Simulator::in_from`), the modes that have it: bit `s` for mode `s`.
+    pub(super) mask: Vec<u8>,
+    /// Each mode's one link variance `σ_s²` (Gaussian modes).
+    pub(super) var: Vec<f64>,
+    /// Each mode's dropout threshold (`delivery · 2³²`; dropout modes).
+    pub(super) threshold: Vec<u64>,
+}
+
+/// The modes of a block's lanes at one step, as the pass reads them.
+#[derive(Clone, Copy)]
+pub(super) struct LaneStep {
+    /// For every set of modes (a link's `mask`), the lanes whose mode is
+    /// in it: bit `l` for lane `l`.
+    pub(super) lanes: [u8; 256],
+    /// The link variance of each lane's mode.
+    pub(super) var: lanes::V,
+    /// The dropout threshold of each lane's mode.
+    pub(super) threshold: [u64; lanes::LANES],
+}
+
+impl LaneStep {
+    /// The step of lanes in modes `mode`.
+    pub(super) fn new(m: &LaneModes, mode: &[usize; lanes::LANES]) -> Self {
+        let mut lanes = [0u8; 256];
+        for (set, out) in lanes.iter_mut().enumerate() {
+            for (l, &s) in mode.iter().enumerate() {
+                if set >> s & 1 != 0 {
+                    *out |= 1 << l;
+                }
+            }
+        }
+        LaneStep {
+            lanes,
+            var: mode.map(|s| m.var.get(s).copied().unwrap_or(0.0)),
+            threshold: mode.map(|s| m.threshold.get(s).copied().unwrap_or(0)),
+        }
+    }
+}
+
+impl Simulator {
+    /// The union of the modes' links as this simulator's link table, with
+    /// the kernel of the modes' kind, when the lane kernels take the modes
+    /// (module docs); otherwise the simulator is left as it is.
+    pub(super) fn with_lane_modes(mut self, modes: &[Simulator]) -> Self {
+        let gaussian = |m: &Simulator| match m.kernel {
+            Kernel::AggregatedGaussian => m.uniform_var,
+            Kernel::Deterministic if m.in_mean.iter().all(|&mu| mu == 1.0) => Some(0.0),
+            _ => None,
+        };
+        let dropout = |m: &Simulator| match m.kernel {
+            Kernel::Dropout => Some(m.dropout_threshold),
+            Kernel::Deterministic if m.in_mean.iter().all(|&mu| mu == 1.0) => Some(1u64 << 32),
+            _ => None,
+        };
+        let same_inputs = modes.iter().all(|m| {
+            m.input_sd.len() == modes[0].input_sd.len()
+                && m.input_sd
+                    .iter()
+                    .zip(&modes[0].input_sd)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+        });
+        if self.m != 1 || modes.is_empty() || modes.len() > 8 || !same_inputs {
+            return self;
+        }
+        let var: Option<Vec<f64>> = modes.iter().map(gaussian).collect();
+        let threshold: Option<Vec<u64>> = modes.iter().map(dropout).collect();
+        // Noise-free in every mode: the Gaussian kind with variances 0.
+        let (kernel, var, threshold) = match (var, threshold) {
+            (Some(v), _) => (Kernel::AggregatedGaussian, v, Vec::new()),
+            (None, Some(t)) => (Kernel::Dropout, Vec::new(), t),
+            (None, None) => return self,
+        };
+        let agents = self.agents;
+        let mut in_start = Vec::with_capacity(agents + 1);
+        let mut in_from = Vec::new();
+        let mut mask = Vec::new();
+        in_start.push(0);
+        let mut links: Vec<(u32, u8)> = Vec::new();
+        for i in 0..agents {
+            links.clear();
+            for (s, m) in modes.iter().enumerate() {
+                let from = &m.in_from[m.in_start[i]..m.in_start[i + 1]];
+                links.extend(from.iter().map(|&j| (j, 1u8 << s)));
+            }
+            links.sort_unstable_by_key(|&(j, _)| j);
+            for &(j, bit) in links.iter() {
+                if in_from.len() > in_start[i] && in_from.last() == Some(&j) {
+                    *mask.last_mut().expect("a link") |= bit;
+                } else {
+                    in_from.push(j);
+                    mask.push(bit);
+                }
+            }
+            in_start.push(in_from.len());
+        }
+        let len = in_from.len();
+        self.in_start = in_start;
+        self.in_from = in_from;
+        self.in_slot = vec![0; len];
+        self.in_mean = vec![1.0; len];
+        self.in_var = vec![1.0; len];
+        self.uniform_var = Some(1.0);
+        self.band = 0;
+        self.banded = Vec::new();
+        self.kernel = kernel;
+        self.input_sd = modes[0].input_sd.clone();
+        self.lane_modes = Some(Box::new(LaneModes { mask, var, threshold }));
+        self
+    }
+}
+
+/// [`lanes::aggregated`] on the links of each lane's mode: `c_j = y_i − y_j`
+/// added into lane `l`'s sums only where `step.lanes[mask_j]` has bit `l`
+/// (`s₁ ← s₁ + c_j`, `s₂ ← fma(c_j, c_j, s₂)` in link order), then
+/// `s₂ ← σ_l²·s₂` with lane `l`'s mode's variance and `u = fma(√s₂, z, s₁)`.
+/// The exact operations of [`masked_links_avx512`] (the same bits).
+#[inline(always)]
+pub(super) fn aggregated_modes(
+    y: &[lanes::V],
+    from: &[u32],
+    mask: &[u8],
+    step: &LaneStep,
+    z: &lanes::V,
+    i: usize,
+) -> lanes::V {
+    use lanes::LANES;
+    let yi = y[i];
+    let mut s1 = [0.0; LANES];
+    let mut s2 = [0.0; LANES];
+    for (&j, &mk) in from.iter().zip(mask) {
+        let yj = &y[j as usize];
+        let k = step.lanes[mk as usize];
+        for l in 0..LANES {
+            let c = yi[l] - yj[l];
+            if k >> l & 1 != 0 {
+                s1[l] += c;
+                s2[l] = c.mul_add(c, s2[l]);
+            }
+        }
+    }
+    std::array::from_fn(|l| (step.var[l] * s2[l]).sqrt().mul_add(z[l], s1[l]))
+}
+
+/// `(Σⱼ cⱼ, σ²·Σⱼ cⱼ²)` of [`aggregated_modes`] in AVX-512 registers, each
+/// link's adds masked to the lanes whose mode has it, over exactly `D`
+/// links (unrolled), or any number with `D = 0`.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(super) fn masked_links_avx512<const D: usize>(
+    y: &[lanes::V],
+    yi: std::arch::x86_64::__m512d,
+    from: &[u32],
+    mask: &[u8],
+    step: &LaneStep,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    use std::arch::x86_64::*;
+    let d = if D > 0 { D } else { from.len() };
+    let (from, mask) = (&from[..d], &mask[..d]);
+    let mut s1 = _mm512_setzero_pd();
+    let mut s2 = _mm512_setzero_pd();
+    for t in 0..d {
+        // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
+        let c = _mm512_sub_pd(yi, unsafe { _mm512_loadu_pd(y[from[t] as usize].as_ptr()) });
+        let k: __mmask8 = step.lanes[mask[t] as usize];
+        s1 = _mm512_mask_add_pd(s1, k, s1, c);
+        s2 = _mm512_mask3_fmadd_pd(c, c, s2, k);
+    }
+    // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
+    let var = unsafe { _mm512_loadu_pd(step.var.as_ptr()) };
+    (s1, _mm512_mul_pd(var, s2))
+}
+
+/// [`masked_links_avx512`] with the degrees up to 8 unrolled.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(super) fn masked_scaled_links_avx512(
+    y: &[lanes::V],
+    yi: std::arch::x86_64::__m512d,
+    from: &[u32],
+    mask: &[u8],
+    step: &LaneStep,
+) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    match from.len() {
+        1 => masked_links_avx512::<1>(y, yi, from, mask, step),
+        2 => masked_links_avx512::<2>(y, yi, from, mask, step),
+        3 => masked_links_avx512::<3>(y, yi, from, mask, step),
+        4 => masked_links_avx512::<4>(y, yi, from, mask, step),
+        5 => masked_links_avx512::<5>(y, yi, from, mask, step),
+        6 => masked_links_avx512::<6>(y, yi, from, mask, step),
+        7 => masked_links_avx512::<7>(y, yi, from, mask, step),
+        8 => masked_links_avx512::<8>(y, yi, from, mask, step),
+        _ => masked_links_avx512::<0>(y, yi, from, mask, step),
+    }
+}
