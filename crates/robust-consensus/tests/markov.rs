@@ -9,6 +9,8 @@ use robust_consensus::analysis::analyze_with;
 use robust_consensus::exact::switching;
 use robust_consensus::scenario::Scenario;
 
+mod common;
+
 fn scenario(text: &str) -> Scenario {
     Scenario::from_toml(text, Path::new(".")).expect("valid scenario")
 }
@@ -18,46 +20,25 @@ const HEAD: &str = "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
 [channel]\nvariance = 0.2\n\
 [protocol]\nalpha = 0.3\ngain = [[-0.4, -1.1]]\n";
 
-/// The dense reference: `T_s` on `vec(X)` of the full state `x ∈ ℝᴺⁿ`
-/// projected by `Π = (I − 11ᵀ/N) ⊗ I` at every step,
-/// `Π̃(Ā_s ⊗ Ā_s + Σ_c A_c ⊗ A_c)Π̃`, with `Ā_s = I ⊗ A + α L_s ⊗ BK` and
-/// one term `A_c = α σ_ij e_i (e_i − e_j)ᵀ ⊗ BK` per directed link of the
-/// mode (independent Gaussian channels, mean gain 1). Written from the
-/// model's equations, with none of the library's exact code.
+/// The dense reference of mode `mode`: `T_s = T₀ + T₁ + T₂` of the shared
+/// Kronecker reference (`tests/common`: `Ā_s ⊗ Ā_s` and one term per link
+/// noise, per reciprocal edge and per input channel, on an orthonormal basis
+/// of the disagreement space), for the mode's graph and channels and the
+/// network's protocol. Written from the model's equations, with none of the
+/// library's exact code.
 fn dense_mode(s: &Scenario, mode: usize) -> Mat<f64> {
     let sw = s.markov.as_ref().unwrap();
-    let m = &sw.modes[mode];
-    let (na, n) = (m.graph.agents(), s.agent.states());
-    let d = na * n;
-    let alpha = 0.3;
-    let k = [-0.4, -1.1];
-    let bk = Mat::from_fn(n, n, |r, c| s.agent.b[(r, 0)] * k[c]);
-    let mut lap = Mat::<f64>::zeros(na, na);
-    for l in m.graph.links() {
-        lap[(l.to, l.to)] += 1.0;
-        lap[(l.to, l.from)] -= 1.0;
-    }
-    let kron = |p: &Mat<f64>, q: &Mat<f64>| {
-        Mat::from_fn(p.nrows() * q.nrows(), p.ncols() * q.ncols(), |i, j| {
-            p[(i / q.nrows(), j / q.ncols())] * q[(i % q.nrows(), j % q.ncols())]
-        })
+    let opts = robust_consensus::analysis::AnalyzeOptions {
+        exact: false,
+        ..Default::default()
     };
-    let eye_n = Mat::<f64>::identity(na, na);
-    let mean = kron(&eye_n, &s.agent.a) + kron(&lap, &bk) * faer::Scale(alpha);
-    let mut t = kron(&mean, &mean);
-    for (li, l) in m.graph.links().iter().enumerate() {
-        let sd = m.channels.link_variance()[li].sqrt();
-        let mut e = Mat::<f64>::zeros(na, na);
-        e[(l.to, l.to)] = 1.0;
-        e[(l.to, l.from)] = -1.0;
-        let ac = kron(&e, &bk) * faer::Scale(alpha * sd);
-        t += kron(&ac, &ac);
-    }
-    let pi = Mat::from_fn(na, na, |i, j| f64::from(u8::from(i == j)) - 1.0 / na as f64);
-    let pin = kron(&pi, &Mat::<f64>::identity(n, n));
-    let pp = kron(&pin, &pin);
-    let _ = d;
-    &pp * &t * &pp
+    let design = analyze_with(s, opts).expect("a design").1;
+    let mut one = s.clone();
+    one.graph = sw.modes[mode].graph.clone();
+    one.channels = sw.modes[mode].channels.clone();
+    one.markov = None;
+    let d = common::dense(&one, &design);
+    &(&d.t0 + &d.t1) + &d.t2
 }
 
 /// `ρ` of the coupled reference `[p_st T_s]` (block `(t, s)`).
@@ -117,6 +98,61 @@ fn two_modes_with_different_graphs_and_variances_match_the_dense_reference() {
     // π = (4/7, 3/7) for this chain.
     assert!((r.stationary[0] - 4.0 / 7.0).abs() < 1e-9);
     assert_eq!(r.mean_square_stable, Some(r.rho < 1.0));
+}
+
+#[test]
+fn every_topology_coupling_and_channel_kind_matches_the_dense_reference() {
+    let agent = "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+        [protocol]\nalpha = 0.3\ngain = [[-0.4, -1.1]]\n";
+    // (name, [graph], [channel], the second mode's overrides)
+    let cases = [
+        (
+            "leader-follower, pinned set switching",
+            "topology = \"leader-follower\"\nagents = 5\nfamily = \"path\"\npinned = [2]",
+            "variance = 0.3",
+            "[markov.mode.graph]\npinned = [2, 4]\n[markov.mode.channel]\nvariance = 0.6\n",
+        ),
+        (
+            "directed, an arc added",
+            "topology = \"directed\"\nagents = 5\nfamily = \"cycle\"",
+            "variance = 0.2",
+            "[markov.mode.graph]\nedges = [[1, 2], [2, 3], [3, 4], [4, 5], [5, 1], [1, 3]]\n\
+             [markov.mode.channel]\nvariance = 0.4\n",
+        ),
+        (
+            "reciprocal coupling",
+            "topology = \"undirected\"\nagents = 5\nfamily = \"cycle\"",
+            "variance = 0.3\ncoupling = \"reciprocal\"",
+            "[markov.mode.graph]\nfamily = \"complete\"\n[markov.mode.channel]\nvariance = 0.15\n",
+        ),
+        (
+            "dropout, a delivery per mode",
+            "topology = \"undirected\"\nagents = 5\nfamily = \"cycle\"",
+            "model = \"dropout\"\ndelivery = 0.8",
+            "[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\ndelivery = 0.5\n",
+        ),
+        (
+            "input channels",
+            "topology = \"undirected\"\nagents = 5\nfamily = \"cycle\"",
+            "variance = 0.2\ninput_variance = 0.1",
+            "[markov.mode.channel]\nvariance = 0.1\ninput_variance = 0.4\n",
+        ),
+        (
+            "a gaussian mode and a dropout mode, leader-follower",
+            "topology = \"leader-follower\"\nagents = 4\nfamily = \"cycle\"\npinned = [2, 3]",
+            "variance = 0.25",
+            "[markov.mode.channel]\nmodel = \"dropout\"\ndelivery = 0.6\n",
+        ),
+    ];
+    for (name, graph, channel, second) in cases {
+        let s = scenario(&format!(
+            "{agent}[graph]\n{graph}\n[channel]\n{channel}\n\
+             [markov]\ntransition = [[0.8, 0.2], [0.3, 0.7]]\n\
+             [[markov.mode]]\nname = \"a\"\n[[markov.mode]]\nname = \"b\"\n{second}"
+        ));
+        let r = check_against_reference(&s, name);
+        assert_eq!(r.mean_square_stable, Some(r.rho < 1.0), "{name}");
+    }
 }
 
 #[test]
