@@ -172,6 +172,7 @@
 //! The mean dynamics have a Jordan block of size `N − 1` and `M(θ)` a
 //! defective Perron root: these are the tests' hard cases.
 
+pub mod arnoldi;
 pub mod certificate;
 pub mod cone;
 pub mod frobenius;

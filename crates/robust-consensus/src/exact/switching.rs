@@ -29,8 +29,9 @@
 //! # Verified answers
 //!
 //! `𝒯` maps the product of `S` positive semidefinite cones into itself.
-//! The estimate `ρ̂` comes from the power method on `𝒯` (from `X_t = π_t I`,
-//! `π` stationary; [`Coupled::perron`]). The bracket follows from two checked inequalities:
+//! The estimate `ρ̂` comes from thick-restart Arnoldi on `𝒯` ([`super::arnoldi`],
+//! the tuple packed into one vector with the Frobenius inner product),
+//! confirmed by the power method from its vector ([`Coupled::perron`]). The bracket follows from two checked inequalities:
 //!
 //! * **below θ**: `X_t ≻ 0` and `θX_t − 𝒯(X)_t ≻ 0` for every mode `t`
 //!   prove `ρ(𝒯) < θ` (an interior `X` with `𝒯(X) ≺ θX`);
@@ -218,25 +219,108 @@ impl Coupled {
         (y, err)
     }
 
-    /// The Perron pair of `𝒯` by the power method from `start` (or
-    /// `X_t = π_t I`): `(ρ̂, X, applications of 𝒯)`, `X` symmetric with
-    /// total trace 1; it stops when `ρ̂` and `X` have settled to rounding
-    /// or after [`MAX_ITERATIONS`]. (Arnoldi's method was tried: on these
-    /// strongly non-normal operators its Ritz values of largest real part
-    /// lie outside the spectrum, and explicit restarts did not converge.)
-    /// With `loose`, it stops at `1e-11` relative change of `ρ̂` and `1e-8`
-    /// of `X` (the steps of the s* search, which verify nothing).
+    /// The Perron pair of `𝒯` from `start` (or `X_t = π_t I`):
+    /// `(ρ̂, X, applications of 𝒯)`, `X` symmetric with total trace 1.
+    /// Thick-restart Arnoldi ([`super::arnoldi::rightmost`], relative
+    /// residual `1e-13`, or `1e-12` with `loose`) finds the rightmost Ritz
+    /// pair; the power method from its vector then confirms it (a few
+    /// steps where it is the Perron pair) or, where Arnoldi did not
+    /// converge or found another pair, finds the pair itself. The power
+    /// method stops when `ρ̂` and `X` have settled to rounding or after
+    /// [`MAX_ITERATIONS`]; with `loose`, at `1e-11` relative change of `ρ̂`
+    /// and `1e-8` of `X` (the steps of the s* search, which verify
+    /// nothing). On the jammed ring of 20 agents: 964 applications in all
+    /// (ρ, its bracket and s*) against 29 416 by the power method alone;
+    /// of 100 agents 4 369 against 141 490. (Arnoldi restarted explicitly
+    /// from one Ritz vector, tried before, oscillated: its Ritz values of
+    /// largest real part on these non-normal operators wander outside the
+    /// spectrum until the basis holds the cluster below ρ.)
     pub fn perron(&self, start: Option<Vec<Matrix>>, pi: &[f64], loose: bool) -> (f64, Vec<Matrix>, usize) {
         let (rho_tol, x_tol) = if loose { (1e-11, 1e-8) } else { (1e-14, 1e-11) };
-        // Measured on the jammed ring: 0.5 needs 29 416 applications in all,
-        // 1.0 33 000, no shift 49 000.
-        let shift = 0.5;
         let d = self.d;
-        let mut x = start.unwrap_or_else(|| {
+        let start = start.unwrap_or_else(|| {
             pi.iter()
                 .map(|&p| Matrix::from_fn(d, d, |i, j| if i == j { p.max(1e-3) } else { 0.0 }))
                 .collect()
         });
+        // Thick-restart Arnoldi first ([`super::arnoldi`]); its vector
+        // then starts the power method, which confirms it in a few steps
+        // (or, where Arnoldi did not converge, finds the pair itself).
+        let mut spent = 0;
+        let mut apply = |v: &[f64], out: &mut [f64]| {
+            let y = self.apply(&self.unpack(v));
+            self.pack(&y, out);
+        };
+        let mut packed = vec![0.0; self.packed_len()];
+        self.pack(&start, &mut packed);
+        let tol = if loose { 1e-12 } else { 1e-13 };
+        let start = match super::arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
+            Some(pair) => {
+                spent += pair.applications;
+                let mut x = self.unpack(&pair.x);
+                if x.iter().map(trace).sum::<f64>() < 0.0 {
+                    x.iter_mut().for_each(|m| *m *= faer::Scale(-1.0));
+                }
+                x
+            }
+            None => start,
+        };
+        let (rho, x, its) = self.power(start, rho_tol, x_tol);
+        (rho, x, its + spent)
+    }
+
+    /// The packed length of a tuple: `S·d(d+1)/2`.
+    fn packed_len(&self) -> usize {
+        self.modes.len() * self.d * (self.d + 1) / 2
+    }
+
+    /// A tuple of symmetric matrices as one vector whose Euclidean inner
+    /// product is the tuple's Frobenius one: each upper triangle, the
+    /// off-diagonal entries times √2.
+    fn pack(&self, x: &[Matrix], out: &mut [f64]) {
+        let d = self.d;
+        let mut p = 0;
+        for xt in x {
+            for j in 0..d {
+                for i in 0..j {
+                    out[p] = std::f64::consts::SQRT_2 * 0.5 * (xt[(i, j)] + xt[(j, i)]);
+                    p += 1;
+                }
+                out[p] = xt[(j, j)];
+                p += 1;
+            }
+        }
+    }
+
+    /// The tuple of a packed vector ([`Coupled::pack`]).
+    fn unpack(&self, v: &[f64]) -> Vec<Matrix> {
+        let d = self.d;
+        let per = d * (d + 1) / 2;
+        v.chunks_exact(per)
+            .map(|c| {
+                let mut m = Matrix::zeros(d, d);
+                let mut p = 0;
+                for j in 0..d {
+                    for i in 0..j {
+                        let val = c[p] * std::f64::consts::FRAC_1_SQRT_2;
+                        m[(i, j)] = val;
+                        m[(j, i)] = val;
+                        p += 1;
+                    }
+                    m[(j, j)] = c[p];
+                    p += 1;
+                }
+                m
+            })
+            .collect()
+    }
+
+    /// The power method of [`Coupled::perron`] from `start`.
+    fn power(&self, start: Vec<Matrix>, rho_tol: f64, x_tol: f64) -> (f64, Vec<Matrix>, usize) {
+        // Measured on the jammed ring: 0.5 needs 29 416 applications in all,
+        // 1.0 33 000, no shift 49 000.
+        let shift = 0.5;
+        let mut x = start;
         normalise(&mut x);
         let mut rho = 0.0;
         for it in 1..=MAX_ITERATIONS {
@@ -277,10 +361,16 @@ impl Coupled {
     /// noise-free mode, a transient one), with the Lyapunov tuple
     /// `X = Σ_{k<K} 𝒯ᵏ(I)/θᵏ`, for which `θX − 𝒯(X) = θI − 𝒯ᴷ(I)/θᴷ⁻¹`
     /// (at most [`NEUMANN_TERMS`] terms: for θ well above ρ, the verdicts
-    /// at θ = 1).
-    pub fn below_or_lyapunov(&self, x: &[Matrix], theta: f64) -> bool {
+    /// at θ = 1). The series is tried only where the estimate `rho` of
+    /// ρ(𝒯) is far enough below θ for it to settle within those terms
+    /// (`rho ≤ θ(1 − 15/K)`); closer to θ it would run all of them in vain.
+    pub fn below_or_lyapunov(&self, x: &[Matrix], rho: f64, theta: f64) -> bool {
         if self.below(x, theta) {
             return true;
+        }
+        let settles = rho <= theta * (1.0 - 15.0 / NEUMANN_TERMS as f64);
+        if !settles {
+            return false;
         }
         let d = self.d;
         let mut term: Vec<Matrix> = vec![Matrix::identity(d, d); self.modes.len()];
@@ -461,7 +551,7 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         }
     }
     report.mean_square_stable =
-        if report.rho_upper.is_some_and(|u| u <= 1.0) || op.below_or_lyapunov(&e.x, 1.0) {
+        if report.rho_upper.is_some_and(|u| u <= 1.0) || op.below_or_lyapunov(&e.x, e.rho, 1.0) {
             Some(true)
         } else if report.rho_lower >= 1.0 || op.at_least(&e.x, 1.0) {
             Some(false)
@@ -505,15 +595,16 @@ fn s_star(
         let Ok(op) = at(hi) else { return };
         let e = est(&op, Some(x.clone()), true, its);
         x = e.x;
-        if e.rho >= 1.0 {
-            f_hi = f_of(e.rho);
+        let rho = e.rho;
+        if rho >= 1.0 {
+            f_hi = f_of(rho);
             break;
         }
         lo = hi;
-        f_lo = f_of(e.rho);
+        f_lo = f_of(rho);
         x_lo = x.clone();
         if hi >= S_STAR_LIMIT {
-            report.s_star_unbounded = op.below_or_lyapunov(&x, 1.0);
+            report.s_star_unbounded = op.below_or_lyapunov(&x, rho, 1.0);
             return;
         }
         hi *= 2.0;
@@ -523,10 +614,16 @@ fn s_star(
     // increasing, so it ends in a few steps where bisection takes forty.
     let mut side = 0i8;
     for _ in 0..100 {
-        if hi - lo <= 1e-10 * hi {
+        // ρ̂ is known to a few 1e-12: closer than 1e-9 in s is noise.
+        if hi - lo <= 1e-9 * hi {
             break;
         }
         let mut mid = lo + (hi - lo) * (-f_lo) / (f_hi - f_lo);
+        // ln ρ̂ is strongly convex across a wide first bracket (ρ̂ grows
+        // fast past s*): keep the step a tenth of the bracket away from
+        // its ends while the bracket is wide.
+        let margin = if hi - lo > 1e-3 * hi { 0.1 * (hi - lo) } else { 0.0 };
+        mid = mid.clamp(lo + margin, hi - margin);
         if !(mid > lo && mid < hi) {
             mid = 0.5 * (lo + hi);
         }
@@ -550,7 +647,10 @@ fn s_star(
             }
             side = -1;
         }
-        if fm.abs() <= 1e-14 {
+        // The loose estimates carry errors up to about 1e-11 (Ritz values
+        // of a non-normal operator): closer than that to ρ̂ = 1, the sign
+        // of ln ρ̂ means nothing.
+        if fm.abs() <= 1e-11 {
             lo = mid;
             hi = mid;
         }
@@ -565,7 +665,7 @@ fn s_star(
             let sl = s_hat * (1.0 - w);
             if let Ok(op) = at(sl) {
                 let e = est(&op, Some(x_lo.clone()), false, its);
-                if op.below_or_lyapunov(&e.x, 1.0) {
+                if op.below_or_lyapunov(&e.x, e.rho, 1.0) {
                     low = Some(sl);
                 }
             }
@@ -715,8 +815,8 @@ pub fn critical_transition(
         Coupled::of(s, &m, alpha, k, 1.0)
     };
     let pi = sw.stationary();
-    let verdict = |op: &Coupled, x: &[Matrix]| -> Option<bool> {
-        if op.below_or_lyapunov(x, 1.0) {
+    let verdict = |op: &Coupled, x: &[Matrix], rho: f64| -> Option<bool> {
+        if op.below_or_lyapunov(x, rho, 1.0) {
             Some(true)
         } else if op.at_least(x, 1.0) {
             Some(false)
@@ -727,7 +827,7 @@ pub fn critical_transition(
     let (lo_op, hi_op) = (at(0.0)?, at(top)?);
     let (r_lo, x_lo, _) = lo_op.perron(None, &pi, false);
     let (r_hi, x_hi, _) = hi_op.perron(None, &pi, false);
-    let ends = [verdict(&lo_op, &x_lo), verdict(&hi_op, &x_hi)];
+    let ends = [verdict(&lo_op, &x_lo, r_lo), verdict(&hi_op, &x_hi, r_hi)];
     let mut out = CriticalTransition {
         from,
         to,
@@ -762,12 +862,12 @@ pub fn critical_transition(
     for w in WIDTHS {
         let (pa, pb) = ((p_hat - w * top).max(0.0), (p_hat + w * top).min(top));
         let (Ok(oa), Ok(ob)) = (at(pa), at(pb)) else { break };
-        let (_, ya, _) = oa.perron(Some(xa.clone()), &pi, false);
-        let (_, yb, _) = ob.perron(Some(xb.clone()), &pi, false);
+        let (ra, ya, _) = oa.perron(Some(xa.clone()), &pi, false);
+        let (rb, yb, _) = ob.perron(Some(xb.clone()), &pi, false);
         let ok = if stable_low {
-            oa.below_or_lyapunov(&ya, 1.0) && ob.at_least(&yb, 1.0)
+            oa.below_or_lyapunov(&ya, ra, 1.0) && ob.at_least(&yb, 1.0)
         } else {
-            oa.at_least(&ya, 1.0) && ob.below_or_lyapunov(&yb, 1.0)
+            oa.at_least(&ya, 1.0) && ob.below_or_lyapunov(&yb, rb, 1.0)
         };
         if ok {
             out.bracket = Some([pa, pb]);

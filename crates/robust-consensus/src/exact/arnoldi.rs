@@ -1,0 +1,314 @@
+//! The rightmost eigenpair of a matrix-free real operator by thick-restart
+//! Arnoldi (a Krylov–Schur decomposition kept in general form).
+//!
+//! Used for the Perron pair of the coupled second-moment operator of a
+//! switching network ([`super::switching`]), where the power method needs
+//! tens of thousands of applications: the slow eigenvalues crowd around ρ
+//! (every pair of slow modes of the mean dynamics gives one), and the
+//! power method converges like `(|λ₂|/ρ)ᵏ` while a Krylov space picks the
+//! extreme eigenvalue out of the cluster like a Chebyshev polynomial
+//! does. Written here because no maintained Rust crate offers a
+//! matrix-free eigensolver for real non-symmetric operators (ARPACK
+//! bindings need a Fortran toolchain and libraries); faer supplies the
+//! dense eigen-decomposition of the small projected matrix.
+//!
+//! # The iteration
+//!
+//! With an orthonormal basis `V = [v₁ … v_m]` (classical Gram–Schmidt,
+//! repeated once) the Krylov decomposition `A V = V H + h v_{m+1} e_mᵀ`
+//! holds. The Ritz pairs `(θ, V y)` of `H y = θ y` have residual
+//! `|h|·|y_m|`. The wanted Ritz value is the one of largest real part (for
+//! a positive operator, the Perron root ρ is the eigenvalue of largest real
+//! part, since `|λ| ≤ ρ`). At a restart the `keep` Ritz vectors of largest
+//! real part (real and imaginary parts of a complex pair), orthonormalised
+//! into `Y`, make the new basis `W = V Y` with `A W = W (YᵀHY) +
+//! v_{m+1} (h Yᵀe_m)ᵀ` (exact for an invariant subspace of `H`), and the
+//! Arnoldi process goes on from `v_{m+1}`. The answer is checked against
+//! an explicit residual `‖A x − θ x‖` before it is returned; the caller
+//! verifies its own bounds from it in any case (a wrong pair fails the
+//! cone checks of [`super::switching`]).
+
+use faer::Mat;
+
+/// The largest basis.
+pub const BASIS: usize = 36;
+/// Ritz vectors kept at a restart.
+pub const KEEP: usize = 12;
+
+/// A converged rightmost Ritz pair.
+pub struct RitzPair {
+    /// The Ritz value `θ` (real).
+    pub theta: f64,
+    /// Its real Ritz vector, of unit norm.
+    pub x: Vec<f64>,
+    /// Applications of the operator spent.
+    pub applications: usize,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    // Eight partial sums: the compiler vectorises them (plain products:
+    // `mul_add` is a library call where the build does not assume FMA).
+    let mut s = [0.0; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            s[l] += x[l] * y[l];
+        }
+    }
+    let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    s.iter().sum::<f64>() + tail
+}
+
+fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += a * *xi;
+    }
+}
+
+fn norm(x: &[f64]) -> f64 {
+    dot(x, x).sqrt()
+}
+
+/// Vectors from this length on are orthogonalised on all threads (each
+/// product and each slice of the update on one: the same bits for any
+/// thread count).
+const PARALLEL_LENGTH: usize = 1 << 14;
+
+/// Slices of the update `w ← w − Σ cᵢvᵢ` per task.
+const SLICE: usize = 4096;
+
+/// `w ← w − V(Vᵀw)` twice; returns the coefficients `Vᵀw` of both passes
+/// added.
+fn orthogonalise(basis: &[Vec<f64>], w: &mut [f64]) -> Vec<f64> {
+    use rayon::prelude::*;
+    let mut h = vec![0.0; basis.len()];
+    let parallel = w.len() >= PARALLEL_LENGTH;
+    for _ in 0..2 {
+        let c: Vec<f64> = if parallel {
+            let w = &*w;
+            basis.par_iter().map(|v| dot(v, w)).collect()
+        } else {
+            basis.iter().map(|v| dot(v, w)).collect()
+        };
+        let update = |(s, ws): (usize, &mut [f64])| {
+            let lo = s * SLICE;
+            for (v, &ci) in basis.iter().zip(&c) {
+                axpy(ws, -ci, &v[lo..lo + ws.len()]);
+            }
+        };
+        if parallel {
+            w.par_chunks_mut(SLICE).enumerate().for_each(update);
+        } else {
+            w.chunks_mut(SLICE).enumerate().for_each(update);
+        }
+        for (hi, ci) in h.iter_mut().zip(&c) {
+            *hi += ci;
+        }
+    }
+    h
+}
+
+/// The rightmost eigenpair of `apply` (`y ← A x`) from `start`, to the
+/// relative residual `tol`, within `max_applications`; `None` when it did
+/// not converge (or `start` is zero).
+pub fn rightmost(
+    apply: &mut dyn FnMut(&[f64], &mut [f64]),
+    start: &[f64],
+    tol: f64,
+    max_applications: usize,
+) -> Option<RitzPair> {
+    let len = start.len();
+    let n0 = norm(start);
+    if !(n0.is_finite() && n0 > 0.0) {
+        return None;
+    }
+    let mut basis: Vec<Vec<f64>> = vec![start.iter().map(|v| v / n0).collect()];
+    // `h[(i, j)]`: the coefficient of vᵢ in A vⱼ (BASIS + 1 rows).
+    let mut h = Mat::<f64>::zeros(BASIS + 1, BASIS);
+    let mut applications = 0;
+    let mut w = vec![0.0; len];
+    // The first column of the current decomposition still to extend.
+    let mut j = 0;
+    loop {
+        // Extend to BASIS columns (or to an invariant subspace).
+        let mut invariant = false;
+        while j < BASIS {
+            apply(&basis[j], &mut w);
+            applications += 1;
+            if !w.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            let c = orthogonalise(&basis, &mut w);
+            for (i, ci) in c.iter().enumerate() {
+                h[(i, j)] = *ci;
+            }
+            let beta = norm(&w);
+            h[(j + 1, j)] = beta;
+            j += 1;
+            if beta
+                <= 1e-14
+                    * c.iter()
+                        .map(|v| v.abs())
+                        .fold(0.0, f64::max)
+                        .max(f64::MIN_POSITIVE)
+            {
+                // An invariant subspace: the Ritz pairs are exact.
+                invariant = true;
+                break;
+            }
+            basis.push(w.iter().map(|v| v / beta).collect());
+        }
+        let m = j;
+        let beta = h[(m, m - 1)];
+        let hm = h.as_ref().submatrix(0, 0, m, m).to_owned();
+        let eig = hm.eigen().ok()?;
+        let (vals, vecs) = (eig.S().column_vector().to_owned(), eig.U().to_owned());
+        let mut order: Vec<usize> = (0..m).collect();
+        order.sort_by(|&a, &b| vals[b].re.total_cmp(&vals[a].re));
+        let best = order[0];
+        let theta = vals[best];
+        let y_norm = (0..m).map(|i| vecs[(i, best)].norm_sqr()).sum::<f64>().sqrt();
+        let residual = beta.abs() * vecs[(m - 1, best)].norm() / y_norm;
+        if theta.im.abs() <= 1e-12 * theta.re.abs() && (residual <= tol * theta.re.abs() || invariant) {
+            // The real Ritz vector, checked by an explicit residual.
+            let mut x = vec![0.0; len];
+            for (i, v) in basis.iter().take(m).enumerate() {
+                axpy(&mut x, vecs[(i, best)].re, v);
+            }
+            let nx = norm(&x);
+            if nx > 0.0 {
+                x.iter_mut().for_each(|v| *v /= nx);
+                apply(&x, &mut w);
+                applications += 1;
+                let mut r = w.clone();
+                axpy(&mut r, -theta.re, &x);
+                if norm(&r) <= 100.0 * tol * theta.re.abs() {
+                    return Some(RitzPair {
+                        theta: theta.re,
+                        x,
+                        applications,
+                    });
+                }
+            }
+        }
+        if applications >= max_applications || m < 2 || invariant {
+            return None;
+        }
+        // Thick restart: the KEEP rightmost Ritz vectors (both parts of a
+        // complex pair), orthonormalised.
+        let mut y: Vec<Vec<f64>> = Vec::new();
+        let mut taken = vec![false; m];
+        for &k in &order {
+            if y.len() >= KEEP {
+                break;
+            }
+            if taken[k] {
+                continue;
+            }
+            taken[k] = true;
+            let re: Vec<f64> = (0..m).map(|i| vecs[(i, k)].re).collect();
+            y.push(re);
+            if vals[k].im.abs() > 1e-12 * vals[k].norm() {
+                y.push((0..m).map(|i| vecs[(i, k)].im).collect());
+                // Its conjugate spans the same real space.
+                if let Some(&c) = order.iter().find(|&&c| {
+                    !taken[c]
+                        && (vals[c].re - vals[k].re).abs() <= 1e-10 * vals[k].norm()
+                        && (vals[c].im + vals[k].im).abs() <= 1e-10 * vals[k].norm()
+                }) {
+                    taken[c] = true;
+                }
+            }
+        }
+        let mut q: Vec<Vec<f64>> = Vec::new();
+        for mut v in y {
+            let before = norm(&v);
+            orthogonalise(&q, &mut v);
+            let nv = norm(&v);
+            if nv > 1e-10 * before {
+                v.iter_mut().for_each(|x| *x /= nv);
+                q.push(v);
+            }
+        }
+        let k = q.len();
+        if k == 0 || k >= m {
+            return None;
+        }
+        // M = Yᵀ H Y, b = β Yᵀ e_m.
+        let hy: Vec<Vec<f64>> = q
+            .iter()
+            .map(|yc| (0..m).map(|r| (0..m).map(|c| hm[(r, c)] * yc[c]).sum()).collect())
+            .collect();
+        let mut new_h = Mat::<f64>::zeros(BASIS + 1, BASIS);
+        for (c, hyc) in hy.iter().enumerate() {
+            for (r, yr) in q.iter().enumerate() {
+                new_h[(r, c)] = dot(yr, hyc);
+            }
+            new_h[(k, c)] = beta * q[c][m - 1];
+        }
+        // W = V Y, then v_{m+1}.
+        let mut new_basis: Vec<Vec<f64>> = q
+            .iter()
+            .map(|yc| {
+                let mut v = vec![0.0; len];
+                for (i, b) in basis.iter().take(m).enumerate() {
+                    axpy(&mut v, yc[i], b);
+                }
+                v
+            })
+            .collect();
+        let next = basis.get(m).cloned()?;
+        new_basis.push(next);
+        basis = new_basis;
+        h = new_h;
+        j = k;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A non-negative, non-symmetric matrix (a positive operator, like the
+    /// switching operators) whose spectrum crowds below its Perron root:
+    /// the diagonal `0.999 − 0.4(i/n)²` plus small non-negative couplings
+    /// in both directions. The rightmost eigenvalue to 1e-10 against
+    /// faer's dense eigenvalues, in far fewer applications than the power
+    /// method's thousands.
+    #[test]
+    fn the_perron_root_of_a_clustered_positive_matrix() {
+        let n = 200;
+        let a = Mat::<f64>::from_fn(n, n, |i, j| {
+            let h = ((i * 7919 + j * 104_729) % 1009) as f64 / 1009.0;
+            if i == j {
+                0.999 - 0.4 * (i as f64 / n as f64).powi(2)
+            } else if j == i + 1 {
+                0.003 * h
+            } else if i == j + 1 || (i * j) % 17 == 3 {
+                0.001 * h
+            } else {
+                0.0
+            }
+        });
+        let eig = a.eigen().unwrap();
+        let s = eig.S().column_vector();
+        let want = (0..n).map(|i| s[i].re).fold(f64::NEG_INFINITY, f64::max);
+        let mut apply = |x: &[f64], y: &mut [f64]| {
+            for (i, yi) in y.iter_mut().enumerate() {
+                *yi = (0..n).map(|j| a[(i, j)] * x[j]).sum();
+            }
+        };
+        let start = vec![1.0; n];
+        let pair = rightmost(&mut apply, &start, 1e-12, 20_000).expect("converged");
+        assert!(
+            (pair.theta - want).abs() <= 1e-10 * want,
+            "{} vs {want}",
+            pair.theta
+        );
+        assert!(pair.applications < 1000, "{} applications", pair.applications);
+        // The Perron vector has one sign.
+        let sign = pair.x[0].signum();
+        assert!(pair.x.iter().all(|v| v * sign > -1e-10), "a Perron vector");
+    }
+}
