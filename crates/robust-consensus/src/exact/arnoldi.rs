@@ -78,13 +78,22 @@ const PARALLEL_LENGTH: usize = 1 << 14;
 /// Slices of the update `w ← w − Σ cᵢvᵢ` per task.
 const SLICE: usize = 4096;
 
-/// `w ← w − V(Vᵀw)` twice; returns the coefficients `Vᵀw` of both passes
-/// added.
+/// `w ← w − V(Vᵀw)`, repeated where the first pass cancelled most of `w`
+/// (its norm fell below `1/√2` of what it was: the DGKS test); returns
+/// the coefficients `Vᵀw` of the passes added.
 fn orthogonalise(basis: &[Vec<f64>], w: &mut [f64]) -> Vec<f64> {
     use rayon::prelude::*;
     let mut h = vec![0.0; basis.len()];
     let parallel = w.len() >= PARALLEL_LENGTH;
-    for _ in 0..2 {
+    let mut before = norm(w);
+    for pass in 0..2 {
+        if pass == 1 {
+            let after = norm(w);
+            if after > std::f64::consts::FRAC_1_SQRT_2 * before {
+                break;
+            }
+            before = after;
+        }
         let c: Vec<f64> = if parallel {
             let w = &*w;
             basis.par_iter().map(|v| dot(v, w)).collect()
