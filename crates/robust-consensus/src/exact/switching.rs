@@ -657,32 +657,40 @@ fn s_star(
     }
     let s_hat = 0.5 * (lo + hi);
     report.s_star = Some(s_hat);
-    // Verified ends: ρ < 1 below, ρ ≥ 1 above.
-    let mut low = None;
-    let mut high = None;
-    for w in WIDTHS {
-        if low.is_none() {
-            let sl = s_hat * (1.0 - w);
-            if let Ok(op) = at(sl) {
-                let e = est(&op, Some(x_lo.clone()), false, its);
-                if op.below_or_lyapunov(&e.x, e.rho, 1.0) {
-                    low = Some(sl);
-                }
+    // Verified ends: ρ < 1 below, ρ ≥ 1 above, each at the narrowest
+    // width of WIDTHS found by bisection over them (a check that holds at
+    // a width holds, as a rule, at the wider ones): three or four strict
+    // estimates a side instead of up to seven.
+    let narrowest = |check: &mut dyn FnMut(f64) -> bool| -> Option<f64> {
+        let mut pass = None;
+        let (mut a, mut b) = (0usize, WIDTHS.len());
+        while a < b {
+            let m = (a + b) / 2;
+            if check(WIDTHS[m]) {
+                pass = Some(WIDTHS[m]);
+                b = m;
+            } else {
+                a = m + 1;
             }
         }
-        if high.is_none() {
-            let sh = s_hat * (1.0 + w);
-            if let Ok(op) = at(sh) {
-                let e = est(&op, Some(x_hi.clone()), false, its);
-                if op.at_least(&e.x, 1.0) {
-                    high = Some(sh);
-                }
-            }
-        }
-        if low.is_some() && high.is_some() {
-            break;
-        }
-    }
+        pass
+    };
+    let low = narrowest(&mut |w| {
+        let sl = s_hat * (1.0 - w);
+        at(sl).is_ok_and(|op| {
+            let e = est(&op, Some(x_lo.clone()), false, its);
+            op.below_or_lyapunov(&e.x, e.rho, 1.0)
+        })
+    })
+    .map(|w| s_hat * (1.0 - w));
+    let high = narrowest(&mut |w| {
+        let sh = s_hat * (1.0 + w);
+        at(sh).is_ok_and(|op| {
+            let e = est(&op, Some(x_hi.clone()), false, its);
+            op.at_least(&e.x, 1.0)
+        })
+    })
+    .map(|w| s_hat * (1.0 + w));
     if let (Some(a), Some(b)) = (low, high) {
         report.s_star_bracket = Some([a, b]);
     }
