@@ -458,7 +458,8 @@ impl Dense {
                 }
             }
         }
-        // T = Â Z: T[i, j] = Σ_k Â[i, k] Z[k, j].
+        // T = Â Z: T[i, j] = Σ_k Â[i, k] Z[k, j], on and above the
+        // diagonal (T = ÂXÂᵀ is symmetric), then mirrored.
         let mut t = Matrix::zeros(d, d);
         for j in 0..d {
             let zj = z.col(j).try_as_col_major().expect("contiguous").as_slice();
@@ -467,8 +468,13 @@ impl Dense {
                 .try_as_col_major_mut()
                 .expect("contiguous")
                 .as_slice_mut();
-            for (o, row) in tj.iter_mut().zip(&self.a_rows) {
+            for (o, row) in tj.iter_mut().zip(&self.a_rows).take(j + 1) {
                 *o = row.iter().map(|&(k, a)| a * zj[k]).sum();
+            }
+        }
+        for j in 0..d {
+            for i in 0..j {
+                t[(j, i)] = t[(i, j)];
             }
         }
         if self.m == 1 {

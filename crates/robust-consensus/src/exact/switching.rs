@@ -247,10 +247,8 @@ impl Coupled {
         // then starts the power method, which confirms it in a few steps
         // (or, where Arnoldi did not converge, finds the pair itself).
         let mut spent = 0;
-        let mut apply = |v: &[f64], out: &mut [f64]| {
-            let y = self.apply(&self.unpack(v));
-            self.pack(&y, out);
-        };
+        let mut xs = self.unpack(&vec![0.0; self.packed_len()]);
+        let mut apply = |v: &[f64], out: &mut [f64]| self.apply_packed(v, &mut xs, out);
         let mut packed = vec![0.0; self.packed_len()];
         self.pack(&start, &mut packed);
         let tol = if loose { 1e-12 } else { 1e-13 };
@@ -288,6 +286,59 @@ impl Coupled {
                 }
                 out[p] = xt[(j, j)];
                 p += 1;
+            }
+        }
+    }
+
+    /// `𝒯` on packed tuples ([`Coupled::pack`]): `out = pack(𝒯(unpack(v)))`,
+    /// the modes' `T_s(X_s)` combined straight into `out` (no tuple of
+    /// sums in between), `xs` the buffer of the unpacked tuple.
+    fn apply_packed(&self, v: &[f64], xs: &mut [Matrix], out: &mut [f64]) {
+        use rayon::prelude::*;
+        let (d, per) = (self.d, self.d * (self.d + 1) / 2);
+        for (c, m) in v.chunks_exact(per).zip(xs.iter_mut()) {
+            let mut p = 0;
+            for j in 0..d {
+                for i in 0..j {
+                    let val = c[p] * std::f64::consts::FRAC_1_SQRT_2;
+                    m[(i, j)] = val;
+                    m[(j, i)] = val;
+                    p += 1;
+                }
+                m[(j, j)] = c[p];
+                p += 1;
+            }
+        }
+        let ts: Vec<Matrix> = if d >= PARALLEL_DIMENSION {
+            self.modes
+                .par_iter()
+                .zip(xs.par_iter())
+                .map(|(m, x)| m.apply_value(x))
+                .collect()
+        } else {
+            self.modes
+                .iter()
+                .zip(xs.iter())
+                .map(|(m, x)| m.apply_value(x))
+                .collect()
+        };
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for (t, ot) in out.chunks_exact_mut(per).enumerate() {
+            for (s, ts) in ts.iter().enumerate() {
+                let w = self.p[s][t];
+                if w == 0.0 {
+                    continue;
+                }
+                let mut p = 0;
+                for j in 0..d {
+                    let col = ts.col(j).try_as_col_major().expect("contiguous").as_slice();
+                    for &tij in &col[..j] {
+                        ot[p] += w * std::f64::consts::SQRT_2 * tij;
+                        p += 1;
+                    }
+                    ot[p] += w * col[j];
+                    p += 1;
+                }
             }
         }
     }
