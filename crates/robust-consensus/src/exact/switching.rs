@@ -168,9 +168,14 @@ impl Coupled {
 
     /// `𝒯(X)_t = Σ_s p_st T_s(X_s)`.
     pub fn apply(&self, x: &[Matrix]) -> Vec<Matrix> {
+        self.combine(&self.mode_values(x))
+    }
+
+    /// `T_s(X_s)` of every mode `s`.
+    fn mode_values(&self, x: &[Matrix]) -> Vec<Matrix> {
         use rayon::prelude::*;
         // Side by side only where a mode's product outweighs waking a thread.
-        let ts: Vec<Matrix> = if self.d >= PARALLEL_DIMENSION {
+        if self.d >= PARALLEL_DIMENSION {
             self.modes
                 .par_iter()
                 .zip(x.par_iter())
@@ -182,8 +187,7 @@ impl Coupled {
                 .zip(x)
                 .map(|(m, xs)| m.apply_value(xs))
                 .collect()
-        };
-        self.combine(&ts)
+        }
     }
 
     fn combine(&self, ts: &[Matrix]) -> Vec<Matrix> {
@@ -294,34 +298,11 @@ impl Coupled {
     /// the modes' `T_s(X_s)` combined straight into `out` (no tuple of
     /// sums in between), `xs` the buffer of the unpacked tuple.
     fn apply_packed(&self, v: &[f64], xs: &mut [Matrix], out: &mut [f64]) {
-        use rayon::prelude::*;
         let (d, per) = (self.d, self.d * (self.d + 1) / 2);
         for (c, m) in v.chunks_exact(per).zip(xs.iter_mut()) {
-            let mut p = 0;
-            for j in 0..d {
-                for i in 0..j {
-                    let val = c[p] * std::f64::consts::FRAC_1_SQRT_2;
-                    m[(i, j)] = val;
-                    m[(j, i)] = val;
-                    p += 1;
-                }
-                m[(j, j)] = c[p];
-                p += 1;
-            }
+            unpack_into(c, m);
         }
-        let ts: Vec<Matrix> = if d >= PARALLEL_DIMENSION {
-            self.modes
-                .par_iter()
-                .zip(xs.par_iter())
-                .map(|(m, x)| m.apply_value(x))
-                .collect()
-        } else {
-            self.modes
-                .iter()
-                .zip(xs.iter())
-                .map(|(m, x)| m.apply_value(x))
-                .collect()
-        };
+        let ts = self.mode_values(xs);
         out.iter_mut().for_each(|o| *o = 0.0);
         for (t, ot) in out.chunks_exact_mut(per).enumerate() {
             for (s, ts) in ts.iter().enumerate() {
@@ -350,17 +331,7 @@ impl Coupled {
         v.chunks_exact(per)
             .map(|c| {
                 let mut m = Matrix::zeros(d, d);
-                let mut p = 0;
-                for j in 0..d {
-                    for i in 0..j {
-                        let val = c[p] * std::f64::consts::FRAC_1_SQRT_2;
-                        m[(i, j)] = val;
-                        m[(j, i)] = val;
-                        p += 1;
-                    }
-                    m[(j, j)] = c[p];
-                    p += 1;
-                }
+                unpack_into(c, &mut m);
                 m
             })
             .collect()
@@ -503,6 +474,21 @@ impl Coupled {
             (zero(xt) || verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some())
                 && difference_definite(xt, yt, et, theta, 1.0)
         })
+    }
+}
+
+/// One packed symmetric matrix ([`Coupled::pack`]) into `m`.
+fn unpack_into(c: &[f64], m: &mut Matrix) {
+    let mut p = 0;
+    for j in 0..m.ncols() {
+        for i in 0..j {
+            let val = c[p] * std::f64::consts::FRAC_1_SQRT_2;
+            m[(i, j)] = val;
+            m[(j, i)] = val;
+            p += 1;
+        }
+        m[(j, j)] = c[p];
+        p += 1;
     }
 }
 
