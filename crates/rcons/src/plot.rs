@@ -184,11 +184,13 @@ where
 /// largest occupancy, the first on a tie), in step order.
 fn dominant_stretches(occupancy: &[Vec<f64>]) -> Vec<(usize, usize, usize)> {
     let dominant = |o: &[f64]| {
-        (0..o.len()).fold(None, |best: Option<usize>, s| match best {
-            Some(b) if o[b] >= o[s] => Some(b),
-            _ if o[s] > 0.0 => Some(s),
-            _ => best,
-        })
+        let mut best: Option<usize> = None;
+        for (s, &v) in o.iter().enumerate() {
+            if v > best.map_or(0.0, |b| o[b]) {
+                best = Some(s);
+            }
+        }
+        best
     };
     let mut out: Vec<(usize, usize, usize)> = Vec::new();
     for (k, o) in occupancy.iter().enumerate() {

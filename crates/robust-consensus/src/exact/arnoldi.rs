@@ -85,14 +85,10 @@ fn orthogonalise(basis: &[Vec<f64>], w: &mut [f64]) -> Vec<f64> {
     use rayon::prelude::*;
     let mut h = vec![0.0; basis.len()];
     let parallel = w.len() >= PARALLEL_LENGTH;
-    let mut before = norm(w);
+    let before = norm(w);
     for pass in 0..2 {
-        if pass == 1 {
-            let after = norm(w);
-            if after > std::f64::consts::FRAC_1_SQRT_2 * before {
-                break;
-            }
-            before = after;
+        if pass == 1 && norm(w) > std::f64::consts::FRAC_1_SQRT_2 * before {
+            break;
         }
         let c: Vec<f64> = if parallel {
             let w = &*w;

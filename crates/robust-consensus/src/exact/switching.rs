@@ -233,9 +233,9 @@ impl Coupled {
     /// method stops when `ρ̂` and `X` have settled to rounding or after
     /// [`MAX_ITERATIONS`]; with `loose`, at `1e-11` relative change of `ρ̂`
     /// and `1e-8` of `X` (the steps of the s* search, which verify
-    /// nothing). On the jammed ring of 20 agents: 964 applications in all
+    /// nothing). On the jammed ring of 20 agents: 1 152 applications in all
     /// (ρ, its bracket and s*) against 29 416 by the power method alone;
-    /// of 100 agents 4 369 against 141 490. (Arnoldi restarted explicitly
+    /// of 100 agents 3 835 against 141 490. (Arnoldi restarted explicitly
     /// from one Ritz vector, tried before, oscillated: its Ritz values of
     /// largest real part on these non-normal operators wander outside the
     /// spectrum until the basis holds the cluster below ρ.)
@@ -250,22 +250,20 @@ impl Coupled {
         // Thick-restart Arnoldi first ([`super::arnoldi`]); its vector
         // then starts the power method, which confirms it in a few steps
         // (or, where Arnoldi did not converge, finds the pair itself).
-        let mut spent = 0;
-        let mut xs = self.unpack(&vec![0.0; self.packed_len()]);
+        let mut xs = vec![Matrix::zeros(d, d); self.modes.len()];
         let mut apply = |v: &[f64], out: &mut [f64]| self.apply_packed(v, &mut xs, out);
         let mut packed = vec![0.0; self.packed_len()];
         self.pack(&start, &mut packed);
         let tol = if loose { 1e-12 } else { 1e-13 };
-        let start = match super::arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
+        let (start, spent) = match super::arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
             Some(pair) => {
-                spent += pair.applications;
                 let mut x = self.unpack(&pair.x);
                 if x.iter().map(trace).sum::<f64>() < 0.0 {
                     x.iter_mut().for_each(|m| *m *= faer::Scale(-1.0));
                 }
-                x
+                (x, pair.applications)
             }
-            None => start,
+            None => (start, 0),
         };
         let (rho, x, its) = self.power(start, rho_tol, x_tol);
         (rho, x, its + spent)

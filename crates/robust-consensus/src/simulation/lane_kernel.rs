@@ -567,6 +567,8 @@ impl Simulator {
         let one = _mm512_set1_pd(1.0);
         // The band's one variance (`Simulator::band` requires one).
         let band_var = _mm512_set1_pd(self.uniform_var.unwrap_or(0.0));
+        // Markov switching: the union links' modes and the lanes' step.
+        let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
         for (q, (xq, yq)) in p.x.chunks_exact_mut(NS).zip(p.y_next.iter_mut()).enumerate() {
             let i = p.first + q;
             let yi = load(&p.y[i]);
@@ -574,10 +576,7 @@ impl Simulator {
                 // Markov switching: each link's adds masked to the lanes
                 // whose mode has it ([`modes::masked_links_avx512`]).
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
-                let (mask, step) = (
-                    &self.lane_modes.as_ref().expect("lane modes").mask,
-                    p.modes.expect("a step"),
-                );
+                let step = p.modes.expect("a step with the lanes' modes");
                 modes::masked_scaled_links_avx512(p.y, yi, &self.in_from[s..e], &mask[s..e], step)
             } else if BAND > 0 {
                 // The same sums with the neighbours at fixed distances,
