@@ -45,6 +45,20 @@ pub struct RitzPair {
     pub applications: usize,
 }
 
+/// `Vᵀw` over one slice (`lo..lo + ws.len()` of every basis vector) and
+/// `‖ws‖²`.
+fn slice_dots(basis: &[Vec<f64>], lo: usize, ws: &[f64]) -> (Vec<f64>, f64) {
+    let d = basis.iter().map(|v| dot(&v[lo..lo + ws.len()], ws)).collect();
+    (d, dot(ws, ws))
+}
+
+/// `ws ← ws − Σ cᵢ vᵢ` over one slice.
+fn slice_subtract(basis: &[Vec<f64>], c: &[f64], lo: usize, ws: &mut [f64]) {
+    for (v, &ci) in basis.iter().zip(c) {
+        axpy(ws, -ci, &v[lo..lo + ws.len()]);
+    }
+}
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     // Eight partial sums: the compiler vectorises them (plain products:
     // `mul_add` is a library call where the build does not assume FMA).
@@ -71,47 +85,106 @@ fn norm(x: &[f64]) -> f64 {
 }
 
 /// Vectors from this length on are orthogonalised on all threads (each
-/// product and each slice of the update on one: the same bits for any
-/// thread count).
+/// slice on one: the same bits for any thread count).
 const PARALLEL_LENGTH: usize = 1 << 14;
 
-/// Slices of the update `w ← w − Σ cᵢvᵢ` per task.
+/// Entries per slice of the slice-wise passes: with the basis's slices
+/// (`BASIS + 1` of them, 1.2 MB) they stay in the L2 cache between the
+/// two halves of a fused pass.
 const SLICE: usize = 4096;
+
+/// Runs `f` on every slice of `w` (the slice's index with it), on all
+/// threads for long vectors, and returns the results in slice order.
+fn by_slices<T: Send>(w: &mut [f64], f: impl Fn(usize, &mut [f64]) -> T + Sync) -> Vec<T> {
+    use rayon::prelude::*;
+    if w.len() >= PARALLEL_LENGTH {
+        w.par_chunks_mut(SLICE)
+            .enumerate()
+            .map(|(k, ws)| f(k, ws))
+            .collect()
+    } else {
+        w.chunks_mut(SLICE).enumerate().map(|(k, ws)| f(k, ws)).collect()
+    }
+}
+
+/// The slices' partial results `(dots, squared norm)` summed in slice
+/// order (the same bits for any thread count).
+fn total(parts: Vec<(Vec<f64>, f64)>, len: usize) -> (Vec<f64>, f64) {
+    let mut c = vec![0.0; len];
+    let mut sq = 0.0;
+    for (pc, ps) in parts {
+        for (ci, p) in c.iter_mut().zip(pc) {
+            *ci += p;
+        }
+        sq += ps;
+    }
+    (c, sq)
+}
 
 /// `w ← w − V(Vᵀw)`, repeated where the first pass cancelled most of `w`
 /// (its norm fell below `1/√2` of what it was: the DGKS test); returns
-/// the coefficients `Vᵀw` of the passes added.
-fn orthogonalise(basis: &[Vec<f64>], w: &mut [f64]) -> Vec<f64> {
+/// the coefficients `Vᵀw` of the passes added and the norm of the result.
+///
+/// Slice by slice, so that the basis streams from memory as few times as
+/// possible: one pass forms `Vᵀw` (and `‖w‖`); a second subtracts `V c`
+/// and, while each slice of `V` is still in the cache, forms the second
+/// pass's `Vᵀw` and `‖w‖`; only where the DGKS test asks for it does a
+/// third subtract that correction. (Unfused: four streams of `V` per
+/// vector where the test fires.)
+fn orthogonalise(basis: &[Vec<f64>], w: &mut [f64]) -> (Vec<f64>, f64) {
+    let m = basis.len();
+    let (c, before) = total(by_slices(w, |k, ws| slice_dots(basis, k * SLICE, ws)), m);
+    let (c2, after) = total(
+        by_slices(w, |k, ws| {
+            slice_subtract(basis, &c, k * SLICE, ws);
+            slice_dots(basis, k * SLICE, ws)
+        }),
+        m,
+    );
+    if after.sqrt() > std::f64::consts::FRAC_1_SQRT_2 * before.sqrt() {
+        return (c, after.sqrt());
+    }
+    let (_, last) = total(
+        by_slices(w, |k, ws| {
+            slice_subtract(basis, &c2, k * SLICE, ws);
+            (Vec::new(), dot(ws, ws))
+        }),
+        0,
+    );
+    let h = c.iter().zip(&c2).map(|(a, b)| a + b).collect();
+    (h, last.sqrt())
+}
+
+/// `V Y`: the combinations `Σ_i y[i] v_i`, one for each `y` of `ys`,
+/// slice by slice (each slice of `V` read from memory once for all of
+/// them, instead of once per combination).
+fn combinations(basis: &[Vec<f64>], ys: &[&[f64]], len: usize) -> Vec<Vec<f64>> {
     use rayon::prelude::*;
-    let mut h = vec![0.0; basis.len()];
-    let parallel = w.len() >= PARALLEL_LENGTH;
-    let before = norm(w);
-    for pass in 0..2 {
-        if pass == 1 && norm(w) > std::f64::consts::FRAC_1_SQRT_2 * before {
-            break;
-        }
-        let c: Vec<f64> = if parallel {
-            let w = &*w;
-            basis.par_iter().map(|v| dot(v, w)).collect()
-        } else {
-            basis.iter().map(|v| dot(v, w)).collect()
-        };
-        let update = |(s, ws): (usize, &mut [f64])| {
-            let lo = s * SLICE;
-            for (v, &ci) in basis.iter().zip(&c) {
-                axpy(ws, -ci, &v[lo..lo + ws.len()]);
+    let slices = len.div_ceil(SLICE);
+    let block = |k: usize| -> Vec<f64> {
+        let lo = k * SLICE;
+        let n = SLICE.min(len - lo);
+        let mut out = vec![0.0; n * ys.len()];
+        for (oc, y) in out.chunks_exact_mut(n).zip(ys) {
+            for (v, &yi) in basis.iter().zip(y.iter()) {
+                axpy(oc, yi, &v[lo..lo + n]);
             }
-        };
-        if parallel {
-            w.par_chunks_mut(SLICE).enumerate().for_each(update);
-        } else {
-            w.chunks_mut(SLICE).enumerate().for_each(update);
         }
-        for (hi, ci) in h.iter_mut().zip(&c) {
-            *hi += ci;
+        out
+    };
+    let blocks: Vec<Vec<f64>> = if len >= PARALLEL_LENGTH {
+        (0..slices).into_par_iter().map(block).collect()
+    } else {
+        (0..slices).map(block).collect()
+    };
+    let mut out: Vec<Vec<f64>> = ys.iter().map(|_| Vec::with_capacity(len)).collect();
+    for b in &blocks {
+        let n = b.len() / ys.len().max(1);
+        for (o, bc) in out.iter_mut().zip(b.chunks_exact(n.max(1))) {
+            o.extend_from_slice(bc);
         }
     }
-    h
+    out
 }
 
 /// The rightmost eigenpair of `apply` (`y ← A x`) from `start`, to the
@@ -144,11 +217,10 @@ pub fn rightmost(
             if !w.iter().all(|v| v.is_finite()) {
                 return None;
             }
-            let c = orthogonalise(&basis, &mut w);
+            let (c, beta) = orthogonalise(&basis, &mut w);
             for (i, ci) in c.iter().enumerate() {
                 h[(i, j)] = *ci;
             }
-            let beta = norm(&w);
             h[(j + 1, j)] = beta;
             j += 1;
             if beta
@@ -177,10 +249,10 @@ pub fn rightmost(
         let residual = beta.abs() * vecs[(m - 1, best)].norm() / y_norm;
         if theta.im.abs() <= 1e-12 * theta.re.abs() && (residual <= tol * theta.re.abs() || invariant) {
             // The real Ritz vector, checked by an explicit residual.
-            let mut x = vec![0.0; len];
-            for (i, v) in basis.iter().take(m).enumerate() {
-                axpy(&mut x, vecs[(i, best)].re, v);
-            }
+            let y: Vec<f64> = (0..m).map(|i| vecs[(i, best)].re).collect();
+            let mut x = combinations(&basis[..m], &[&y], len)
+                .pop()
+                .expect("one combination");
             let nx = norm(&x);
             if nx > 0.0 {
                 x.iter_mut().for_each(|v| *v /= nx);
@@ -229,8 +301,7 @@ pub fn rightmost(
         let mut q: Vec<Vec<f64>> = Vec::new();
         for mut v in y {
             let before = norm(&v);
-            orthogonalise(&q, &mut v);
-            let nv = norm(&v);
+            let (_, nv) = orthogonalise(&q, &mut v);
             if nv > 1e-10 * before {
                 v.iter_mut().for_each(|x| *x /= nv);
                 q.push(v);
@@ -253,16 +324,8 @@ pub fn rightmost(
             new_h[(k, c)] = beta * q[c][m - 1];
         }
         // W = V Y, then v_{m+1}.
-        let mut new_basis: Vec<Vec<f64>> = q
-            .iter()
-            .map(|yc| {
-                let mut v = vec![0.0; len];
-                for (i, b) in basis.iter().take(m).enumerate() {
-                    axpy(&mut v, yc[i], b);
-                }
-                v
-            })
-            .collect();
+        let qs: Vec<&[f64]> = q.iter().map(|yc| yc.as_slice()).collect();
+        let mut new_basis = combinations(&basis[..m], &qs, len);
         let next = basis.get(m).cloned()?;
         new_basis.push(next);
         basis = new_basis;

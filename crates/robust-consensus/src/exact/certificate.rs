@@ -188,7 +188,7 @@ pub(super) struct Dense {
     /// `Â`.
     a_hat: Matrix,
     /// `Â`'s nonzero entries by rows (`(column, value)`), for
-    /// [`Dense::apply_value`].
+    /// [`Dense::apply_value_into`].
     a_rows: Vec<SparseVec>,
     /// `B` and `K`.
     b: Matrix,
@@ -196,6 +196,10 @@ pub(super) struct Dense {
     /// `(u_c, v_c, w_c)` over the reduced agents: `U_c = u_c ⊗ B`,
     /// `V_c = v_c ⊗ Kᵀ`.
     pub(super) terms: Vec<(SparseVec, SparseVec, f64)>,
+    /// The terms grouped by equal `u_c` (the links into one agent share
+    /// it): each group's distinct `u` once, with its terms' indices, so
+    /// that [`Dense::apply_value_into`] adds one outer product per group.
+    u_groups: Vec<(SparseVec, Vec<usize>)>,
 }
 
 fn matrix(rows: &[Vec<f64>], name: &str, r: usize, c: usize) -> Result<Matrix, CertificateError> {
@@ -209,6 +213,23 @@ fn matrix(rows: &[Vec<f64>], name: &str, r: usize, c: usize) -> Result<Matrix, C
         ));
     }
     Ok(Matrix::from_fn(r, c, |i, j| rows[i][j]))
+}
+
+/// The buffers of [`Dense::apply_value_into`] (`Z = XÂᵀ` and `Zᵀ`),
+/// kept between applications.
+pub struct Scratch {
+    z: Matrix,
+    w: Matrix,
+}
+
+impl Scratch {
+    /// Buffers for `d × d` moments.
+    pub fn new(d: usize) -> Scratch {
+        Scratch {
+            z: Matrix::zeros(d, d),
+            w: Matrix::zeros(d, d),
+        }
+    }
 }
 
 impl Dense {
@@ -367,6 +388,16 @@ impl Dense {
                     .collect()
             })
             .collect();
+        let mut index: std::collections::HashMap<Vec<(usize, u64)>, usize> = std::collections::HashMap::new();
+        let mut u_groups: Vec<(SparseVec, Vec<usize>)> = Vec::new();
+        for (c, (u, _, _)) in terms.iter().enumerate() {
+            let key: Vec<(usize, u64)> = u.iter().map(|&(a, v)| (a, v.to_bits())).collect();
+            let g = *index.entry(key).or_insert_with(|| {
+                u_groups.push((u.clone(), Vec::new()));
+                u_groups.len() - 1
+            });
+            u_groups[g].1.push(c);
+        }
         Ok(Dense {
             n,
             m,
@@ -376,6 +407,7 @@ impl Dense {
             b,
             k,
             terms,
+            u_groups,
         })
     }
 
@@ -437,20 +469,29 @@ impl Dense {
         }
     }
 
-    /// `T(X)` alone ([`Dense::apply`] without the rounding bound).
+    /// `T(X)` alone ([`Dense::apply`] without the rounding bound) into
+    /// `t`, with the buffers of `scratch` reused, on this thread (the
+    /// switching analysis applies many operators side by side); with `full = false` only the upper triangle of `t` is
+    /// written right (the lower one holds partial sums), for a consumer
+    /// that reads that triangle alone.
+    ///
     /// `ÂXÂᵀ` uses `Â`'s sparsity (the Laplacian's pattern times `n`
-    /// blocks: `2d²·nnz/d` operations instead of `2d³`), on this thread
-    /// (the switching analysis applies many operators side by side).
-    pub(super) fn apply_value(&self, x: &Matrix) -> Matrix {
+    /// blocks: `2d²·nnz/d` operations instead of `2d³`):
+    /// `Z = XÂᵀ` column by column (column `j` is `Σ_k Â[j, k] X[:, k]`),
+    /// then `W = Zᵀ`, and the upper triangle of `T = ÂZ` as rows of `T`
+    /// (`T` is symmetric): row `j` up to the diagonal is
+    /// `Σ_k Â[j, k] W[..=j, k]`, so both products are runs of contiguous
+    /// multiply-adds (the second one was a gather of `Z` per entry).
+    pub(super) fn apply_value_into(&self, x: &Matrix, scratch: &mut Scratch, t: &mut Matrix, full: bool) {
         let d = self.d;
-        // Z = X Âᵀ: column j of Z is Σ_k Â[j, k] X[:, k].
-        let mut z = Matrix::zeros(d, d);
+        let Scratch { z, w } = scratch;
         for (j, row) in self.a_rows.iter().enumerate() {
             let zj = z
                 .col_mut(j)
                 .try_as_col_major_mut()
                 .expect("contiguous")
                 .as_slice_mut();
+            zj.iter_mut().for_each(|o| *o = 0.0);
             for &(k, a) in row {
                 let xk = x.col(k).try_as_col_major().expect("contiguous").as_slice();
                 for (o, v) in zj.iter_mut().zip(xk) {
@@ -458,70 +499,116 @@ impl Dense {
                 }
             }
         }
-        // T = Â Z: T[i, j] = Σ_k Â[i, k] Z[k, j], on and above the
-        // diagonal (T = ÂXÂᵀ is symmetric), then mirrored.
-        let mut t = Matrix::zeros(d, d);
-        for j in 0..d {
-            let zj = z.col(j).try_as_col_major().expect("contiguous").as_slice();
+        // W = Zᵀ by 8 × 8 blocks.
+        const B: usize = 8;
+        for jb in (0..d).step_by(B) {
+            for ib in (0..d).step_by(B) {
+                for j in jb..(jb + B).min(d) {
+                    for i in ib..(ib + B).min(d) {
+                        w[(j, i)] = z[(i, j)];
+                    }
+                }
+            }
+        }
+        for (j, row) in self.a_rows.iter().enumerate() {
             let tj = t
                 .col_mut(j)
                 .try_as_col_major_mut()
                 .expect("contiguous")
                 .as_slice_mut();
-            for (o, row) in tj.iter_mut().zip(&self.a_rows).take(j + 1) {
-                *o = row.iter().map(|&(k, a)| a * zj[k]).sum();
+            let tj = &mut tj[..=j];
+            tj.iter_mut().for_each(|o| *o = 0.0);
+            for &(k, a) in row {
+                let wk = &w.col(k).try_as_col_major().expect("contiguous").as_slice()[..=j];
+                for (o, v) in tj.iter_mut().zip(wk) {
+                    *o += a * v;
+                }
             }
         }
-        for j in 0..d {
-            for i in 0..j {
-                t[(j, i)] = t[(i, j)];
+        if full {
+            for j in 0..d {
+                for i in 0..j {
+                    t[(j, i)] = t[(i, j)];
+                }
+            }
+        } else {
+            // The noise terms below add into both triangles; the lower
+            // one starts from zero so that nothing stale builds up there.
+            for j in 0..d {
+                for i in j + 1..d {
+                    t[(i, j)] = 0.0;
+                }
             }
         }
         if self.m == 1 {
-            // One input: the core `kᵀ(Σ v_a v_b X_ab)k` is a number and the
-            // outer product adds multiples of `b bᵀ` (no allocation per term).
+            // One input: the core `kᵀ(Σ v_a v_b X_ab)k` is a number, and
+            // the terms sharing `u` add multiples of one `(u⊗b)(u⊗b)ᵀ`:
+            // their numbers are summed first, then the outer product is
+            // added once per group, column by column (the upper triangle
+            // alone where the lower one is not read).
             let n = self.n;
             let (b, k) = (
                 (0..n).map(|r| self.b[(r, 0)]).collect::<Vec<_>>(),
                 (0..n).map(|c| self.k[(0, c)]).collect::<Vec<_>>(),
             );
-            for (u, v, w) in &self.terms {
-                let mut core = 0.0;
-                for &(a, ca) in v {
-                    for &(bb, cb) in v {
-                        let mut q = 0.0;
-                        for (s, ks) in k.iter().enumerate() {
-                            let mut r = 0.0;
+            for (u, members) in &self.u_groups {
+                let mut c = 0.0;
+                for &ti in members {
+                    let (_, v, w) = &self.terms[ti];
+                    let mut core = 0.0;
+                    for &(a, ca) in v {
+                        for &(bb, cb) in v {
+                            let mut q = 0.0;
                             for (tt, kt) in k.iter().enumerate() {
-                                r += x[(a * n + s, bb * n + tt)] * kt;
+                                let col = x
+                                    .col(bb * n + tt)
+                                    .try_as_col_major()
+                                    .expect("contiguous")
+                                    .as_slice();
+                                let mut r = 0.0;
+                                for (s, ks) in k.iter().enumerate() {
+                                    r += col[a * n + s] * ks;
+                                }
+                                q += kt * r;
                             }
-                            q += ks * r;
+                            core += ca * cb * q;
                         }
-                        core += ca * cb * q;
                     }
+                    c += w * core;
                 }
-                let c = w * core;
                 if c == 0.0 {
                     continue;
                 }
-                for &(a, ca) in u {
-                    for &(bb, cb) in u {
-                        let f = c * ca * cb;
-                        for s in 0..n {
-                            for tt in 0..n {
-                                t[(a * n + s, bb * n + tt)] += f * b[s] * b[tt];
+                for &(bb, cb) in u {
+                    for (tt, btt) in b.iter().enumerate() {
+                        let colj = bb * n + tt;
+                        let f = c * cb * btt;
+                        if f == 0.0 {
+                            continue;
+                        }
+                        let col = t
+                            .col_mut(colj)
+                            .try_as_col_major_mut()
+                            .expect("contiguous")
+                            .as_slice_mut();
+                        for &(a, ca) in u {
+                            if !full && a * n > colj {
+                                continue;
+                            }
+                            let g = f * ca;
+                            for (s, bs) in b.iter().enumerate() {
+                                col[a * n + s] += g * bs;
                             }
                         }
                     }
                 }
             }
-            return t;
+            return;
         }
         for (u, v, w) in &self.terms {
             let core = self.core(x, v, false);
-            self.add_outer(&mut t, u, &core, *w, false);
+            self.add_outer(t, u, &core, *w, false);
         }
-        t
     }
 
     /// `T(X)` and the entrywise bound `|X|`-propagated for its rounding.

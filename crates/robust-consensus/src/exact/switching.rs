@@ -54,7 +54,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::certificate::{Dense, Operator, gamma, operator_from, verified_min_eigenvalue};
+use super::certificate::{Dense, Operator, Scratch, gamma, operator_from, verified_min_eigenvalue};
 use crate::channel::Channels;
 use crate::graph::Graph;
 use crate::linalg::Matrix;
@@ -173,20 +173,32 @@ impl Coupled {
 
     /// `T_s(X_s)` of every mode `s`.
     fn mode_values(&self, x: &[Matrix]) -> Vec<Matrix> {
+        let mut work = Work::new(self);
+        self.mode_values_into(x, &mut work, true);
+        work.values
+    }
+
+    /// `T_s(X_s)` of every mode `s` into `work.values` (only the upper
+    /// triangles right unless `full`: [`Dense::apply_value_into`]).
+    fn mode_values_into(&self, x: &[Matrix], work: &mut Work, full: bool) {
         use rayon::prelude::*;
+        let Work { scratch, values, .. } = work;
         // Side by side only where a mode's product outweighs waking a thread.
         if self.d >= PARALLEL_DIMENSION {
             self.modes
                 .par_iter()
                 .zip(x.par_iter())
-                .map(|(m, xs)| m.apply_value(xs))
-                .collect()
+                .zip(scratch.par_iter_mut().zip(values.par_iter_mut()))
+                .for_each(|((m, xs), (sc, t))| m.apply_value_into(xs, sc, t, full));
         } else {
-            self.modes
+            for ((m, xs), (sc, t)) in self
+                .modes
                 .iter()
                 .zip(x)
-                .map(|(m, xs)| m.apply_value(xs))
-                .collect()
+                .zip(scratch.iter_mut().zip(values.iter_mut()))
+            {
+                m.apply_value_into(xs, sc, t, full);
+            }
         }
     }
 
@@ -240,7 +252,22 @@ impl Coupled {
     /// largest real part on these non-normal operators wander outside the
     /// spectrum until the basis holds the cluster below ρ.)
     pub fn perron(&self, start: Option<Vec<Matrix>>, pi: &[f64], loose: bool) -> (f64, Vec<Matrix>, usize) {
-        let (rho_tol, x_tol) = if loose { (1e-11, 1e-8) } else { (1e-14, 1e-11) };
+        self.perron_within(start, pi, loose.then_some(LOOSE))
+    }
+
+    /// [`Coupled::perron`] to the relative residual `tol` (None: strict);
+    /// `tol` = [`LOOSE`] is `loose`. The power method's tolerances follow
+    /// (`ρ̂` to `10·tol`, `X` to `max(1e-8, 10⁴·tol)`).
+    pub fn perron_within(
+        &self,
+        start: Option<Vec<Matrix>>,
+        pi: &[f64],
+        tol: Option<f64>,
+    ) -> (f64, Vec<Matrix>, usize) {
+        let (rho_tol, x_tol) = match tol {
+            Some(t) => (10.0 * t, (1e4 * t).max(1e-8)),
+            None => (1e-14, 1e-11),
+        };
         let d = self.d;
         let start = start.unwrap_or_else(|| {
             pi.iter()
@@ -250,11 +277,11 @@ impl Coupled {
         // Thick-restart Arnoldi first ([`super::arnoldi`]); its vector
         // then starts the power method, which confirms it in a few steps
         // (or, where Arnoldi did not converge, finds the pair itself).
-        let mut xs = vec![Matrix::zeros(d, d); self.modes.len()];
-        let mut apply = |v: &[f64], out: &mut [f64]| self.apply_packed(v, &mut xs, out);
+        let mut work = Work::new(self);
+        let mut apply = |v: &[f64], out: &mut [f64]| self.apply_packed(v, &mut work, out);
         let mut packed = vec![0.0; self.packed_len()];
         self.pack(&start, &mut packed);
-        let tol = if loose { 1e-12 } else { 1e-13 };
+        let tol = tol.unwrap_or(1e-13);
         let (start, spent) = match super::arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
             Some(pair) => {
                 let mut x = self.unpack(&pair.x);
@@ -294,13 +321,17 @@ impl Coupled {
 
     /// `𝒯` on packed tuples ([`Coupled::pack`]): `out = pack(𝒯(unpack(v)))`,
     /// the modes' `T_s(X_s)` combined straight into `out` (no tuple of
-    /// sums in between), `xs` the buffer of the unpacked tuple.
-    fn apply_packed(&self, v: &[f64], xs: &mut [Matrix], out: &mut [f64]) {
+    /// sums in between), every buffer in `work` reused.
+    fn apply_packed(&self, v: &[f64], work: &mut Work, out: &mut [f64]) {
         let (d, per) = (self.d, self.d * (self.d + 1) / 2);
+        let mut xs = std::mem::take(&mut work.tuple);
         for (c, m) in v.chunks_exact(per).zip(xs.iter_mut()) {
             unpack_into(c, m);
         }
-        let ts = self.mode_values(xs);
+        // Only the upper triangles are packed.
+        self.mode_values_into(&xs, work, false);
+        work.tuple = xs;
+        let ts = &work.values;
         out.iter_mut().for_each(|o| *o = 0.0);
         for (t, ot) in out.chunks_exact_mut(per).enumerate() {
             for (s, ts) in ts.iter().enumerate() {
@@ -418,9 +449,23 @@ impl Coupled {
     }
 
     /// Whether `ρ(𝒯) < θ` is verified with `X + εI` (module docs).
+    ///
+    /// Where some modes' parts of `X` are negligible (below 1e-13 of the
+    /// total trace: transient modes, which the Perron vector leaves, with
+    /// rounding-level parts of either sign), those parts are also replaced
+    /// by small multiples of `Σ_k (𝒯_N/θ)ᵏ(I)`, `𝒯_N` the flows among
+    /// those modes alone ([`Coupled::restricted_lyapunov`]), which satisfy
+    /// their own inequality whenever those modes decay faster than θ.
     pub fn below(&self, x: &[Matrix], theta: f64) -> bool {
         let d = self.d;
         let mean_diag = x.iter().map(trace).sum::<f64>() / (d * x.len()) as f64;
+        let check = |xe: &[Matrix]| -> bool {
+            let (y, err) = self.apply_checked(xe);
+            xe.iter().zip(y.iter().zip(&err)).all(|(xt, (yt, et))| {
+                verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some()
+                    && difference_definite(xt, yt, et, theta, -1.0)
+            })
+        };
         for eps in [0.0, 1e-6, 1e-3] {
             let xe: Vec<Matrix> = x
                 .iter()
@@ -430,16 +475,80 @@ impl Coupled {
                     })
                 })
                 .collect();
-            let (y, err) = self.apply_checked(&xe);
-            let holds = xe.iter().zip(y.iter().zip(&err)).all(|(xt, (yt, et))| {
-                verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some()
-                    && difference_definite(xt, yt, et, theta, -1.0)
-            });
-            if holds {
+            if check(&xe) {
+                return true;
+            }
+        }
+        let total: f64 = x.iter().map(trace).sum();
+        let negligible: Vec<bool> = x.iter().map(|xt| trace(xt) <= 1e-13 * total).collect();
+        if !negligible.iter().any(|&n| n) || negligible.iter().all(|&n| n) {
+            return false;
+        }
+        let Some(z) = self.restricted_lyapunov(&negligible, theta) else {
+            return false;
+        };
+        let z_diag = z.iter().map(trace).sum::<f64>() / (d * x.len()) as f64;
+        for eta in [1e-6, 1e-10, 1e-14] {
+            let scale = eta * mean_diag / z_diag;
+            let xe: Vec<Matrix> = x
+                .iter()
+                .zip(&z)
+                .zip(&negligible)
+                .map(|((xt, zt), &n)| if n { zt * faer::Scale(scale) } else { xt.clone() })
+                .collect();
+            if check(&xe) {
                 return true;
             }
         }
         false
+    }
+
+    /// `Z = Σ_{k<K} (𝒯_N/θ)ᵏ(I)` on the modes `within` (zero on the
+    /// others), `𝒯_N` the part of `𝒯` that maps those modes into
+    /// themselves, so that `θZ − 𝒯_N(Z) = θI − 𝒯_Nᴷ(I)/θᴷ⁻¹`; None when
+    /// the terms do not fall below 1e-6 within [`NEUMANN_TERMS`].
+    fn restricted_lyapunov(&self, within: &[bool], theta: f64) -> Option<Vec<Matrix>> {
+        let d = self.d;
+        let masked = |v: Vec<Matrix>| -> Vec<Matrix> {
+            v.into_iter()
+                .zip(within)
+                .map(|(m, &w)| {
+                    if w {
+                        m * faer::Scale(1.0 / theta)
+                    } else {
+                        Matrix::zeros(d, d)
+                    }
+                })
+                .collect()
+        };
+        let mut term: Vec<Matrix> = within
+            .iter()
+            .map(|&w| {
+                if w {
+                    Matrix::identity(d, d)
+                } else {
+                    Matrix::zeros(d, d)
+                }
+            })
+            .collect();
+        let mut sum = term.clone();
+        for _ in 0..NEUMANN_TERMS {
+            term = masked(self.apply(&term));
+            let big = term
+                .iter()
+                .map(|t| crate::linalg::max_abs(t.as_ref()))
+                .fold(0.0, f64::max);
+            if !big.is_finite() {
+                return None;
+            }
+            for (sm, t) in sum.iter_mut().zip(&term) {
+                *sm += t;
+            }
+            if big <= 1e-6 {
+                return Some(sum);
+            }
+        }
+        None
     }
 
     /// Whether `ρ(𝒯) ≥ θ` is verified with `X` (module docs).
@@ -472,6 +581,25 @@ impl Coupled {
             (zero(xt) || verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some())
                 && difference_definite(xt, yt, et, theta, 1.0)
         })
+    }
+}
+
+/// The buffers of one application of `𝒯` ([`Coupled::apply_packed`]):
+/// the unpacked tuple, each mode's products and values.
+struct Work {
+    tuple: Vec<Matrix>,
+    scratch: Vec<Scratch>,
+    values: Vec<Matrix>,
+}
+
+impl Work {
+    fn new(op: &Coupled) -> Work {
+        let (d, sn) = (op.d, op.modes.len());
+        Work {
+            tuple: vec![Matrix::zeros(d, d); sn],
+            scratch: (0..sn).map(|_| Scratch::new(d)).collect(),
+            values: vec![Matrix::zeros(d, d); sn],
+        }
     }
 }
 
@@ -516,11 +644,14 @@ fn normalise(x: &mut [Matrix]) {
     }
 }
 
+/// The relative residual of a loose estimate ([`Coupled::perron`]).
+pub const LOOSE: f64 = 1e-12;
+
 /// Relative widths tried for the verified brackets, narrowest first.
 const WIDTHS: [f64; 7] = [1e-11, 1e-9, 1e-7, 1e-5, 1e-3, 1e-2, 1e-1];
 
 /// How [`s_star`] estimates ρ: the operator, a warm start, a counter.
-type EstimateFn<'a> = dyn Fn(&Coupled, Option<Vec<Matrix>>, bool, &mut usize) -> Estimate + 'a;
+type EstimateFn<'a> = dyn Fn(&Coupled, Option<Vec<Matrix>>, Option<f64>, &mut usize) -> Estimate + 'a;
 
 /// One analysis at a variance scale: `ρ̂` and its `X`.
 struct Estimate {
@@ -566,13 +697,13 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
             return report;
         }
     };
-    let est = |op: &Coupled, warm: Option<Vec<Matrix>>, loose: bool, its: &mut usize| {
-        let (rho, x, n) = op.perron(warm, &pi, loose);
+    let est = |op: &Coupled, warm: Option<Vec<Matrix>>, tol: Option<f64>, its: &mut usize| {
+        let (rho, x, n) = op.perron_within(warm, &pi, tol);
         *its += n;
         Estimate { rho, x }
     };
     let mut its = 0;
-    let e = est(&op, None, false, &mut its);
+    let e = est(&op, None, None, &mut its);
     report.rho = e.rho;
     for w in WIDTHS {
         if report.rho_upper.is_none() && op.below(&e.x, e.rho * (1.0 + w)) {
@@ -593,10 +724,17 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         } else {
             None
         };
-    s_star(&mut report, &at, &est, e.x, &mut its);
+    s_star(&mut report, &at, &est, Estimate { rho: e.rho, x: e.x }, &mut its);
     report.iterations = its;
     report.seconds = start.elapsed().as_secs_f64();
     report
+}
+
+/// The tolerance of a steering estimate in the s* search between ends
+/// with `ln ρ̂ = f_lo, f_hi`: `10⁻⁵·min(|f_lo|, |f_hi|)`, within
+/// `[LOOSE, 1e-7]`.
+fn rough(f_lo: f64, f_hi: f64) -> f64 {
+    (1e-5 * f_lo.abs().min(f_hi.abs())).clamp(LOOSE, 1e-7)
 }
 
 /// Fills `ŝ*` and its verified bracket: `ρ̂(s)` is increasing in `s`;
@@ -606,11 +744,18 @@ fn s_star(
     report: &mut SwitchingReport,
     at: &dyn Fn(f64) -> Result<Coupled, String>,
     est: &EstimateFn<'_>,
-    x1: Vec<Matrix>,
+    at_one: Estimate,
     its: &mut usize,
 ) {
+    let f_of = |r: f64| r.max(1e-300).ln();
     let Ok(zero) = at(0.0) else { return };
-    let e0 = est(&zero, Some(x1.clone()), true, its);
+    // Only the side of 1 matters here (and ln ρ̂(0) as the first end):
+    // roughly, unless it comes out close to 1.
+    let tol = rough(f_of(at_one.rho), f_of(at_one.rho));
+    let mut e0 = est(&zero, Some(at_one.x.clone()), Some(tol), its);
+    if tol > LOOSE && f_of(e0.rho).abs() <= 1e3 * tol {
+        e0 = est(&zero, Some(e0.x), Some(LOOSE), its);
+    }
     if e0.rho >= 1.0 {
         // Even the noise-free switching network does not reach consensus.
         if zero.at_least(&e0.x, 1.0) {
@@ -619,16 +764,27 @@ fn s_star(
         }
         return;
     }
-    // Bracket [lo, hi] with ρ̂(lo) < 1 ≤ ρ̂(hi), f = ln ρ̂.
-    let f_of = |r: f64| r.max(1e-300).ln();
+    // Bracket [lo, hi] with ρ̂(lo) < 1 ≤ ρ̂(hi), f = ln ρ̂, by doubling
+    // from s = 1 (whose strict estimate is at hand).
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     let mut f_lo = f_of(e0.rho);
-    let mut x = x1;
     let mut x_lo = e0.x.clone();
-    let mut f_hi;
+    let mut x;
+    let f_hi;
+    let mut known = Some(at_one);
     loop {
         let Ok(op) = at(hi) else { return };
-        let e = est(&op, Some(x.clone()), true, its);
+        let e = match known.take() {
+            Some(e) => e,
+            None => {
+                let tol = rough(f_lo, f_lo);
+                let mut e = est(&op, Some(x_lo.clone()), Some(tol), its);
+                if tol > LOOSE && f_of(e.rho).abs() <= 1e3 * tol {
+                    e = est(&op, Some(e.x), Some(LOOSE), its);
+                }
+                e
+            }
+        };
         x = e.x;
         let rho = e.rho;
         if rho >= 1.0 {
@@ -644,52 +800,91 @@ fn s_star(
         }
         hi *= 2.0;
     }
-    let mut x_hi = x.clone();
-    // Regula falsi with the Illinois halving: ln ρ̂(s) is smooth and
-    // increasing, so it ends in a few steps where bisection takes forty.
-    let mut side = 0i8;
+    // Brent's method (zeroin: inverse quadratic interpolation and secant
+    // steps, safeguarded by bisection) on ln ρ̂(s) over [lo, hi]. ln ρ̂ is
+    // increasing and smooth but strongly convex across a wide first
+    // bracket (ρ̂ grows fast past s*): regula falsi with the Illinois
+    // halving, used before, took twelve steps on
+    // examples/markov/four-modes-100.toml where this takes seven.
+    // Each estimate starts from the last point's tuple.
+    let (mut a, mut fa, mut xa) = (lo, f_lo, x_lo);
+    let (mut b, mut fb, mut xb) = (hi, f_hi, x);
+    let (mut c, mut fc, mut xc) = (a, fa, xa.clone());
+    let (mut d, mut e) = (b - a, b - a);
     for _ in 0..100 {
+        if (fb >= 0.0) == (fc >= 0.0) {
+            (c, fc, xc) = (a, fa, xa.clone());
+            d = b - a;
+            e = d;
+        }
+        if fc.abs() < fb.abs() {
+            (a, fa, xa) = (b, fb, xb.clone());
+            (b, fb, xb) = (c, fc, xc.clone());
+            (c, fc, xc) = (a, fa, xa.clone());
+        }
         // ρ̂ is known to a few 1e-12: closer than 1e-9 in s is noise.
-        if hi - lo <= 1e-9 * hi {
+        let tol1 = 0.5e-9 * b.abs();
+        let xm = 0.5 * (c - b);
+        if xm.abs() <= tol1 || fb == 0.0 {
             break;
         }
-        let mut mid = lo + (hi - lo) * (-f_lo) / (f_hi - f_lo);
-        // ln ρ̂ is strongly convex across a wide first bracket (ρ̂ grows
-        // fast past s*): keep the step a tenth of the bracket away from
-        // its ends while the bracket is wide.
-        let margin = if hi - lo > 1e-3 * hi { 0.1 * (hi - lo) } else { 0.0 };
-        mid = mid.clamp(lo + margin, hi - margin);
-        if !(mid > lo && mid < hi) {
-            mid = 0.5 * (lo + hi);
-        }
-        let Ok(op) = at(mid) else { return };
-        let e = est(&op, Some(x_lo.clone()), true, its);
-        let fm = f_of(e.rho);
-        if e.rho >= 1.0 {
-            hi = mid;
-            f_hi = fm;
-            x_hi = e.x;
-            if side == 1 {
-                f_lo *= 0.5;
+        if e.abs() >= tol1 && fa.abs() > fb.abs() {
+            let r1 = fb / fa;
+            let (mut p, mut q) = if a == c {
+                (2.0 * xm * r1, 1.0 - r1)
+            } else {
+                let (q0, r2) = (fa / fc, fb / fc);
+                (
+                    r1 * (2.0 * xm * q0 * (q0 - r2) - (b - a) * (r2 - 1.0)),
+                    (q0 - 1.0) * (r2 - 1.0) * (r1 - 1.0),
+                )
+            };
+            if p > 0.0 {
+                q = -q;
             }
-            side = 1;
+            p = p.abs();
+            if 2.0 * p < (3.0 * xm * q - (tol1 * q).abs()).min((e * q).abs()) {
+                e = d;
+                d = p / q;
+            } else {
+                d = xm;
+                e = d;
+            }
         } else {
-            lo = mid;
-            f_lo = fm;
-            x_lo = e.x;
-            if side == -1 {
-                f_hi *= 0.5;
-            }
-            side = -1;
+            d = xm;
+            e = d;
         }
+        (a, fa, xa) = (b, fb, xb.clone());
+        b += if d.abs() > tol1 { d } else { tol1.copysign(xm) };
+        let Ok(op) = at(b) else { return };
+        // Far from the root a rough estimate tells the side and steers
+        // as well as a loose one, in fewer applications; where its value
+        // comes out within a thousand times its tolerance of ρ̂ = 1, it
+        // is redone loose from its own vector.
+        let tol = rough(fa, fc);
+        let mut est_b = est(&op, Some(xa.clone()), Some(tol), its);
+        if tol > LOOSE && f_of(est_b.rho).abs() <= 1e3 * tol {
+            est_b = est(&op, Some(est_b.x), Some(LOOSE), its);
+        }
+        fb = f_of(est_b.rho);
+        xb = est_b.x;
         // The loose estimates carry errors up to about 1e-11 (Ritz values
         // of a non-normal operator): closer than that to ρ̂ = 1, the sign
         // of ln ρ̂ means nothing.
-        if fm.abs() <= 1e-11 {
-            lo = mid;
-            hi = mid;
+        if fb.abs() <= 1e-11 {
+            (c, xc) = (b, xb.clone());
+            fc = fb;
+            break;
         }
     }
+    // The bracket's ends, the side below 1 first.
+    let ((lo, x_lo), (hi, x_hi)) = if fb < 0.0 && fc >= 0.0 {
+        ((b, xb), (c, xc))
+    } else if fb >= 0.0 && fc < 0.0 {
+        ((c, xc), (b, xb))
+    } else {
+        ((b, xb.clone()), (b, xb))
+    };
     let s_hat = 0.5 * (lo + hi);
     report.s_star = Some(s_hat);
     // Verified ends: ρ < 1 below, ρ ≥ 1 above, each at the narrowest
@@ -713,7 +908,7 @@ fn s_star(
     let low = narrowest(&mut |w| {
         let sl = s_hat * (1.0 - w);
         at(sl).is_ok_and(|op| {
-            let e = est(&op, Some(x_lo.clone()), false, its);
+            let e = est(&op, Some(x_lo.clone()), None, its);
             op.below_or_lyapunov(&e.x, e.rho, 1.0)
         })
     })
@@ -721,7 +916,7 @@ fn s_star(
     let high = narrowest(&mut |w| {
         let sh = s_hat * (1.0 + w);
         at(sh).is_ok_and(|op| {
-            let e = est(&op, Some(x_hi.clone()), false, its);
+            let e = est(&op, Some(x_hi.clone()), None, its);
             op.at_least(&e.x, 1.0)
         })
     })
