@@ -48,7 +48,23 @@
 //! `s*` scales every channel variance of every mode by `s` (input-channel
 //! variances too; the cross terms of link and input noise by `s²`) and is
 //! bracketed the same way: below, a checked `ρ < 1`; above, a checked
-//! `ρ ≥ 1`.
+//! `ρ ≥ 1`. `ŝ*` itself is the root of `ln ρ̂(s)`, bracketed by doubling
+//! and found by Brent's method; the estimates that only steer the search
+//! (far from the root) are rough (relative residual `10⁻⁵·|ln ρ̂|` of the
+//! bracket's ends, at most `1e-7`), redone loose where they come out
+//! within a thousand times that of `ρ̂ = 1`. None of them enters a bracket:
+//! the bracket's ends are strict estimates, checked.
+//!
+//! # How far it scales
+//!
+//! An application of `𝒯` costs `O(d²·nnz)` per mode (`nnz` the entries
+//! of a row of `Â`: the Laplacian's pattern times `n`), the Arnoldi basis
+//! `36·S·d(d+1)/2` numbers, streamed from memory two or three times per
+//! application. Measured (README, performance): double integrators on a
+//! ring of 100 agents (`d = 198`), two modes, 6–8 s; four modes with
+//! different graphs 22 s; with 300 agents (`d = 598`) the first strict
+//! estimate alone takes over ten minutes. Where the modes' slow dynamics
+//! nearly tie, thousands of applications are needed.
 
 use std::time::Instant;
 
@@ -245,9 +261,9 @@ impl Coupled {
     /// method stops when `ρ̂` and `X` have settled to rounding or after
     /// [`MAX_ITERATIONS`]; with `loose`, at `1e-11` relative change of `ρ̂`
     /// and `1e-8` of `X` (the steps of the s* search, which verify
-    /// nothing). On the jammed ring of 20 agents: 1 152 applications in all
+    /// nothing). On the jammed ring of 20 agents: 1 000 applications in all
     /// (ρ, its bracket and s*) against 29 416 by the power method alone;
-    /// of 100 agents 3 835 against 141 490. (Arnoldi restarted explicitly
+    /// of 100 agents 3 559 against 141 490. (Arnoldi restarted explicitly
     /// from one Ritz vector, tried before, oscillated: its Ritz values of
     /// largest real part on these non-normal operators wander outside the
     /// spectrum until the basis holds the cluster below ρ.)
