@@ -229,6 +229,23 @@ fn a_rarely_visited_bad_mode_keeps_consensus_and_a_trap_does_not() {
 }
 
 #[test]
+fn a_mode_that_is_left_for_good_does_not_leave_the_verdict_undecided() {
+    // Mode 2 (alone: no consensus) is never entered and is left with
+    // probability 0.5: ρ is mode 1's, and the Perron tuple vanishes on
+    // mode 2 (to rounding, of either sign). The ρ < 1 check replaces that
+    // part by mode 2's own Lyapunov sum; before, the verdict rested on the
+    // sign of rounding errors (an undecided point of the stability map).
+    let bad = "[[markov.mode]]\nname = \"bad\"\n[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\nvariance = 2.0\n";
+    let s = scenario(&format!(
+        "{HEAD}[markov]\ntransition = [[1.0, 0.0], [0.5, 0.5]]\n[[markov.mode]]\nname = \"good\"\n{bad}"
+    ));
+    let r = check_against_reference(&s, "left for good");
+    assert_eq!(r.mean_square_stable, Some(true), "ρ = {}", r.rho);
+    let upper = r.rho_upper.expect("a verified upper bound");
+    assert!(upper - r.rho <= 1e-6 * r.rho, "[{}, {upper}]", r.rho_lower);
+}
+
+#[test]
 fn a_rarely_visited_disconnected_mode_keeps_consensus() {
     // In mode 2 the graph falls apart into {1, 2} and {3, 4}; entered with
     // probability 0.05 and left with 0.9, the network still agrees.
