@@ -189,7 +189,7 @@ impl Coupled {
 
     /// `T_s(X_s)` of every mode `s`.
     fn mode_values(&self, x: &[Matrix]) -> Vec<Matrix> {
-        let mut work = Work::new(self);
+        let mut work = Work::new(self, false);
         self.mode_values_into(x, &mut work, true);
         work.values
     }
@@ -293,7 +293,7 @@ impl Coupled {
         // Thick-restart Arnoldi first ([`super::arnoldi`]); its vector
         // then starts the power method, which confirms it in a few steps
         // (or, where Arnoldi did not converge, finds the pair itself).
-        let mut work = Work::new(self);
+        let mut work = Work::new(self, true);
         let mut apply = |v: &[f64], out: &mut [f64]| self.apply_packed(v, &mut work, out);
         let mut packed = vec![0.0; self.packed_len()];
         self.pack(&start, &mut packed);
@@ -609,10 +609,15 @@ struct Work {
 }
 
 impl Work {
-    fn new(op: &Coupled) -> Work {
+    /// The buffers for `op`, the unpacked tuple's only `with_tuple`.
+    fn new(op: &Coupled, with_tuple: bool) -> Work {
         let (d, sn) = (op.d, op.modes.len());
         Work {
-            tuple: vec![Matrix::zeros(d, d); sn],
+            tuple: if with_tuple {
+                vec![Matrix::zeros(d, d); sn]
+            } else {
+                Vec::new()
+            },
             scratch: (0..sn).map(|_| Scratch::new(d)).collect(),
             values: vec![Matrix::zeros(d, d); sn],
         }
