@@ -399,13 +399,18 @@ fn monte_carlo_follows_the_exact_mean_square(
 /// A cycle that switches to a path, the runs from given states in the
 /// path; `channel` the base `[channel]` keys, `path` the path's.
 fn cycle_and_path(channel: &str, path: &str) -> Scenario {
-    scenario(&format!(
+    scenario(&cycle_and_path_text(HEAD, channel, path))
+}
+
+/// The text of [`cycle_and_path`] on the agents and protocol of `head`.
+fn cycle_and_path_text(head: &str, channel: &str, path: &str) -> String {
+    format!(
         "{}[simulation]\nruns = 4000\nsteps = 30\nseed = 11\nx0 = [[1.0, 0.0], [-1.0, 0.5], [0.5, -0.5], [2.0, 1.0]]\n\
          [markov]\ntransition = [[0.7, 0.3], [0.4, 0.6]]\ninitial = [0.0, 1.0]\n\
          [[markov.mode]]\nname = \"cycle\"\n\
          [[markov.mode]]\nname = \"path\"\n[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\n{path}\n",
-        HEAD.replace("variance = 0.2\n", channel)
-    ))
+        head.replace("variance = 0.2\n", channel)
+    )
 }
 
 #[test]
@@ -421,6 +426,33 @@ fn the_switching_monte_carlo_follows_the_exact_mean_square() {
     // Dropout, a delivery probability per mode (the lanes).
     let s = cycle_and_path("model = \"dropout\"\ndelivery = 0.9\n", "delivery = 0.6");
     monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "dropout on each lane's mode");
+}
+
+/// [`cycle_and_path`] with two inputs (`B = I`, a 2 × 2 gain).
+fn two_input_cycle_and_path(channel: &str, path: &str) -> Scenario {
+    let head = HEAD
+        .replace("B = [[0.0], [1.0]]", "B = [[1.0, 0.0], [0.0, 1.0]]")
+        .replace("[[-0.4, -1.1]]", "[[-0.6, -0.4], [-0.1, -0.9]]");
+    let s = scenario(&cycle_and_path_text(&head, channel, path));
+    assert_eq!(s.agent.inputs(), 2);
+    s
+}
+
+#[test]
+fn the_gaussian_switching_monte_carlo_of_two_input_agents_runs_in_the_lanes_and_follows_the_exact_mean_square()
+ {
+    use robust_consensus::simulation::NoiseSampling;
+    // The m-vector aggregated draw on each lane's mode's links (covariance
+    // σ_l² Σ cⱼcⱼᵀ over them), against the coupled recursion's D(k).
+    let s = two_input_cycle_and_path("variance = 0.2\n", "variance = 0.5");
+    let lanes = monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "each lane's mode");
+    let scalar = monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::PerLink, "scalar kernel");
+    assert_eq!(lanes, scalar);
+    // Dropout of two-input agents runs in the scalar kernel, one delivery
+    // per link for the whole input vector (its inputs were read as one
+    // input's before: inside the interval at 1 of 31 steps).
+    let s = two_input_cycle_and_path("model = \"dropout\"\ndelivery = 0.9\n", "delivery = 0.6");
+    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "scalar kernel");
 }
 
 #[test]

@@ -792,6 +792,19 @@ mod tests {
                 "{SWITCHING_HEAD}[channel]\nmodel = \"dropout\"\ndelivery = 0.9\n{SWITCHING_MODES}\
                  [markov.mode.channel]\ndelivery = 0.5\n"
             ),
+            // Markov switching of multi-input agents (the generic loop with
+            // the union links masked per lane), Gaussian links under a
+            // variance per mode: two inputs with input noise; three inputs
+            // (drones) with a thinner graph in the second mode.
+            format!(
+                "{}[channel]\nvariance = 0.3\ninput_variance = 0.05\n{SWITCHING_MODES}\
+                 [markov.mode.channel]\nvariance = 0.6\n",
+                SWITCHING_HEAD.replace("[[0.0], [0.0], [1.0]]", "[[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]")
+            ),
+            format!(
+                "{DRONES}[markov]\ntransition = [[0.8, 0.2], [0.3, 0.7]]\n[[markov.mode]]\nname = \"near\"\n\
+                 [[markov.mode]]\nname = \"far\"\n[markov.mode.graph]\nradius = 0.07\n[markov.mode.channel]\nvariance = 0.8\n"
+            ),
             // Two inputs, a leader and noise-free links, five states.
             "[agent]\nA = [[1,0.1,0,0,0],[0,1,0.1,0,0],[0,0,1,0,0],[0,0,0,1,0.1],[0,0,0,0,1]]\n\
              B = [[0,0],[0,0],[0.1,0],[0,0],[0,0.1]]\n\

@@ -155,9 +155,13 @@ impl Simulator {
             scratch,
             sums: sums_next,
             rng,
-            modes: _,
+            modes,
         } = p;
         let Scratch { z, zi, xi } = scratch;
+        // Markov switching in the lanes: each union link's modes (the
+        // generic loop below; the AVX-512 chunks do not take modes).
+        let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
+        let wide = WIDE && modes.is_none();
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
         let mut d = [0.0; LANES];
         let threshold = self.dropout_threshold;
@@ -172,7 +176,7 @@ impl Simulator {
                 rng.fill_normals(&mut zi[..c1 - c0]);
             }
             #[cfg(target_arch = "x86_64")]
-            if WIDE && NS > 0 && MS > 0 && self.kernel == Kernel::AggregatedGaussian {
+            if wide && NS > 0 && MS > 0 && self.kernel == Kernel::AggregatedGaussian {
                 let chunk = GaussianChunk {
                     x: &mut x[(c0 - first) * n..(c1 - first) * n],
                     y,
@@ -193,7 +197,7 @@ impl Simulator {
                 continue;
             }
             #[cfg(target_arch = "x86_64")]
-            if WIDE && NS > 0 && MS > 0 && self.kernel == Kernel::Dropout {
+            if wide && NS > 0 && MS > 0 && self.kernel == Kernel::Dropout {
                 let chunk = GaussianChunk {
                     x: &mut x[(c0 - first) * n..(c1 - first) * n],
                     y,
@@ -213,13 +217,18 @@ impl Simulator {
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
                 let yi = &y[i * m..(i + 1) * m];
                 let mut u = [[0.0; LANES]; MAX_INPUTS];
-                match self.kernel {
-                    Kernel::AggregatedGaussian => {
+                match (self.kernel, modes) {
+                    (Kernel::AggregatedGaussian, Some(step)) => {
+                        let zq = &z[(i - c0) * m..(i - c0 + 1) * m];
+                        let (from, mk) = (&self.in_from[s..e], &mask[s..e]);
+                        modes::aggregated_multi_modes(y, m, from, mk, step, zq, i, &mut u[..m]);
+                    }
+                    (Kernel::AggregatedGaussian, None) => {
                         let zq = &z[(i - c0) * m..(i - c0 + 1) * m];
                         let from = &self.in_from[s..e];
                         lanes::aggregated_multi(y, m, from, self.link_var(s, e), zq, i, &mut u[..m]);
                     }
-                    Kernel::Dropout => {
+                    (Kernel::Dropout, None) => {
                         for &j in &self.in_from[s..e] {
                             let yj = &y[j as usize * m..(j as usize + 1) * m];
                             let r = rng.next_u32();

@@ -14,8 +14,12 @@
 //! is a per-lane vector of the step.
 //!
 //! Where it applies (else the scalar kernel runs each step's mode, which
-//! takes any switching network): single-input agents, at most eight
-//! modes, in every mode either independent Gaussian links under one
+//! takes any switching network): at most [`lanes::MAX_INPUTS`] inputs
+//! (multi-input agents in the generic pass of [`super::lane_multi`],
+//! compiled for every instruction set, with [`aggregated_multi_modes`],
+//! Gaussian links only: multi-input dropout switching stays in the scalar
+//! kernel, with per-channel draws; single-input agents also in the
+//! AVX-512 chunks), at most eight modes, in every mode either independent Gaussian links under one
 //! variance (aggregated sampling; a noise-free mode is a variance of 0)
 //! or Bernoulli dropout under one delivery probability, the same kind in
 //! every mode, and the same input channels in every mode. The mode chain
@@ -90,7 +94,7 @@ impl Simulator {
                     .zip(&modes[0].input_sd)
                     .all(|(a, b)| a.to_bits() == b.to_bits())
         });
-        if self.m != 1 || modes.is_empty() || modes.len() > 8 || !same_inputs {
+        if self.m > lanes::MAX_INPUTS || modes.is_empty() || modes.len() > 8 || !same_inputs {
             return self;
         }
         let var: Option<Vec<f64>> = modes.iter().map(gaussian).collect();
@@ -98,6 +102,9 @@ impl Simulator {
         // Noise-free in every mode: the Gaussian kind with variances 0.
         let (kernel, var, threshold) = match (var, threshold) {
             (Some(v), _) => (Kernel::AggregatedGaussian, v, Vec::new()),
+            // Dropout switching of multi-input agents stays in the scalar
+            // kernel (module docs).
+            (None, Some(_)) if self.m > 1 => return self,
             (None, Some(t)) => (Kernel::Dropout, Vec::new(), t),
             (None, None) => return self,
         };
@@ -170,6 +177,62 @@ pub(super) fn aggregated_modes(
         }
     }
     std::array::from_fn(|l| (step.var[l] * s2[l]).sqrt().mul_add(z[l], s1[l]))
+}
+
+/// [`lanes::aggregated_multi`] on the links of each lane's mode (`m ≥ 2`
+/// inputs): per link in link order, for the lanes whose mode has it,
+/// `cₚ = yᵢₚ − yⱼₚ`, `s₁ₚ ← s₁ₚ + cₚ` and `Cₚq ← fma(cₚ, c_q, Cₚq)` for
+/// `p ≤ q` in packed order; then `C ← σ_l²·C` with lane `l`'s mode's
+/// variance, and `u = s₁ + L z` ([`lanes::factor_times`]). The lanes whose
+/// mode lacks a link add nothing for it (the same bits in every build:
+/// this generic code is the only one for switching multi-input agents).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)] // the pieces of one agent's draw
+pub(super) fn aggregated_multi_modes(
+    y: &[lanes::V],
+    m: usize,
+    from: &[u32],
+    mask: &[u8],
+    step: &LaneStep,
+    z: &[lanes::V],
+    i: usize,
+    u: &mut [lanes::V],
+) {
+    use lanes::{LANES, MAX_INPUTS, MAX_PAIRS};
+    let yi = &y[i * m..(i + 1) * m];
+    let mut c = [[0.0; LANES]; MAX_PAIRS];
+    let mut s1 = [[0.0; LANES]; MAX_INPUTS];
+    for (&j, &mk) in from.iter().zip(mask) {
+        let yj = &y[j as usize * m..(j as usize + 1) * m];
+        let k = step.lanes[mk as usize];
+        let mut d = [[0.0; LANES]; MAX_INPUTS];
+        for p in 0..m {
+            for l in 0..LANES {
+                if k >> l & 1 != 0 {
+                    d[p][l] = yi[p][l] - yj[p][l];
+                    s1[p][l] += d[p][l];
+                }
+            }
+        }
+        let mut pq = 0;
+        for p in 0..m {
+            for q in p..m {
+                for l in 0..LANES {
+                    if k >> l & 1 != 0 {
+                        c[pq][l] = d[p][l].mul_add(d[q][l], c[pq][l]);
+                    }
+                }
+                pq += 1;
+            }
+        }
+    }
+    for cpq in c[..m * (m + 1) / 2].iter_mut() {
+        for (cl, vl) in cpq.iter_mut().zip(&step.var) {
+            *cl *= vl;
+        }
+    }
+    u[..m].copy_from_slice(&s1[..m]);
+    lanes::factor_times(m, &mut c, z, u);
 }
 
 /// `(Σⱼ cⱼ, σ²·Σⱼ cⱼ²)` of [`aggregated_modes`] in AVX-512 registers, each

@@ -159,7 +159,14 @@ impl Simulator {
                 y[i * m + r] = row.iter().zip(xi).map(|(a, b)| a * b).sum();
             }
         }
-        match self.kernel {
+        // The aggregated and the dropout loops below read one input per
+        // agent; multi-input agents take the per-channel draws (the same
+        // law: one gain per link for the whole input vector).
+        let kernel = match self.kernel {
+            Kernel::AggregatedGaussian | Kernel::Dropout if m > 1 => Kernel::General,
+            k => k,
+        };
+        match kernel {
             Kernel::Deterministic => {
                 for i in 0..na {
                     for r in 0..m {
