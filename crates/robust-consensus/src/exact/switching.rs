@@ -85,6 +85,12 @@ pub const MAX_ITERATIONS: usize = 20_000;
 /// The most terms of the Lyapunov tuple of [`Coupled::below`].
 pub const NEUMANN_TERMS: usize = 3000;
 
+/// The most terms of the transient modes' Lyapunov sum in
+/// [`Coupled::below`] (it is tried at every width of a bracket: a mode
+/// that decays too slowly for this many terms only leaves the check
+/// failing, at the cost of this many applications).
+pub const RESTRICTED_TERMS: usize = 300;
+
 /// From this `(N − 1)·n` on, the modes' operators are applied in parallel.
 pub const PARALLEL_DIMENSION: usize = 100;
 
@@ -522,7 +528,7 @@ impl Coupled {
     /// `Z = Σ_{k<K} (𝒯_N/θ)ᵏ(I)` on the modes `within` (zero on the
     /// others), `𝒯_N` the part of `𝒯` that maps those modes into
     /// themselves, so that `θZ − 𝒯_N(Z) = θI − 𝒯_Nᴷ(I)/θᴷ⁻¹`; None when
-    /// the terms do not fall below 1e-6 within [`NEUMANN_TERMS`].
+    /// the terms do not fall below 1e-6 within [`RESTRICTED_TERMS`].
     fn restricted_lyapunov(&self, within: &[bool], theta: f64) -> Option<Vec<Matrix>> {
         let d = self.d;
         let masked = |v: Vec<Matrix>| -> Vec<Matrix> {
@@ -548,7 +554,7 @@ impl Coupled {
             })
             .collect();
         let mut sum = term.clone();
-        for _ in 0..NEUMANN_TERMS {
+        for _ in 0..RESTRICTED_TERMS {
             term = masked(self.apply(&term));
             let big = term
                 .iter()
