@@ -198,7 +198,8 @@ pub(super) struct Dense {
     pub(super) terms: Vec<(SparseVec, SparseVec, f64)>,
     /// The terms grouped by equal `u_c` (the links into one agent share
     /// it): each group's distinct `u` once, with its terms' indices, so
-    /// that [`Dense::apply_value_into`] adds one outer product per group.
+    /// that [`Dense::apply_value_into`] adds one outer product per group
+    /// (any number of inputs).
     u_groups: Vec<(SparseVec, Vec<usize>)>,
 }
 
@@ -499,17 +500,7 @@ impl Dense {
                 }
             }
         }
-        // W = Zᵀ by 8 × 8 blocks.
-        const B: usize = 8;
-        for jb in (0..d).step_by(B) {
-            for ib in (0..d).step_by(B) {
-                for j in jb..(jb + B).min(d) {
-                    for i in ib..(ib + B).min(d) {
-                        w[(j, i)] = z[(i, j)];
-                    }
-                }
-            }
-        }
+        w.copy_from(z.transpose());
         for (j, row) in self.a_rows.iter().enumerate() {
             let tj = t
                 .col_mut(j)
@@ -605,9 +596,15 @@ impl Dense {
             }
             return;
         }
-        for (u, v, w) in &self.terms {
-            let core = self.core(x, v, false);
-            self.add_outer(t, u, &core, *w, false);
+        // Several inputs: the `m × m` cores of the terms sharing `u`
+        // weighted and summed, then one outer product per group.
+        for (u, members) in &self.u_groups {
+            let mut core = Matrix::zeros(self.m, self.m);
+            for &ti in members {
+                let (_, v, w) = &self.terms[ti];
+                core += self.core(x, v, false) * faer::Scale(*w);
+            }
+            self.add_outer(t, u, &core, 1.0, false);
         }
     }
 

@@ -85,8 +85,8 @@ pub const MAX_ITERATIONS: usize = 20_000;
 /// The most terms of the Lyapunov tuple of [`Coupled::below`].
 pub const NEUMANN_TERMS: usize = 3000;
 
-/// The most terms of the transient modes' Lyapunov sum in
-/// [`Coupled::below`] (it is tried at every width of a bracket: a mode
+/// The most terms of the transient modes' Lyapunov sum
+/// ([`Coupled::lyapunov_sum`]) in [`Coupled::below`] (it is tried at every width of a bracket: a mode
 /// that decays too slowly for this many terms only leaves the check
 /// failing, at the cost of this many applications).
 pub const RESTRICTED_TERMS: usize = 300;
@@ -445,29 +445,9 @@ impl Coupled {
         if !settles {
             return false;
         }
-        let d = self.d;
-        let mut term: Vec<Matrix> = vec![Matrix::identity(d, d); self.modes.len()];
-        let mut sum = term.clone();
-        for _ in 0..NEUMANN_TERMS {
-            term = self.apply(&term);
-            for t in term.iter_mut() {
-                *t *= faer::Scale(1.0 / theta);
-            }
-            let big = term
-                .iter()
-                .map(|t| crate::linalg::max_abs(t.as_ref()))
-                .fold(0.0, f64::max);
-            for (sm, t) in sum.iter_mut().zip(&term) {
-                *sm += t;
-            }
-            if !big.is_finite() {
-                return false;
-            }
-            if big <= 1e-6 {
-                return self.below(&sum, theta);
-            }
-        }
-        false
+        let every = vec![true; self.modes.len()];
+        self.lyapunov_sum(&every, theta, NEUMANN_TERMS)
+            .is_some_and(|sum| self.below(&sum, theta))
     }
 
     /// Whether `ρ(𝒯) < θ` is verified with `X + εI` (module docs).
@@ -476,7 +456,7 @@ impl Coupled {
     /// total trace: transient modes, which the Perron vector leaves, with
     /// rounding-level parts of either sign), those parts are also replaced
     /// by small multiples of `Σ_k (𝒯_N/θ)ᵏ(I)`, `𝒯_N` the flows among
-    /// those modes alone ([`Coupled::restricted_lyapunov`]), which satisfy
+    /// those modes alone ([`Coupled::lyapunov_sum`]), which satisfy
     /// their own inequality whenever those modes decay faster than θ.
     pub fn below(&self, x: &[Matrix], theta: f64) -> bool {
         let d = self.d;
@@ -506,7 +486,7 @@ impl Coupled {
         if !negligible.iter().any(|&n| n) || negligible.iter().all(|&n| n) {
             return false;
         }
-        let Some(z) = self.restricted_lyapunov(&negligible, theta) else {
+        let Some(z) = self.lyapunov_sum(&negligible, theta, RESTRICTED_TERMS) else {
             return false;
         };
         let z_diag = z.iter().map(trace).sum::<f64>() / (d * x.len()) as f64;
@@ -527,9 +507,10 @@ impl Coupled {
 
     /// `Z = Σ_{k<K} (𝒯_N/θ)ᵏ(I)` on the modes `within` (zero on the
     /// others), `𝒯_N` the part of `𝒯` that maps those modes into
-    /// themselves, so that `θZ − 𝒯_N(Z) = θI − 𝒯_Nᴷ(I)/θᴷ⁻¹`; None when
-    /// the terms do not fall below 1e-6 within [`RESTRICTED_TERMS`].
-    fn restricted_lyapunov(&self, within: &[bool], theta: f64) -> Option<Vec<Matrix>> {
+    /// themselves (all of `𝒯` when every mode is within), so that
+    /// `θZ − 𝒯_N(Z) = θI − 𝒯_Nᴷ(I)/θᴷ⁻¹`; None when the terms do not fall
+    /// below 1e-6 within `terms` (or overflow).
+    fn lyapunov_sum(&self, within: &[bool], theta: f64, terms: usize) -> Option<Vec<Matrix>> {
         let d = self.d;
         let masked = |v: Vec<Matrix>| -> Vec<Matrix> {
             v.into_iter()
@@ -554,7 +535,7 @@ impl Coupled {
             })
             .collect();
         let mut sum = term.clone();
-        for _ in 0..RESTRICTED_TERMS {
+        for _ in 0..terms {
             term = masked(self.apply(&term));
             let big = term
                 .iter()
@@ -765,7 +746,7 @@ fn rough(f_lo: f64, f_hi: f64) -> f64 {
 }
 
 /// Fills `ŝ*` and its verified bracket: `ρ̂(s)` is increasing in `s`;
-/// bracketed by doubling, then regula falsi on `ln ρ̂`, each power method
+/// bracketed by doubling, then Brent's method on `ln ρ̂`, each estimate
 /// started from the last `X`.
 fn s_star(
     report: &mut SwitchingReport,
@@ -775,14 +756,26 @@ fn s_star(
     its: &mut usize,
 ) {
     let f_of = |r: f64| r.max(1e-300).ln();
+    // A steering estimate: rough to `tol`, which tells the side of 1 and
+    // steers as well as a loose one in fewer applications; where its
+    // value comes out within a thousand times `tol` of ρ̂ = 1 it is redone
+    // loose from its own vector.
+    let steer = |op: &Coupled, start: Vec<Matrix>, tol: f64, its: &mut usize| {
+        let e = est(op, Some(start), Some(tol), its);
+        if tol > LOOSE && f_of(e.rho).abs() <= 1e3 * tol {
+            est(op, Some(e.x), Some(LOOSE), its)
+        } else {
+            e
+        }
+    };
     let Ok(zero) = at(0.0) else { return };
-    // Only the side of 1 matters here (and ln ρ̂(0) as the first end):
-    // roughly, unless it comes out close to 1.
-    let tol = rough(f_of(at_one.rho), f_of(at_one.rho));
-    let mut e0 = est(&zero, Some(at_one.x.clone()), Some(tol), its);
-    if tol > LOOSE && f_of(e0.rho).abs() <= 1e3 * tol {
-        e0 = est(&zero, Some(e0.x), Some(LOOSE), its);
-    }
+    // Only the side of 1 matters here (and ln ρ̂(0) as the first end).
+    let e0 = steer(
+        &zero,
+        at_one.x.clone(),
+        rough(f_of(at_one.rho), f_of(at_one.rho)),
+        its,
+    );
     if e0.rho >= 1.0 {
         // Even the noise-free switching network does not reach consensus.
         if zero.at_least(&e0.x, 1.0) {
@@ -803,14 +796,7 @@ fn s_star(
         let Ok(op) = at(hi) else { return };
         let e = match known.take() {
             Some(e) => e,
-            None => {
-                let tol = rough(f_lo, f_lo);
-                let mut e = est(&op, Some(x_lo.clone()), Some(tol), its);
-                if tol > LOOSE && f_of(e.rho).abs() <= 1e3 * tol {
-                    e = est(&op, Some(e.x), Some(LOOSE), its);
-                }
-                e
-            }
+            None => steer(&op, x_lo.clone(), rough(f_lo, f_lo), its),
         };
         x = e.x;
         let rho = e.rho;
@@ -832,7 +818,7 @@ fn s_star(
     // increasing and smooth but strongly convex across a wide first
     // bracket (ρ̂ grows fast past s*): regula falsi with the Illinois
     // halving, used before, took twelve steps on
-    // examples/markov/four-modes-100.toml where this takes seven.
+    // examples/markov/four-modes-100.toml where this takes ten.
     // Each estimate starts from the last point's tuple.
     let (mut a, mut fa, mut xa) = (lo, f_lo, x_lo);
     let (mut b, mut fb, mut xb) = (hi, f_hi, x);
@@ -884,15 +870,7 @@ fn s_star(
         (a, fa, xa) = (b, fb, xb.clone());
         b += if d.abs() > tol1 { d } else { tol1.copysign(xm) };
         let Ok(op) = at(b) else { return };
-        // Far from the root a rough estimate tells the side and steers
-        // as well as a loose one, in fewer applications; where its value
-        // comes out within a thousand times its tolerance of ρ̂ = 1, it
-        // is redone loose from its own vector.
-        let tol = rough(fa, fc);
-        let mut est_b = est(&op, Some(xa.clone()), Some(tol), its);
-        if tol > LOOSE && f_of(est_b.rho).abs() <= 1e3 * tol {
-            est_b = est(&op, Some(est_b.x), Some(LOOSE), its);
-        }
+        let est_b = steer(&op, xa.clone(), rough(fa, fc), its);
         fb = f_of(est_b.rho);
         xb = est_b.x;
         // The loose estimates carry errors up to about 1e-11 (Ritz values
