@@ -273,15 +273,25 @@ impl Exact {
 
     /// `M(θ)` and its Perron bracket (None: θ not above `ρ(T₀)`).
     pub fn phi(&self, theta: f64, warm: Option<&[f64]>) -> Option<(Reduced, Perron)> {
+        self.phi_with_matrix(theta, warm).map(|(red, _, p)| (red, p))
+    }
+
+    /// [`Exact::phi`] with the matrix `M(θ)` itself.
+    fn phi_with_matrix(&self, theta: f64, warm: Option<&[f64]>) -> Option<(Reduced, Matrix, Perron)> {
         let red = operator::reduced(&self.model, &self.structure, theta)?;
         let m = red.combined(1.0);
         let p = perron_of(self.model.m, &m, warm, PERRON_TOL, PERRON_ITER);
-        Some((red, p))
+        Some((red, m, p))
     }
 
     /// ρ(T) (module docs): the root of `ρ(M(θ)) = 1`, found by a safeguarded
     /// secant on `ln ρ(M)` against `ln(θ − ρ(T₀))` — nearly linear when the
-    /// noise excites the slowest mean mode, which has a pole at ρ(T₀).
+    /// noise excites the slowest mean mode, which has a pole at ρ(T₀) —
+    /// steered, where the pole is of rank one (one input, modal path, a
+    /// simple slowest eigenvalue), by the secular step of
+    /// [`operator::Pole`]: on regular6-1000, where ρ(T) − ρ(T₀) = 6.5e-9,
+    /// four evaluations of `M(θ)` (θ = 1, the step from it, the step that
+    /// lands on the root, one verification probe) instead of eight.
     /// Also returns `M(1)` with its Perron bracket when it was evaluated.
     pub fn spectral_radius_and_unit(&self) -> (Radius, Option<(Reduced, Perron)>) {
         let r0 = self.mean_radius;
@@ -300,9 +310,12 @@ impl Exact {
         // the lower end, one classified Below lowers the upper end.
         let mut ver = [r0, f64::INFINITY];
         // g(θ) = ln ρ(M(θ)) with its bracket; None: θ not above ρ(T₀).
+        let pole = operator::Pole::of(&self.model, &self.structure, self.slowest_mode.0, r0);
+        let proposal: std::cell::Cell<Option<f64>> = std::cell::Cell::new(None);
         let mut eval =
             |theta: f64, warm: &mut Option<Vec<f64>>, ver: &mut [f64; 2]| -> Option<(f64, f64, f64)> {
-                let (red, p) = self.phi(theta, warm.as_deref())?;
+                let (red, m, p) = self.phi_with_matrix(theta, warm.as_deref())?;
+                proposal.set(pole.as_ref().and_then(|pl| pl.step(&self.model, theta, &m)));
                 *warm = Some(p.vector.clone());
                 match classify(&p) {
                     Some(true) => ver[0] = ver[0].max(theta),
@@ -364,9 +377,22 @@ impl Exact {
             if ver[1] - ver[0] <= RADIUS_TOL * ver[1] && ver[1].is_finite() {
                 break;
             }
-            // Before a bracket: the pole model ρ(M) ∝ 1/(θ − ρ(T₀)) (slope −1
-            // in x), at most 8 e-folds a step. Then Illinois regula falsi.
+            // The secular step of the pole model (operator::Pole), where it
+            // applies and stays within the bracket (before one: on the open
+            // side, within 40 e-folds). Otherwise, before a bracket, the pole
+            // model ρ(M) ∝ 1/(θ − ρ(T₀)) (slope −1 in x), at most 8 e-folds a
+            // step; then a pole-plus-background model or Illinois regula falsi.
+            let secular = proposal
+                .take()
+                .map(|t| (t - r0).ln())
+                .filter(|&t| match (lo, hi) {
+                    (Some((xl, _)), Some((xh, _))) => t > xl.min(xh) && t < xl.max(xh),
+                    (None, Some((xh, _))) => t < xh && t > xh - 40.0,
+                    (Some((xl, _)), None) => t > xl && t < xl + 40.0,
+                    (None, None) => false,
+                });
             let next = match (lo, hi) {
+                _ if secular.is_some() => secular.unwrap_or(x),
                 (Some((xl, gl)), Some((xh, gh))) => {
                     let inside = |t: f64| t > xl.min(xh) && t < xl.max(xh);
                     // The pole-plus-background model ρ(M) ≈ a + c/(θ − ρ(T₀))

@@ -177,6 +177,114 @@ pub fn mean_radius(model: &MomentModel, modes: &[(f64, f64)]) -> (f64, usize) {
     best
 }
 
+/// The pole of `M(θ)` at `θ = ρ(T₀)` (single input, modal path, a simple
+/// slowest mode `k*`), for steering the search for `ρ(M(θ)) = 1`.
+///
+/// The kernel entry `z_θ(k*, k*)` is the only one with a pole at
+/// `θ = ρ(T₀) = ρ(F_{k*})²` (the other modes' loops are faster), and it
+/// enters `M(θ)` as the rank-one term `z_θ(k*, k*)·m nᵀ` with
+/// `m_h = Σ_{t ∈ h} w_t (v_tᵀ u_{k*})²` and `n_g = (u_gᵀ u_{k*})²`
+/// (`u_{k*}` the mode's eigenvector). Holding the rest of `M` at its value
+/// at `θ_j` (it is analytic at the pole, so it hardly moves near it),
+/// `det(I − M(θ)) = 0` becomes the secular equation
+/// `(z_θ − z_{θ_j}) · nᵀ(I − M(θ_j))⁻¹ m = 1`, solved for θ in closed form
+/// up to the monotone scalar `z_θ`. When the noise barely raises ρ(T)
+/// above ρ(T₀) (regular6-1000: by 6.5e-9) the root sits deep in the pole,
+/// which the pole-step search walked to at eight e-folds an evaluation; the
+/// secular step lands there from one evaluation. It only proposes where to
+/// evaluate next: every bracket end is still a verified evaluation.
+#[derive(Debug, Clone)]
+pub struct Pole {
+    /// `F_{k*}` row-major.
+    f: Vec<f64>,
+    m: Vec<f64>,
+    n: Vec<f64>,
+    /// ρ(T₀).
+    r0: f64,
+}
+
+impl Pole {
+    /// None: several inputs, not the modal path, or a repeated slowest
+    /// eigenvalue (the pole term is then not of rank one).
+    pub fn of(model: &MomentModel, structure: &Structure, slowest: f64, r0: f64) -> Option<Pole> {
+        let Structure::Modal { lambda, u, .. } = structure else {
+            return None;
+        };
+        if model.m != 1 || model.block() != 1 || r0.is_nan() || r0 <= 0.0 {
+            return None;
+        }
+        let k = lambda.iter().position(|&l| l == slowest)?;
+        let scale = lambda.iter().fold(0.0f64, |a, &l| a.max(l.abs()));
+        if lambda
+            .iter()
+            .enumerate()
+            .any(|(j, &l)| j != k && (l - slowest).abs() <= 1e-8 * scale)
+        {
+            return None;
+        }
+        let col = |i: usize| u[(i, k)];
+        let dot = |v: &[(usize, f64)]| v.iter().map(|&(i, c)| c * col(i)).sum::<f64>();
+        let mut m = vec![0.0; model.groups.len()];
+        for t in &model.terms {
+            let q = dot(&t.v);
+            m[t.group] += t.w * q * q;
+        }
+        let n: Vec<f64> = model
+            .groups
+            .iter()
+            .map(|g| {
+                let q = dot(g);
+                q * q
+            })
+            .collect();
+        let loop_k = model.closed_loop(slowest);
+        let nn = model.n;
+        let f = (0..nn * nn).map(|i| loop_k[(i / nn, i % nn)]).collect();
+        Some(Pole { f, m, n, r0 })
+    }
+
+    fn z(&self, model: &MomentModel, theta: f64, work: &mut Vec<f64>) -> f64 {
+        kernel_entry(&self.f, &self.f, &model.b, &model.k, theta, work)
+    }
+
+    /// The root of the secular equation from `M(θ_j)` (`mj`, at `θ_j`), if
+    /// it has one above ρ(T₀).
+    pub fn step(&self, model: &MomentModel, theta_j: f64, mj: &Matrix) -> Option<f64> {
+        let g = mj.nrows();
+        if g != self.m.len() {
+            return None;
+        }
+        let shifted = Matrix::from_fn(g, g, |i, j| if i == j { 1.0 } else { 0.0 } - mj[(i, j)]);
+        let rhs = Matrix::from_fn(g, 1, |i, _| self.m[i]);
+        let y = faer::linalg::solvers::Solve::solve(&shifted.partial_piv_lu(), rhs.as_ref());
+        let beta: f64 = (0..g).map(|i| self.n[i] * y[(i, 0)]).sum();
+        let mut work = Vec::new();
+        let zj = self.z(model, theta_j, &mut work);
+        let target = zj + 1.0 / beta;
+        if !(beta.is_finite() && beta != 0.0 && target.is_finite() && target > 0.0 && zj.is_finite()) {
+            return None;
+        }
+        // z_θ decreases from +∞ (θ → ρ(T₀)⁺) to 0: bisect in ln(θ − ρ(T₀)).
+        let (mut a, mut b) = ((1e-15 * self.r0).ln(), (1e3 * self.r0.max(theta_j)).ln());
+        let at = |x: f64, w: &mut Vec<f64>| self.z(model, self.r0 + x.exp(), w);
+        if !(at(a, &mut work) > target && at(b, &mut work) < target) {
+            return None;
+        }
+        for _ in 0..200 {
+            let c = 0.5 * (a + b);
+            if at(c, &mut work) > target {
+                a = c;
+            } else {
+                b = c;
+            }
+            if b - a <= 1e-13 {
+                break;
+            }
+        }
+        Some(self.r0 + (0.5 * (a + b)).exp())
+    }
+}
+
 /// Solves `Z − F_k Z F_lᵀ/θ = bbᵀ/θ` and returns `kᵀ Z k`.
 fn kernel_entry(fk: &[f64], fl: &[f64], b: &[f64], k: &[f64], theta: f64, work: &mut Vec<f64>) -> f64 {
     let n = b.len();
