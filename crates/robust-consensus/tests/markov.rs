@@ -425,22 +425,37 @@ fn the_switching_monte_carlo_follows_the_exact_mean_square() {
     assert_eq!(lanes, scalar);
     // Dropout, a delivery probability per mode (the lanes).
     let s = cycle_and_path("model = \"dropout\"\ndelivery = 0.9\n", "delivery = 0.6");
-    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "dropout on each lane's mode");
+    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "dropout on each lane's mode"); // Links with variances of their own in both modes (the lanes read
+    // each union link's variance in each lane's mode).
+    let s = cycle_and_path(PER_LINK_CYCLE, PER_LINK_PATH);
+    let lanes = monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "each lane's mode");
+    let scalar = monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::PerLink, "scalar kernel");
+    assert_eq!(lanes, scalar);
 }
+
+/// Per-link variances of the cycle (base `[channel]`) and of the path mode.
+const PER_LINK_CYCLE: &str = "variance = 0.2\n[[channel.link]]\nfrom = 4\nto = 1\nvariance = 0.8\n\
+    [[channel.link]]\nfrom = 2\nto = 3\nvariance = 0.0\n";
+const PER_LINK_PATH: &str = "variance = 0.5\n[[markov.mode.channel.link]]\nfrom = 2\nto = 1\nvariance = 1.2\n\
+    [[markov.mode.channel.link]]\nfrom = 3\nto = 4\nvariance = 0.05\n";
 
 /// [`cycle_and_path`] with two inputs (`B = I`, a 2 × 2 gain).
 fn two_input_cycle_and_path(channel: &str, path: &str) -> Scenario {
-    let head = HEAD
-        .replace("B = [[0.0], [1.0]]", "B = [[1.0, 0.0], [0.0, 1.0]]")
-        .replace("[[-0.4, -1.1]]", "[[-0.6, -0.4], [-0.1, -0.9]]");
-    let s = scenario(&cycle_and_path_text(&head, channel, path));
+    let s = scenario(&two_input_cycle_and_path_text(channel, path));
     assert_eq!(s.agent.inputs(), 2);
     s
 }
 
+/// The text of [`two_input_cycle_and_path`].
+fn two_input_cycle_and_path_text(channel: &str, path: &str) -> String {
+    let head = HEAD
+        .replace("B = [[0.0], [1.0]]", "B = [[1.0, 0.0], [0.0, 1.0]]")
+        .replace("[[-0.4, -1.1]]", "[[-0.6, -0.4], [-0.1, -0.9]]");
+    cycle_and_path_text(&head, channel, path)
+}
+
 #[test]
-fn the_gaussian_switching_monte_carlo_of_two_input_agents_runs_in_the_lanes_and_follows_the_exact_mean_square()
- {
+fn the_switching_monte_carlo_of_two_input_agents_runs_in_the_lanes_and_follows_the_exact_mean_square() {
     use robust_consensus::simulation::NoiseSampling;
     // The m-vector aggregated draw on each lane's mode's links (covariance
     // σ_l² Σ cⱼcⱼᵀ over them), against the coupled recursion's D(k).
@@ -448,11 +463,21 @@ fn the_gaussian_switching_monte_carlo_of_two_input_agents_runs_in_the_lanes_and_
     let lanes = monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "each lane's mode");
     let scalar = monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::PerLink, "scalar kernel");
     assert_eq!(lanes, scalar);
-    // Dropout of two-input agents runs in the scalar kernel, one delivery
-    // per link for the whole input vector (its inputs were read as one
-    // input's before: inside the interval at 1 of 31 steps).
-    let s = two_input_cycle_and_path("model = \"dropout\"\ndelivery = 0.9\n", "delivery = 0.6");
-    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "scalar kernel");
+    // Links with variances of their own in both modes.
+    let s = two_input_cycle_and_path(PER_LINK_CYCLE, PER_LINK_PATH);
+    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "each lane's mode");
+    // Dropout of two-input agents, one delivery per link for the whole
+    // input vector: in the lanes (one masked draw per union link) and in
+    // the scalar kernel (whose aggregated loop read one input per agent
+    // before: inside the interval at 1 of 31 steps).
+    // 40 000 runs: ‖e‖² is heavy-tailed here (a path without its links
+    // drifts), so that 4000 runs put the sample mean below the exact D(k) at
+    // some seeds (inside at 23 of 31 steps at seed 11, in the lanes and, by
+    // the same law, in a per-link Gilbert–Elliott reference of the
+    // unswitched cycle: ratios 0.96–1.07 at 40 000 runs over seeds 11–14).
+    let text = two_input_cycle_and_path_text("model = \"dropout\"\ndelivery = 0.9\n", "delivery = 0.6");
+    let s = scenario(&text.replace("runs = 4000\n", "runs = 40000\n"));
+    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "dropout on each lane's mode");
 }
 
 #[test]

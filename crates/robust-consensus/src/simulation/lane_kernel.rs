@@ -460,7 +460,16 @@ impl Simulator {
                 let mut u = [0.0; LANES];
                 match (self.kernel, modes) {
                     (Kernel::AggregatedGaussian, Some(step)) => {
-                        u = modes::aggregated_modes(y, &self.in_from[s..e], &mask[s..e], step, &z[i - c0], i);
+                        let lv = modes::agent_link_var(self.lane_modes.as_deref(), s, e);
+                        u = modes::aggregated_modes(
+                            y,
+                            &self.in_from[s..e],
+                            &mask[s..e],
+                            step,
+                            lv,
+                            &z[i - c0],
+                            i,
+                        );
                     }
                     (Kernel::Dropout, Some(step)) => {
                         for (&j, &mk) in self.in_from[s..e].iter().zip(&mask[s..e]) {
@@ -577,7 +586,8 @@ impl Simulator {
                 // whose mode has it ([`modes::masked_links_avx512`]).
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
                 let step = p.modes.expect("a step with the lanes' modes");
-                modes::masked_scaled_links_avx512(p.y, yi, &self.in_from[s..e], &mask[s..e], step)
+                let lv = modes::agent_link_var(self.lane_modes.as_deref(), s, e);
+                modes::masked_scaled_links_avx512(p.y, yi, &self.in_from[s..e], &mask[s..e], step, lv)
             } else if BAND > 0 {
                 // The same sums with the neighbours at fixed distances,
                 // and the same product by the one variance.
@@ -805,6 +815,26 @@ mod tests {
                 "{DRONES}[markov]\ntransition = [[0.8, 0.2], [0.3, 0.7]]\n[[markov.mode]]\nname = \"near\"\n\
                  [[markov.mode]]\nname = \"far\"\n[markov.mode.graph]\nradius = 0.07\n[markov.mode.channel]\nvariance = 0.8\n"
             ),
+            // Links with variances of their own in the first mode (the
+            // masked AVX-512 links read each lane's mode's variance; the
+            // second mode names its model, so it drops them), one and two
+            // inputs.
+            format!(
+                "{SWITCHING_HEAD}[channel]\nvariance = 0.3\n[[channel.link]]\nfrom = 2\nto = 1\nvariance = 0.9\n\
+                 [[channel.link]]\nfrom = 5\nto = 4\nvariance = 0.0\n{SWITCHING_MODES}\
+                 [markov.mode.channel]\nmodel = \"gaussian\"\nvariance = 0.6\n"
+            ),
+            format!(
+                "{}[channel]\nvariance = 0.3\n[[channel.link]]\nfrom = 2\nto = 1\nvariance = 0.9\n{SWITCHING_MODES}\
+                 [markov.mode.channel]\nmodel = \"gaussian\"\nvariance = 0.6\n",
+                SWITCHING_HEAD.replace("[[0.0], [0.0], [1.0]]", "[[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]")
+            ),
+            // And drones under dropout, one delivery per mode.
+            format!(
+                "{}[markov]\ntransition = [[0.8, 0.2], [0.3, 0.7]]\n[[markov.mode]]\nname = \"near\"\n\
+                 [[markov.mode]]\nname = \"far\"\n[markov.mode.graph]\nradius = 0.07\n[markov.mode.channel]\ndelivery = 0.5\n",
+                DRONES.replace("variance = 0.4", "model = \"dropout\"\ndelivery = 0.8")
+            ),
             // Two inputs, a leader and noise-free links, five states.
             "[agent]\nA = [[1,0.1,0,0,0],[0,1,0.1,0,0],[0,0,1,0,0],[0,0,0,1,0.1],[0,0,0,0,1]]\n\
              B = [[0,0],[0,0],[0.1,0],[0,0],[0,0.1]]\n\
@@ -827,7 +857,10 @@ mod tests {
                 assert_eq!(sim.band, 2);
                 assert_eq!(sim.banded, [false, true, true, false]);
             }
-            if text.contains("channel.link") && s.agent.inputs() == 1 {
+            if text.contains("channel.link") && s.markov.is_some() {
+                // Each union link's variance in each mode.
+                assert!(sim.lane_modes.as_ref().is_some_and(|m| !m.link_var.is_empty()));
+            } else if text.contains("channel.link") && s.agent.inputs() == 1 {
                 assert!(sim.uniform_var.is_none());
                 // Both the unrolled degrees and the general loop.
                 let degree = |i: usize| sim.in_start[i + 1] - sim.in_start[i];

@@ -221,12 +221,35 @@ impl Simulator {
                     (Kernel::AggregatedGaussian, Some(step)) => {
                         let zq = &z[(i - c0) * m..(i - c0 + 1) * m];
                         let (from, mk) = (&self.in_from[s..e], &mask[s..e]);
-                        modes::aggregated_multi_modes(y, m, from, mk, step, zq, i, &mut u[..m]);
+                        let lv = modes::agent_link_var(self.lane_modes.as_deref(), s, e);
+                        modes::aggregated_multi_modes(y, m, from, mk, step, lv, zq, i, &mut u[..m]);
                     }
                     (Kernel::AggregatedGaussian, None) => {
                         let zq = &z[(i - c0) * m..(i - c0 + 1) * m];
                         let from = &self.in_from[s..e];
                         lanes::aggregated_multi(y, m, from, self.link_var(s, e), zq, i, &mut u[..m]);
+                    }
+                    (Kernel::Dropout, Some(step)) => {
+                        // One draw per union link; delivered in lane `l` when
+                        // lane `l`'s mode has the link and the draw is below
+                        // that mode's threshold (as for one input).
+                        for (&j, &mk) in self.in_from[s..e].iter().zip(&mask[s..e]) {
+                            let yj = &y[j as usize * m..(j as usize + 1) * m];
+                            let r = rng.next_u32();
+                            let k = step.lanes[mk as usize];
+                            let g: lanes::V = std::array::from_fn(|l| {
+                                if r[l] < step.threshold[l] && k >> l & 1 != 0 {
+                                    1.0
+                                } else {
+                                    0.0
+                                }
+                            });
+                            for p in 0..m {
+                                for l in 0..LANES {
+                                    u[p][l] += g[l] * (yi[p][l] - yj[p][l]);
+                                }
+                            }
+                        }
                     }
                     (Kernel::Dropout, None) => {
                         for &j in &self.in_from[s..e] {

@@ -11,16 +11,18 @@
 //! absent from a lane's mode adds nothing to that lane's sums (a masked
 //! add, the same operation in the AVX-512 and the portable code, so the
 //! same bits). Each mode's one link variance, or its dropout threshold,
-//! is a per-lane vector of the step.
+//! is a per-lane vector of the step; where some mode's links have
+//! variances of their own, every union link carries its variance in every
+//! mode ([`LaneModes::link_var`]) and the pass reads lane `l`'s from it.
 //!
 //! Where it applies (else the scalar kernel runs each step's mode, which
 //! takes any switching network): at most [`lanes::MAX_INPUTS`] inputs
 //! (multi-input agents in the generic pass of [`super::lane_multi`],
-//! compiled for every instruction set, with [`aggregated_multi_modes`],
-//! Gaussian links only: multi-input dropout switching stays in the scalar
-//! kernel, with per-channel draws; single-input agents also in the
-//! AVX-512 chunks), at most eight modes, in every mode either independent Gaussian links under one
-//! variance (aggregated sampling; a noise-free mode is a variance of 0)
+//! compiled for every instruction set, with [`aggregated_multi_modes`] for
+//! Gaussian links and one masked Bernoulli draw per union link for dropout;
+//! single-input agents also in the AVX-512 chunks), at most eight modes, in
+//! every mode either independent Gaussian links (aggregated sampling, one
+//! variance or a variance per link; a noise-free mode is a variance of 0)
 //! or Bernoulli dropout under one delivery probability, the same kind in
 //! every mode, and the same input channels in every mode. The mode chain
 //! of a run is drawn exactly as the scalar kernel draws it (its own
@@ -35,8 +37,15 @@ pub(super) struct LaneModes {
     /// For each incoming link of the union (aligned with
     /// `Simulator::in_from`), the modes that have it: bit `s` for mode `s`.
     pub(super) mask: Vec<u8>,
-    /// Each mode's one link variance `σ_s²` (Gaussian modes).
+    /// Each mode's one link variance `σ_s²` (Gaussian modes; 1 for every
+    /// mode when `link_var` is in use).
     pub(super) var: Vec<f64>,
+    /// Where some mode gives its links variances of their own: the
+    /// variance of every union link in every mode, `link_var[e·S + s]`
+    /// (`S` modes; 0 where mode `s` lacks the link). Empty otherwise.
+    pub(super) link_var: Vec<f64>,
+    /// The number of modes `S`.
+    pub(super) mask_modes: usize,
     /// Each mode's dropout threshold (`delivery · 2³²`; dropout modes).
     pub(super) threshold: Vec<u64>,
 }
@@ -51,6 +60,10 @@ pub(super) struct LaneStep {
     pub(super) var: lanes::V,
     /// The dropout threshold of each lane's mode.
     pub(super) threshold: [u64; lanes::LANES],
+    /// Each lane's mode, and the number of modes (the stride of
+    /// [`LaneModes::link_var`]).
+    pub(super) mode: [usize; lanes::LANES],
+    pub(super) modes: usize,
 }
 
 impl LaneStep {
@@ -68,6 +81,8 @@ impl LaneStep {
             lanes,
             var: mode.map(|s| m.var.get(s).copied().unwrap_or(0.0)),
             threshold: mode.map(|s| m.threshold.get(s).copied().unwrap_or(0)),
+            mode: *mode,
+            modes: m.mask_modes,
         }
     }
 }
@@ -77,8 +92,10 @@ impl Simulator {
     /// the kernel of the modes' kind, when the lane kernels take the modes
     /// (module docs); otherwise the simulator is left as it is.
     pub(super) fn with_lane_modes(mut self, modes: &[Simulator]) -> Self {
+        // A mode's one variance; 1 for a mode whose links have their own
+        // (then `link_var` holds them all).
         let gaussian = |m: &Simulator| match m.kernel {
-            Kernel::AggregatedGaussian => m.uniform_var,
+            Kernel::AggregatedGaussian => Some(m.uniform_var.unwrap_or(1.0)),
             Kernel::Deterministic if m.in_mean.iter().all(|&mu| mu == 1.0) => Some(0.0),
             _ => None,
         };
@@ -102,12 +119,14 @@ impl Simulator {
         // Noise-free in every mode: the Gaussian kind with variances 0.
         let (kernel, var, threshold) = match (var, threshold) {
             (Some(v), _) => (Kernel::AggregatedGaussian, v, Vec::new()),
-            // Dropout switching of multi-input agents stays in the scalar
-            // kernel (module docs).
-            (None, Some(_)) if self.m > 1 => return self,
             (None, Some(t)) => (Kernel::Dropout, Vec::new(), t),
             (None, None) => return self,
         };
+        let per_link = kernel == Kernel::AggregatedGaussian
+            && modes
+                .iter()
+                .any(|m| m.kernel == Kernel::AggregatedGaussian && m.uniform_var.is_none());
+        let var = if per_link { vec![1.0; var.len()] } else { var };
         let agents = self.agents;
         let mut in_start = Vec::with_capacity(agents + 1);
         let mut in_from = Vec::new();
@@ -132,6 +151,27 @@ impl Simulator {
             in_start.push(in_from.len());
         }
         let len = in_from.len();
+        // Each union link's variance in each mode (0 where the mode lacks
+        // it: its adds are masked anyway).
+        let count = modes.len();
+        let mut link_var = Vec::new();
+        if per_link {
+            link_var = vec![0.0; len * count];
+            for i in 0..agents {
+                for e in in_start[i]..in_start[i + 1] {
+                    let j = in_from[e];
+                    for (sm, m) in modes.iter().enumerate() {
+                        let (a, b) = (m.in_start[i], m.in_start[i + 1]);
+                        if let Some(t) = m.in_from[a..b].iter().position(|&f| f == j) {
+                            link_var[e * count + sm] = match m.kernel {
+                                Kernel::AggregatedGaussian => m.uniform_var.unwrap_or(m.in_var[a + t]),
+                                _ => 0.0,
+                            };
+                        }
+                    }
+                }
+            }
+        }
         self.in_start = in_start;
         self.in_from = in_from;
         self.in_slot = vec![0; len];
@@ -142,7 +182,13 @@ impl Simulator {
         self.banded = Vec::new();
         self.kernel = kernel;
         self.input_sd = modes[0].input_sd.clone();
-        self.lane_modes = Some(Box::new(LaneModes { mask, var, threshold }));
+        self.lane_modes = Some(Box::new(LaneModes {
+            mask,
+            var,
+            link_var,
+            mask_modes: count,
+            threshold,
+        }));
         self
     }
 }
@@ -151,6 +197,9 @@ impl Simulator {
 /// added into lane `l`'s sums only where `step.lanes[mask_j]` has bit `l`
 /// (`s₁ ← s₁ + c_j`, `s₂ ← fma(c_j, c_j, s₂)` in link order), then
 /// `s₂ ← σ_l²·s₂` with lane `l`'s mode's variance and `u = fma(√s₂, z, s₁)`.
+/// Where the modes' links have variances of their own (`link_var` this
+/// agent's slice of [`LaneModes::link_var`], else empty), `s₂ ← fma(σ_jl²·c_j,
+/// c_j, s₂)` with link `j`'s variance in lane `l`'s mode, and `σ_l² = 1`.
 /// The exact operations of [`masked_links_avx512`] (the same bits).
 #[inline(always)]
 pub(super) fn aggregated_modes(
@@ -158,6 +207,7 @@ pub(super) fn aggregated_modes(
     from: &[u32],
     mask: &[u8],
     step: &LaneStep,
+    link_var: &[f64],
     z: &lanes::V,
     i: usize,
 ) -> lanes::V {
@@ -165,25 +215,47 @@ pub(super) fn aggregated_modes(
     let yi = y[i];
     let mut s1 = [0.0; LANES];
     let mut s2 = [0.0; LANES];
-    for (&j, &mk) in from.iter().zip(mask) {
+    for (t, (&j, &mk)) in from.iter().zip(mask).enumerate() {
         let yj = &y[j as usize];
         let k = step.lanes[mk as usize];
+        let v = lane_link_var(step, link_var, t);
         for l in 0..LANES {
             let c = yi[l] - yj[l];
             if k >> l & 1 != 0 {
                 s1[l] += c;
-                s2[l] = c.mul_add(c, s2[l]);
+                s2[l] = match v {
+                    Some(v) => (v[l] * c).mul_add(c, s2[l]),
+                    None => c.mul_add(c, s2[l]),
+                };
             }
         }
     }
     std::array::from_fn(|l| (step.var[l] * s2[l]).sqrt().mul_add(z[l], s1[l]))
 }
 
+/// Link `t`'s variance in each lane's mode, from an agent's slice of
+/// [`LaneModes::link_var`] (None: the modes' one variances apply).
+#[inline(always)]
+pub(super) fn lane_link_var(step: &LaneStep, link_var: &[f64], t: usize) -> Option<lanes::V> {
+    (!link_var.is_empty()).then(|| std::array::from_fn(|l| link_var[t * step.modes + step.mode[l]]))
+}
+
+/// An agent's slice of [`LaneModes::link_var`] (links `s..e`; empty when
+/// the modes' one variances apply).
+#[inline(always)]
+pub(super) fn agent_link_var(lm: Option<&LaneModes>, s: usize, e: usize) -> &[f64] {
+    match lm {
+        Some(m) if !m.link_var.is_empty() => &m.link_var[s * m.mask_modes..e * m.mask_modes],
+        _ => &[],
+    }
+}
+
 /// [`lanes::aggregated_multi`] on the links of each lane's mode (`m ≥ 2`
 /// inputs): per link in link order, for the lanes whose mode has it,
 /// `cₚ = yᵢₚ − yⱼₚ`, `s₁ₚ ← s₁ₚ + cₚ` and `Cₚq ← fma(cₚ, c_q, Cₚq)` for
-/// `p ≤ q` in packed order; then `C ← σ_l²·C` with lane `l`'s mode's
-/// variance, and `u = s₁ + L z` ([`lanes::factor_times`]). The lanes whose
+/// `p ≤ q` in packed order (`fma(σ_jl²·cₚ, c_q, Cₚq)` where the links have
+/// variances of their own, as in [`aggregated_modes`]); then `C ← σ_l²·C`
+/// with lane `l`'s mode's variance, and `u = s₁ + L z` ([`lanes::factor_times`]). The lanes whose
 /// mode lacks a link add nothing for it (the same bits in every build:
 /// this generic code is the only one for switching multi-input agents).
 #[inline(always)]
@@ -194,6 +266,7 @@ pub(super) fn aggregated_multi_modes(
     from: &[u32],
     mask: &[u8],
     step: &LaneStep,
+    link_var: &[f64],
     z: &[lanes::V],
     i: usize,
     u: &mut [lanes::V],
@@ -202,9 +275,10 @@ pub(super) fn aggregated_multi_modes(
     let yi = &y[i * m..(i + 1) * m];
     let mut c = [[0.0; LANES]; MAX_PAIRS];
     let mut s1 = [[0.0; LANES]; MAX_INPUTS];
-    for (&j, &mk) in from.iter().zip(mask) {
+    for (t, (&j, &mk)) in from.iter().zip(mask).enumerate() {
         let yj = &y[j as usize * m..(j as usize + 1) * m];
         let k = step.lanes[mk as usize];
+        let v = lane_link_var(step, link_var, t);
         let mut d = [[0.0; LANES]; MAX_INPUTS];
         for p in 0..m {
             for l in 0..LANES {
@@ -219,7 +293,11 @@ pub(super) fn aggregated_multi_modes(
             for q in p..m {
                 for l in 0..LANES {
                     if k >> l & 1 != 0 {
-                        c[pq][l] = d[p][l].mul_add(d[q][l], c[pq][l]);
+                        let w = match v {
+                            Some(v) => v[l] * d[p][l],
+                            None => d[p][l],
+                        };
+                        c[pq][l] = w.mul_add(d[q][l], c[pq][l]);
                     }
                 }
                 pq += 1;
@@ -237,16 +315,18 @@ pub(super) fn aggregated_multi_modes(
 
 /// `(Σⱼ cⱼ, σ²·Σⱼ cⱼ²)` of [`aggregated_modes`] in AVX-512 registers, each
 /// link's adds masked to the lanes whose mode has it, over exactly `D`
-/// links (unrolled), or any number with `D = 0`.
+/// links (unrolled), or any number with `D = 0`; `PER_LINK`: each link's
+/// variance in each lane's mode from `link_var` (then `σ² = 1`).
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-pub(super) fn masked_links_avx512<const D: usize>(
+pub(super) fn masked_links_avx512<const D: usize, const PER_LINK: bool>(
     y: &[lanes::V],
     yi: std::arch::x86_64::__m512d,
     from: &[u32],
     mask: &[u8],
     step: &LaneStep,
+    link_var: &[f64],
 ) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
     use std::arch::x86_64::*;
     let d = if D > 0 { D } else { from.len() };
@@ -258,7 +338,12 @@ pub(super) fn masked_links_avx512<const D: usize>(
         let c = _mm512_sub_pd(yi, unsafe { _mm512_loadu_pd(y[from[t] as usize].as_ptr()) });
         let k: __mmask8 = step.lanes[mask[t] as usize];
         s1 = _mm512_mask_add_pd(s1, k, s1, c);
-        s2 = _mm512_mask3_fmadd_pd(c, c, s2, k);
+        let w = match lane_link_var(step, link_var, t) {
+            // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
+            Some(v) if PER_LINK => _mm512_mul_pd(unsafe { _mm512_loadu_pd(v.as_ptr()) }, c),
+            _ => c,
+        };
+        s2 = _mm512_mask3_fmadd_pd(w, c, s2, k);
     }
     // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
     let var = unsafe { _mm512_loadu_pd(step.var.as_ptr()) };
@@ -275,16 +360,20 @@ pub(super) fn masked_scaled_links_avx512(
     from: &[u32],
     mask: &[u8],
     step: &LaneStep,
+    link_var: &[f64],
 ) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    if !link_var.is_empty() {
+        return masked_links_avx512::<0, true>(y, yi, from, mask, step, link_var);
+    }
     match from.len() {
-        1 => masked_links_avx512::<1>(y, yi, from, mask, step),
-        2 => masked_links_avx512::<2>(y, yi, from, mask, step),
-        3 => masked_links_avx512::<3>(y, yi, from, mask, step),
-        4 => masked_links_avx512::<4>(y, yi, from, mask, step),
-        5 => masked_links_avx512::<5>(y, yi, from, mask, step),
-        6 => masked_links_avx512::<6>(y, yi, from, mask, step),
-        7 => masked_links_avx512::<7>(y, yi, from, mask, step),
-        8 => masked_links_avx512::<8>(y, yi, from, mask, step),
-        _ => masked_links_avx512::<0>(y, yi, from, mask, step),
+        1 => masked_links_avx512::<1, false>(y, yi, from, mask, step, &[]),
+        2 => masked_links_avx512::<2, false>(y, yi, from, mask, step, &[]),
+        3 => masked_links_avx512::<3, false>(y, yi, from, mask, step, &[]),
+        4 => masked_links_avx512::<4, false>(y, yi, from, mask, step, &[]),
+        5 => masked_links_avx512::<5, false>(y, yi, from, mask, step, &[]),
+        6 => masked_links_avx512::<6, false>(y, yi, from, mask, step, &[]),
+        7 => masked_links_avx512::<7, false>(y, yi, from, mask, step, &[]),
+        8 => masked_links_avx512::<8, false>(y, yi, from, mask, step, &[]),
+        _ => masked_links_avx512::<0, false>(y, yi, from, mask, step, &[]),
     }
 }
