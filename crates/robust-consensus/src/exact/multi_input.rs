@@ -454,38 +454,22 @@ pub(super) fn modal(
         b1.resize(nb * np, 0.0);
         b2.clear();
         b2.resize(if has_m2 { nb * np } else { 0 }, 0.0);
-        let mut beta = vec![0.0; rr];
-        for hh in 0..hs {
-            for g in 0..groups {
-                let row = hh * groups + g;
-                for &ti in &by_row[h0 + hh] {
-                    let t = &model.terms[ti];
-                    beta.iter_mut().for_each(|x| *x = 0.0);
-                    for &(a, va) in &t.v {
-                        let za = &zz[(a * groups + g) * rr..(a * groups + g + 1) * rr];
-                        for (bx, z) in beta.iter_mut().zip(za) {
-                            *bx += va * z;
-                        }
-                    }
-                    let target = if t.power == 1 {
-                        &mut b1[row * np..(row + 1) * np]
-                    } else if has_m2 {
-                        &mut b2[row * np..(row + 1) * np]
-                    } else {
-                        continue;
-                    };
-                    let mut idx = 0;
-                    for a in 0..rr {
-                        let wa = t.w * beta[a];
-                        let len = rr - a;
-                        for (tv, bb) in target[idx..idx + len].iter_mut().zip(&beta[a..]) {
-                            *tv += wa * bb;
-                        }
-                        idx += len;
-                    }
-                }
-            }
+        let rows = BRows {
+            model,
+            by_row: &by_row[h0..h0 + hs],
+            zz,
+            groups,
+            rr,
+        };
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the processor has AVX-512F (checked at run time).
+            unsafe { rows.accumulate_avx512(b1, b2) };
+        } else {
+            rows.accumulate(b1, b2);
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        rows.accumulate(b1, b2);
         // Cᵀ = Γ̂ᵀ Bᵀ (q² × blocks, column-major): block (h, g)'s q × q
         // coefficients are one contiguous column.
         let place = |bm: &[f64], out: &mut [f64]| {
@@ -530,6 +514,67 @@ pub(super) fn modal(
         red.m2 = Matrix::from_fn(gq, gq, |i, j| rows2[i * gq + j]);
     }
     Some(())
+}
+
+/// The rows `B_hg = Σ_{t ∈ h} w_t β_t β_tᵀ` (packed upper triangles,
+/// `β_t = Σ_a v_a (H_ρ u_g)_a` over ρ) of [`modal`] for a run of row groups
+/// `h`, into `b1` (power-1 terms) and `b2` (power 2, when allocated).
+struct BRows<'a> {
+    model: &'a MomentModel,
+    by_row: &'a [Vec<usize>],
+    zz: &'a [f64],
+    groups: usize,
+    rr: usize,
+}
+
+impl BRows<'_> {
+    /// Element by element (so any vector width gives the same bits).
+    #[inline(always)]
+    fn accumulate(&self, b1: &mut [f64], b2: &mut [f64]) {
+        let (groups, rr, zz) = (self.groups, self.rr, self.zz);
+        let np = rr * (rr + 1) / 2;
+        let has_m2 = !b2.is_empty();
+        let mut beta = vec![0.0; rr];
+        for (hh, terms) in self.by_row.iter().enumerate() {
+            for g in 0..groups {
+                let row = hh * groups + g;
+                for &ti in terms {
+                    let t = &self.model.terms[ti];
+                    beta.iter_mut().for_each(|x| *x = 0.0);
+                    for &(a, va) in &t.v {
+                        let za = &zz[(a * groups + g) * rr..(a * groups + g + 1) * rr];
+                        for (bx, z) in beta.iter_mut().zip(za) {
+                            *bx += va * z;
+                        }
+                    }
+                    let target = if t.power == 1 {
+                        &mut b1[row * np..(row + 1) * np]
+                    } else if has_m2 {
+                        &mut b2[row * np..(row + 1) * np]
+                    } else {
+                        continue;
+                    };
+                    let mut idx = 0;
+                    for a in 0..rr {
+                        let wa = t.w * beta[a];
+                        let len = rr - a;
+                        for (tv, bb) in target[idx..idx + len].iter_mut().zip(&beta[a..]) {
+                            *tv += wa * bb;
+                        }
+                        idx += len;
+                    }
+                }
+            }
+        }
+    }
+
+    /// [`BRows::accumulate`] compiled for AVX-512F (the same operations,
+    /// eight at a time: drones-200's M(θ) was SSE2-bound there).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn accumulate_avx512(&self, b1: &mut [f64], b2: &mut [f64]) {
+        self.accumulate(b1, b2);
+    }
 }
 
 #[cfg(test)]
