@@ -933,7 +933,8 @@ fn toml_matrix(rows: usize, cols: usize, mut f: impl FnMut(usize, usize) -> f64)
 /// noise raises ρ(T) barely above ρ(T₀) (random 6-regular graph, Remark 2's
 /// α, the regular6 benchmarks' setting): from θ = 1 it lands within a few
 /// per cent of the root in `ln(θ − ρ(T₀))`, from there on the root to 1e-6
-/// of `θ − ρ(T₀)`; the root is the dense reference's ρ. A repeated slowest
+/// of `θ − ρ(T₀)`; the root is the dense reference's ρ. The same for
+/// two-input agents (the block secular equation). A repeated slowest
 /// eigenvalue (a ring) has no rank-one pole.
 #[test]
 fn the_secular_step_of_the_pole_lands_on_the_radius() {
@@ -955,7 +956,8 @@ fn the_secular_step_of_the_pole_lands_on_the_radius() {
     let pole = Pole::of(&model, &ex.structure, ex.slowest_mode.0, r0).expect("a simple slowest mode");
     let step = |theta: f64| {
         let m = reduced(&model, &ex.structure, theta).unwrap().combined(1.0);
-        pole.step(&model, theta, &m).expect("a root above ρ(T₀)")
+        pole.step(&model, theta, f64::NAN, &m)
+            .expect("a root above ρ(T₀)")
     };
     let x = |t: f64| (t - r0).ln();
     let first = step(1.0);
@@ -973,6 +975,44 @@ fn the_secular_step_of_the_pole_lands_on_the_radius() {
     );
     let rho = ex.spectral_radius();
     assert!((rho.value - want).abs() <= 1e-10 * want);
+
+    // Two inputs (planar double integrators, q = 3 pairs per group): the
+    // block secular equation.
+    let s = scenario(
+        "[agent]\nA = [[1, 1, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1], [0, 0, 0, 1]]\nB = [[0, 0], [1, 0], [0, 0], [0, 1]]\n\
+         [graph]\ntopology = \"undirected\"\nagents = 10\nfamily = \"random-regular\"\ndegree = 4\nseed = 3\n\
+         [channel]\nvariance = 0.3\n[protocol]\nalpha = \"remark2\"\ndelta = 0.9\nQ = 3.0\n",
+    );
+    assert_eq!(s.agent.inputs(), 2);
+    let d = design(&s);
+    let want = dense(&s, &d).radius(1.0);
+    let model = model_of(&s, &s.channels, &d).unwrap();
+    let ex = Exact::new(model.clone());
+    let r0 = ex.mean_radius;
+    assert!(
+        want - r0 < 1e-4 * r0,
+        "two inputs: the noise should barely raise ρ: {want} vs {r0}"
+    );
+    let pole = Pole::of(&model, &ex.structure, ex.slowest_mode.0, r0).expect("a simple slowest mode");
+    let step = |theta: f64| {
+        let m = reduced(&model, &ex.structure, theta).unwrap().combined(1.0);
+        let rho = robust_consensus::exact::perron::perron_of(2, &m, None, 1e-12, 5000).value();
+        pole.step(&model, theta, rho, &m).expect("a root above ρ(T₀)")
+    };
+    let x = |t: f64| (t - r0).ln();
+    let first = step(1.0);
+    assert!(
+        (x(first) - x(want)).abs() <= 0.5,
+        "two inputs, from θ = 1: x = {} vs {}",
+        x(first),
+        x(want)
+    );
+    let second = step(first);
+    assert!(
+        (second - want).abs() <= 1e-6 * (want - r0),
+        "two inputs, second step {second} vs ρ = {want} (θ − ρ(T₀) = {})",
+        want - r0
+    );
 
     let ring = case(
         "topology = \"undirected\"\nagents = 12\nfamily = \"cycle\"",

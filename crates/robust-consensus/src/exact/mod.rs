@@ -315,7 +315,10 @@ impl Exact {
         let mut eval =
             |theta: f64, warm: &mut Option<Vec<f64>>, ver: &mut [f64; 2]| -> Option<(f64, f64, f64)> {
                 let (red, m, p) = self.phi_with_matrix(theta, warm.as_deref())?;
-                proposal.set(pole.as_ref().and_then(|pl| pl.step(&self.model, theta, &m)));
+                proposal.set(
+                    pole.as_ref()
+                        .and_then(|pl| pl.step(&self.model, theta, p.value(), &m)),
+                );
                 *warm = Some(p.vector.clone());
                 match classify(&p) {
                     Some(true) => ver[0] = ver[0].max(theta),

@@ -82,7 +82,7 @@ use faer::linalg::solvers::DenseSolveCore;
 
 /// `κ(k, l)` as an `m² × m²` block, entry `(r·m + p)·m² + s·m + q`
 /// (None: a Stein equation is singular).
-fn kernel_block(
+pub(super) fn kernel_block(
     model: &MomentModel,
     fk: &[f64],
     fl: &[f64],

@@ -177,8 +177,8 @@ pub fn mean_radius(model: &MomentModel, modes: &[(f64, f64)]) -> (f64, usize) {
     best
 }
 
-/// The pole of `M(θ)` at `θ = ρ(T₀)` (single input, modal path, a simple
-/// slowest mode `k*`), for steering the search for `ρ(M(θ)) = 1`.
+/// The pole of `M(θ)` at `θ = ρ(T₀)` (modal path, a simple slowest mode
+/// `k*`), for steering the search for `ρ(M(θ)) = 1`.
 ///
 /// The kernel entry `z_θ(k*, k*)` is the only one with a pole at
 /// `θ = ρ(T₀) = ρ(F_{k*})²` (the other modes' loops are faster), and it
@@ -193,6 +193,16 @@ pub fn mean_radius(model: &MomentModel, modes: &[(f64, f64)]) -> (f64, usize) {
 /// which the pole-step search walked to at eight e-folds an evaluation; the
 /// secular step lands there from one evaluation. It only proposes where to
 /// evaluate next: every bracket end is still a verified evaluation.
+///
+/// With `m > 1` inputs the mode's term is `(m nᵀ) ⊗ Z_θ` on the noise
+/// coordinates `(group, pair)`, with the `q × q` block
+/// `Z_θ[(r,s),(p,q)] = κ_θ[(r,p),(s,q)] + κ_θ[(r,q),(s,p)]` (`p ≠ q`; the
+/// mode's kernel block `κ` of [`super::multi_input`]); the secular equation
+/// is then `det(I_q − (Z_θ − Z_θj) S) = 0` with the `q × q` matrix
+/// `S = (nᵀ ⊗ I)(I − M(θ_j))⁻¹(m ⊗ I)`: the θ nearest `θ_j`, on the side
+/// where `ρ(M(θ_j))` says the root lies, at which the largest real
+/// eigenvalue of `(Z_θ − Z_θj) S` reaches 1, found by a geometric scan in
+/// `ln(θ − ρ(T₀))` and bisection.
 #[derive(Debug, Clone)]
 pub struct Pole {
     /// `F_{k*}` row-major.
@@ -210,7 +220,7 @@ impl Pole {
         let Structure::Modal { lambda, u, .. } = structure else {
             return None;
         };
-        if model.m != 1 || model.block() != 1 || r0.is_nan() || r0 <= 0.0 {
+        if r0.is_nan() || r0 <= 0.0 {
             return None;
         }
         let k = lambda.iter().position(|&l| l == slowest)?;
@@ -247,16 +257,37 @@ impl Pole {
         kernel_entry(&self.f, &self.f, &model.b, &model.k, theta, work)
     }
 
-    /// The root of the secular equation from `M(θ_j)` (`mj`, at `θ_j`), if
-    /// it has one above ρ(T₀).
-    pub fn step(&self, model: &MomentModel, theta_j: f64, mj: &Matrix) -> Option<f64> {
+    /// `Z_θ` (`q × q`, row-major) of several inputs (type docs).
+    fn z_block(&self, model: &MomentModel, theta: f64, work: &mut Vec<f64>) -> Option<Vec<f64>> {
+        let m = model.m;
+        let m2 = m * m;
+        let kappa = super::multi_input::kernel_block(model, &self.f, &self.f, theta, work)?;
+        let pr = pairs(m);
+        let q = pr.len();
+        let mut z = vec![0.0; q * q];
+        for (i, &(r, s)) in pr.iter().enumerate() {
+            for (j, &(p, qq)) in pr.iter().enumerate() {
+                let mut v = kappa[(r * m + p) * m2 + s * m + qq];
+                if p != qq {
+                    v += kappa[(r * m + qq) * m2 + s * m + p];
+                }
+                z[i * q + j] = v;
+            }
+        }
+        Some(z)
+    }
+
+    /// The root of the secular equation from `M(θ_j)` (`mj`, at `θ_j`, with
+    /// Perron root `rho_j`), if it has one above ρ(T₀).
+    pub fn step(&self, model: &MomentModel, theta_j: f64, rho_j: f64, mj: &Matrix) -> Option<f64> {
+        if model.m > 1 {
+            return self.step_multi(model, theta_j, rho_j, mj);
+        }
         let g = mj.nrows();
         if g != self.m.len() {
             return None;
         }
-        let shifted = Matrix::from_fn(g, g, |i, j| if i == j { 1.0 } else { 0.0 } - mj[(i, j)]);
-        let rhs = Matrix::from_fn(g, 1, |i, _| self.m[i]);
-        let y = faer::linalg::solvers::Solve::solve(&shifted.partial_piv_lu(), rhs.as_ref());
+        let y = shifted_solve(mj, Matrix::from_fn(g, 1, |i, _| self.m[i]));
         let beta: f64 = (0..g).map(|i| self.n[i] * y[(i, 0)]).sum();
         let mut work = Vec::new();
         let zj = self.z(model, theta_j, &mut work);
@@ -283,6 +314,80 @@ impl Pole {
         }
         Some(self.r0 + (0.5 * (a + b)).exp())
     }
+
+    /// [`Pole::step`] for `m > 1` inputs (type docs).
+    fn step_multi(&self, model: &MomentModel, theta_j: f64, rho_j: f64, mj: &Matrix) -> Option<f64> {
+        let q = model.block();
+        let groups = self.m.len();
+        let gq = mj.nrows();
+        if gq != groups * q || !rho_j.is_finite() || rho_j == 1.0 {
+            return None;
+        }
+        let rhs = Matrix::from_fn(gq, q, |row, c| if row % q == c { self.m[row / q] } else { 0.0 });
+        let y = shifted_solve(mj, rhs);
+        let sm = Matrix::from_fn(q, q, |i, c| {
+            (0..groups).map(|g| self.n[g] * y[(g * q + i, c)]).sum()
+        });
+        let mut work = Vec::new();
+        let zj = self.z_block(model, theta_j, &mut work)?;
+        // f(x) = 1 − the largest real eigenvalue of (Z_θ − Z_θj) S at
+        // θ = ρ(T₀) + eˣ: 1 at θ_j, 0 where I − M(θ) first turns singular
+        // (det(I − (Z_θ − Z_θj) S) itself can touch 0 and turn back
+        // between two scan points: a complex pair of slowest poles).
+        let f = |x: f64, work: &mut Vec<f64>| -> Option<f64> {
+            let z = self.z_block(model, self.r0 + x.exp(), work)?;
+            let a = Matrix::from_fn(q, q, |i, c| {
+                (0..q).map(|t| (z[i * q + t] - zj[i * q + t]) * sm[(t, c)]).sum()
+            });
+            let top = crate::linalg::eigenvalues(a.as_ref())
+                .iter()
+                .filter(|e| e.im.abs() <= 1e-9 * e.re.abs().max(1e-300))
+                .map(|e| e.re)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let v = if top == f64::NEG_INFINITY { 1.0 } else { 1.0 - top };
+            v.is_finite().then_some(v)
+        };
+        let xj = (theta_j - self.r0).ln();
+        let (x_min, x_max) = ((1e-15 * self.r0).ln(), (1e3 * self.r0.max(theta_j)).ln());
+        // Toward the pole when ρ(M(θ_j)) < 1, away from it otherwise.
+        let dir = if rho_j < 1.0 { -1.0 } else { 1.0 };
+        let (mut near, mut f_near) = (xj, 1.0f64);
+        let mut delta = 1e-3;
+        let far = loop {
+            let x = xj + dir * delta;
+            if x < x_min || x > x_max {
+                return None;
+            }
+            let fx = f(x, &mut work)?;
+            if fx.signum() != f_near.signum() {
+                break x;
+            }
+            (near, f_near) = (x, fx);
+            delta *= 1.5;
+        };
+        let (mut a, mut b) = (near, far);
+        for _ in 0..200 {
+            let c = 0.5 * (a + b);
+            let fc = f(c, &mut work)?;
+            if fc.signum() == f_near.signum() {
+                a = c;
+            } else {
+                b = c;
+            }
+            if (b - a).abs() <= 1e-13 {
+                break;
+            }
+        }
+        Some(self.r0 + (0.5 * (a + b)).exp())
+    }
+}
+
+/// `(I − M)⁻¹ rhs` by LU with partial pivoting (for [`Pole`]'s steering:
+/// unchecked).
+fn shifted_solve(mj: &Matrix, rhs: Matrix) -> Matrix {
+    let g = mj.nrows();
+    let lu = Matrix::from_fn(g, g, |i, j| if i == j { 1.0 } else { 0.0 } - mj[(i, j)]).partial_piv_lu();
+    faer::linalg::solvers::Solve::solve(&lu, rhs.as_ref())
 }
 
 /// Solves `Z − F_k Z F_lᵀ/θ = bbᵀ/θ` and returns `kᵀ Z k`.
