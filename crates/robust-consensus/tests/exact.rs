@@ -938,82 +938,21 @@ fn toml_matrix(rows: usize, cols: usize, mut f: impl FnMut(usize, usize) -> f64)
 /// eigenvalue (a ring) has no rank-one pole.
 #[test]
 fn the_secular_step_of_the_pole_lands_on_the_radius() {
-    use robust_consensus::exact::operator::{Pole, reduced};
-    let s = scenario(
+    use robust_consensus::exact::operator::Pole;
+    check_secular_step(
+        "one input",
         "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
-         [graph]\ntopology = \"undirected\"\nagents = 16\nfamily = \"random-regular\"\ndegree = 6\nseed = 3\n\
-         [channel]\nvariance = 0.3\n[protocol]\nalpha = \"remark2\"\ndelta = 0.9\nQ = 3.0\n",
+         [graph]\ntopology = \"undirected\"\nagents = 16\nfamily = \"random-regular\"\ndegree = 6\nseed = 3\n",
+        0.1,
     );
-    let d = design(&s);
-    let want = dense(&s, &d).radius(1.0);
-    let model = model_of(&s, &s.channels, &d).unwrap();
-    let ex = Exact::new(model.clone());
-    let r0 = ex.mean_radius;
-    assert!(
-        want - r0 < 1e-4 * r0,
-        "the noise should barely raise ρ: {want} vs {r0}"
-    );
-    let pole = Pole::of(&model, &ex.structure, ex.slowest_mode.0, r0).expect("a simple slowest mode");
-    let step = |theta: f64| {
-        let m = reduced(&model, &ex.structure, theta).unwrap().combined(1.0);
-        pole.step(&model, theta, f64::NAN, &m)
-            .expect("a root above ρ(T₀)")
-    };
-    let x = |t: f64| (t - r0).ln();
-    let first = step(1.0);
-    assert!(
-        (x(first) - x(want)).abs() <= 0.1,
-        "from θ = 1: {first} (x = {}) vs ρ = {want} (x = {})",
-        x(first),
-        x(want)
-    );
-    let second = step(first);
-    assert!(
-        (second - want).abs() <= 1e-6 * (want - r0),
-        "second step {second} vs ρ = {want} (θ − ρ(T₀) = {})",
-        want - r0
-    );
-    let rho = ex.spectral_radius();
-    assert!((rho.value - want).abs() <= 1e-10 * want);
-
     // Two inputs (planar double integrators, q = 3 pairs per group): the
     // block secular equation.
-    let s = scenario(
+    check_secular_step(
+        "two inputs",
         "[agent]\nA = [[1, 1, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1], [0, 0, 0, 1]]\nB = [[0, 0], [1, 0], [0, 0], [0, 1]]\n\
-         [graph]\ntopology = \"undirected\"\nagents = 10\nfamily = \"random-regular\"\ndegree = 4\nseed = 3\n\
-         [channel]\nvariance = 0.3\n[protocol]\nalpha = \"remark2\"\ndelta = 0.9\nQ = 3.0\n",
+         [graph]\ntopology = \"undirected\"\nagents = 10\nfamily = \"random-regular\"\ndegree = 4\nseed = 3\n",
+        0.5,
     );
-    assert_eq!(s.agent.inputs(), 2);
-    let d = design(&s);
-    let want = dense(&s, &d).radius(1.0);
-    let model = model_of(&s, &s.channels, &d).unwrap();
-    let ex = Exact::new(model.clone());
-    let r0 = ex.mean_radius;
-    assert!(
-        want - r0 < 1e-4 * r0,
-        "two inputs: the noise should barely raise ρ: {want} vs {r0}"
-    );
-    let pole = Pole::of(&model, &ex.structure, ex.slowest_mode.0, r0).expect("a simple slowest mode");
-    let step = |theta: f64| {
-        let m = reduced(&model, &ex.structure, theta).unwrap().combined(1.0);
-        let rho = robust_consensus::exact::perron::perron_of(2, &m, None, 1e-12, 5000).value();
-        pole.step(&model, theta, rho, &m).expect("a root above ρ(T₀)")
-    };
-    let x = |t: f64| (t - r0).ln();
-    let first = step(1.0);
-    assert!(
-        (x(first) - x(want)).abs() <= 0.5,
-        "two inputs, from θ = 1: x = {} vs {}",
-        x(first),
-        x(want)
-    );
-    let second = step(first);
-    assert!(
-        (second - want).abs() <= 1e-6 * (want - r0),
-        "two inputs, second step {second} vs ρ = {want} (θ − ρ(T₀) = {})",
-        want - r0
-    );
-
     let ring = case(
         "topology = \"undirected\"\nagents = 12\nfamily = \"cycle\"",
         "variance = 0.3",
@@ -1022,4 +961,51 @@ fn the_secular_step_of_the_pole_lands_on_the_radius() {
     let mr = model_of(&ring, &ring.channels, &dr).unwrap();
     let er = Exact::new(mr.clone());
     assert!(Pole::of(&mr, &er.structure, er.slowest_mode.0, er.mean_radius).is_none());
+}
+
+/// [`the_secular_step_of_the_pole_lands_on_the_radius`] on the agents and
+/// graph of `head` (links of variance 0.3, Remark 2's α, the MARE gain):
+/// the step from θ = 1 within `first_tol` of the root in `ln(θ − ρ(T₀))`,
+/// the next within 1e-6 of `θ − ρ(T₀)`, the root the dense reference's ρ.
+fn check_secular_step(name: &str, head: &str, first_tol: f64) {
+    use robust_consensus::exact::operator::{Pole, reduced};
+    use robust_consensus::exact::perron::perron_of;
+    let s = scenario(&format!(
+        "{head}[channel]\nvariance = 0.3\n[protocol]\nalpha = \"remark2\"\ndelta = 0.9\nQ = 3.0\n"
+    ));
+    let d = design(&s);
+    let want = dense(&s, &d).radius(1.0);
+    let model = model_of(&s, &s.channels, &d).unwrap();
+    let ex = Exact::new(model.clone());
+    let r0 = ex.mean_radius;
+    assert!(
+        want - r0 < 1e-4 * r0,
+        "{name}: the noise should barely raise ρ: {want} vs {r0}"
+    );
+    let pole = Pole::of(&model, &ex.structure, ex.slowest_mode.0, r0).expect("a simple slowest mode");
+    let step = |theta: f64| {
+        let m = reduced(&model, &ex.structure, theta).unwrap().combined(1.0);
+        let rho = perron_of(model.m, &m, None, 1e-12, 5000).value();
+        pole.step(&model, theta, rho, &m).expect("a root above ρ(T₀)")
+    };
+    let x = |t: f64| (t - r0).ln();
+    let first = step(1.0);
+    assert!(
+        (x(first) - x(want)).abs() <= first_tol,
+        "{name}, from θ = 1: {first} (x = {}) vs ρ = {want} (x = {})",
+        x(first),
+        x(want)
+    );
+    let second = step(first);
+    assert!(
+        (second - want).abs() <= 1e-6 * (want - r0),
+        "{name}, second step {second} vs ρ = {want} (θ − ρ(T₀) = {})",
+        want - r0
+    );
+    let rho = ex.spectral_radius();
+    assert!(
+        (rho.value - want).abs() <= 1e-10 * want,
+        "{name}: ρ = {}",
+        rho.value
+    );
 }
