@@ -312,25 +312,32 @@ impl Exact {
         // g(θ) = ln ρ(M(θ)) with its bracket; None: θ not above ρ(T₀).
         let pole = operator::Pole::of(&self.model, &self.structure, self.slowest_mode.0, r0);
         let proposal: std::cell::Cell<Option<f64>> = std::cell::Cell::new(None);
-        let mut eval =
-            |theta: f64, warm: &mut Option<Vec<f64>>, ver: &mut [f64; 2]| -> Option<(f64, f64, f64)> {
-                let (red, m, p) = self.phi_with_matrix(theta, warm.as_deref())?;
+        let mut eval = |theta: f64,
+                        warm: &mut Option<Vec<f64>>,
+                        ver: &mut [f64; 2],
+                        steer: bool|
+         -> Option<(f64, f64, f64)> {
+            let (red, m, p) = self.phi_with_matrix(theta, warm.as_deref())?;
+            // The pole's proposal only steers the search (not the
+            // verification probes, whose θ are fixed).
+            if steer {
                 proposal.set(
                     pole.as_ref()
                         .and_then(|pl| pl.step(&self.model, theta, p.value(), &m)),
                 );
-                *warm = Some(p.vector.clone());
-                match classify(&p) {
-                    Some(true) => ver[0] = ver[0].max(theta),
-                    Some(false) => ver[1] = ver[1].min(theta),
-                    None => {}
-                }
-                let out = (p.value().ln(), p.lower, p.upper);
-                if theta == 1.0 {
-                    unit = Some((red, p));
-                }
-                Some(out)
-            };
+            }
+            *warm = Some(p.vector.clone());
+            match classify(&p) {
+                Some(true) => ver[0] = ver[0].max(theta),
+                Some(false) => ver[1] = ver[1].min(theta),
+                None => {}
+            }
+            let out = (p.value().ln(), p.lower, p.upper);
+            if theta == 1.0 {
+                unit = Some((red, p));
+            }
+            Some(out)
+        };
         let x_of = |theta: f64| (theta - r0).ln();
         let x_min = (1e-12 * r0.max(1e-300)).ln();
         // Known points: lo (ρ(M) > 1, g > 0) and hi (g < 0), in x = ln(θ − r0).
@@ -344,7 +351,7 @@ impl Exact {
         let mut estimate = None;
         for _ in 0..300 {
             let x = x_of(theta);
-            match eval(theta, &mut warm, &mut ver) {
+            match eval(theta, &mut warm, &mut ver, true) {
                 Some((g, l, u)) => {
                     seen.push((x, g));
                     // A bracket containing 1 ends the search only when it
@@ -394,42 +401,44 @@ impl Exact {
                     (Some((xl, _)), None) => t > xl && t < xl + 40.0,
                     (None, None) => false,
                 });
-            let next = match (lo, hi) {
-                _ if secular.is_some() => secular.unwrap_or(x),
-                (Some((xl, gl)), Some((xh, gh))) => {
-                    let inside = |t: f64| t > xl.min(xh) && t < xl.max(xh);
-                    // The pole-plus-background model ρ(M) ≈ a + c/(θ − ρ(T₀))
-                    // through the last two evaluations, else Illinois.
-                    let model = match seen.as_slice() {
-                        [.., (x1, g1), (x2, g2)] => {
-                            let (d1, d2) = (x1.exp(), x2.exp());
-                            let (p1, p2) = (g1.exp(), g2.exp());
-                            let c = (p1 - p2) / (1.0 / d1 - 1.0 / d2);
-                            let a = p1 - c / d1;
-                            (c > 0.0 && a < 1.0).then(|| (c / (1.0 - a)).ln())
-                        }
-                        _ => None,
-                    };
-                    match model {
-                        Some(t) if inside(t) => t,
-                        _ => {
-                            let t = xh - gh * (xh - xl) / (gh - gl);
-                            if inside(t) { t } else { 0.5 * (xl + xh) }
+            let next = match secular {
+                Some(t) => t,
+                None => match (lo, hi) {
+                    (Some((xl, gl)), Some((xh, gh))) => {
+                        let inside = |t: f64| t > xl.min(xh) && t < xl.max(xh);
+                        // The pole-plus-background model ρ(M) ≈ a + c/(θ − ρ(T₀))
+                        // through the last two evaluations, else Illinois.
+                        let model = match seen.as_slice() {
+                            [.., (x1, g1), (x2, g2)] => {
+                                let (d1, d2) = (x1.exp(), x2.exp());
+                                let (p1, p2) = (g1.exp(), g2.exp());
+                                let c = (p1 - p2) / (1.0 / d1 - 1.0 / d2);
+                                let a = p1 - c / d1;
+                                (c > 0.0 && a < 1.0).then(|| (c / (1.0 - a)).ln())
+                            }
+                            _ => None,
+                        };
+                        match model {
+                            Some(t) if inside(t) => t,
+                            _ => {
+                                let t = xh - gh * (xh - xl) / (gh - gl);
+                                if inside(t) { t } else { 0.5 * (xl + xh) }
+                            }
                         }
                     }
-                }
-                // The pole step, growing at least geometrically.
-                (None, Some((xh, gh))) => {
-                    let s = (-gh).max(2.0 * step).clamp(1e-3, 8.0);
-                    step = s;
-                    xh - s
-                }
-                (Some((xl, gl)), None) => {
-                    let s = gl.max(2.0 * step).clamp(1e-3, 8.0);
-                    step = s;
-                    xl + s
-                }
-                (None, None) => x - 1.0,
+                    // The pole step, growing at least geometrically.
+                    (None, Some((xh, gh))) => {
+                        let s = (-gh).max(2.0 * step).clamp(1e-3, 8.0);
+                        step = s;
+                        xh - s
+                    }
+                    (Some((xl, gl)), None) => {
+                        let s = gl.max(2.0 * step).clamp(1e-3, 8.0);
+                        step = s;
+                        xl + s
+                    }
+                    (None, None) => x - 1.0,
+                },
             };
             if next < x_min {
                 // The noise does not raise ρ above ρ(T₀) measurably.
@@ -471,11 +480,11 @@ impl Exact {
             }
             let below = estimate * (1.0 - eta);
             if below > ver[0] && below > r0 {
-                eval(below, &mut warm, &mut ver);
+                eval(below, &mut warm, &mut ver, false);
             }
             let above = (estimate * (1.0 + eta)).max(r0 * (1.0 + eta));
             if above < ver[1] {
-                eval(above, &mut warm, &mut ver);
+                eval(above, &mut warm, &mut ver, false);
             }
             eta *= 8.0;
         }
