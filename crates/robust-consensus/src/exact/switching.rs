@@ -768,27 +768,32 @@ fn s_star(
             e
         }
     };
-    let Ok(zero) = at(0.0) else { return };
-    // Only the side of 1 matters here (and ln ρ̂(0) as the first end).
-    let e0 = steer(
-        &zero,
-        at_one.x.clone(),
-        rough(f_of(at_one.rho), f_of(at_one.rho)),
-        its,
-    );
-    if e0.rho >= 1.0 {
-        // Even the noise-free switching network does not reach consensus.
-        if zero.at_least(&e0.x, 1.0) {
-            report.s_star = Some(0.0);
-            report.s_star_bracket = Some([0.0, 0.0]);
-        }
-        return;
-    }
     // Bracket [lo, hi] with ρ̂(lo) < 1 ≤ ρ̂(hi), f = ln ρ̂, by doubling
-    // from s = 1 (whose strict estimate is at hand).
+    // from s = 1 (whose strict estimate is at hand). s = 0 is estimated
+    // only where ρ̂(1) ≥ 1: otherwise ρ(0) ≤ ρ(1) < 1 (the noise terms are
+    // positive), and s = 1 is the first end.
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
-    let mut f_lo = f_of(e0.rho);
-    let mut x_lo = e0.x.clone();
+    let (mut f_lo, mut x_lo) = if at_one.rho < 1.0 {
+        (f_of(at_one.rho), at_one.x.clone())
+    } else {
+        let Ok(zero) = at(0.0) else { return };
+        // Only the side of 1 matters here (and ln ρ̂(0) as the first end).
+        let e0 = steer(
+            &zero,
+            at_one.x.clone(),
+            rough(f_of(at_one.rho), f_of(at_one.rho)),
+            its,
+        );
+        if e0.rho >= 1.0 {
+            // Even the noise-free switching network does not reach consensus.
+            if zero.at_least(&e0.x, 1.0) {
+                report.s_star = Some(0.0);
+                report.s_star_bracket = Some([0.0, 0.0]);
+            }
+            return;
+        }
+        (f_of(e0.rho), e0.x)
+    };
     let mut x;
     let f_hi;
     let mut known = Some(at_one);
