@@ -12,6 +12,11 @@
 //! bindings need a Fortran toolchain and libraries); faer supplies the
 //! dense eigen-decomposition of the small projected matrix.
 //!
+//! The passes over the basis (`Vᵀw`, `w − Vc`) are most of the time of a
+//! switching analysis; they run in functions compiled for AVX-512F where
+//! the processor has it (run-time dispatch: the build assumes SSE2 only),
+//! with the same operations in the same order, so the same bits.
+//!
 //! # The iteration
 //!
 //! With an orthonormal basis `V = [v₁ … v_m]` (classical Gram–Schmidt,
@@ -45,20 +50,64 @@ pub struct RitzPair {
     pub applications: usize,
 }
 
+/// Whether the slice passes run in their AVX-512 versions (checked at run
+/// time: the build assumes only SSE2, in which the passes over the
+/// basis' slices held in cache were bound by the vector width).
+#[cfg(target_arch = "x86_64")]
+fn avx512() -> bool {
+    std::is_x86_feature_detected!("avx512f")
+}
+
 /// `Vᵀw` over one slice (`lo..lo + ws.len()` of every basis vector) and
 /// `‖ws‖²`.
 fn slice_dots(basis: &[Vec<f64>], lo: usize, ws: &[f64]) -> (Vec<f64>, f64) {
-    let d = basis.iter().map(|v| dot(&v[lo..lo + ws.len()], ws)).collect();
-    (d, dot(ws, ws))
+    #[cfg(target_arch = "x86_64")]
+    if avx512() {
+        // SAFETY: the processor has AVX-512F (checked at run time).
+        return unsafe { slice_dots_avx512(basis, lo, ws) };
+    }
+    slice_dots_inline(basis, lo, ws)
 }
 
 /// `ws ← ws − Σ cᵢ vᵢ` over one slice.
 fn slice_subtract(basis: &[Vec<f64>], c: &[f64], lo: usize, ws: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx512() {
+        // SAFETY: the processor has AVX-512F (checked at run time).
+        return unsafe { slice_subtract_avx512(basis, c, lo, ws) };
+    }
+    slice_subtract_inline(basis, c, lo, ws);
+}
+
+#[inline(always)]
+fn slice_dots_inline(basis: &[Vec<f64>], lo: usize, ws: &[f64]) -> (Vec<f64>, f64) {
+    let d = basis.iter().map(|v| dot(&v[lo..lo + ws.len()], ws)).collect();
+    (d, dot(ws, ws))
+}
+
+#[inline(always)]
+fn slice_subtract_inline(basis: &[Vec<f64>], c: &[f64], lo: usize, ws: &mut [f64]) {
     for (v, &ci) in basis.iter().zip(c) {
         axpy(ws, -ci, &v[lo..lo + ws.len()]);
     }
 }
 
+/// [`slice_dots`] compiled for AVX-512F: the same operations (separate
+/// products and sums, the same eight partial sums), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn slice_dots_avx512(basis: &[Vec<f64>], lo: usize, ws: &[f64]) -> (Vec<f64>, f64) {
+    slice_dots_inline(basis, lo, ws)
+}
+
+/// [`slice_subtract`] compiled for AVX-512F (the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn slice_subtract_avx512(basis: &[Vec<f64>], c: &[f64], lo: usize, ws: &mut [f64]) {
+    slice_subtract_inline(basis, c, lo, ws);
+}
+
+#[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     // Eight partial sums: the compiler vectorises them (plain products:
     // `mul_add` is a library call where the build does not assume FMA).
@@ -74,6 +123,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     s.iter().sum::<f64>() + tail
 }
 
+#[inline(always)]
 fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
     for (yi, xi) in y.iter_mut().zip(x) {
         *yi += a * *xi;

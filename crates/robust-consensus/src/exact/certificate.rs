@@ -483,7 +483,29 @@ impl Dense {
     /// (`T` is symmetric): row `j` up to the diagonal is
     /// `Σ_k Â[j, k] W[..=j, k]`, so both products are runs of contiguous
     /// multiply-adds (the second one was a gather of `Z` per entry).
+    /// Compiled for AVX-512F where the processor has it (checked at run
+    /// time; the same operations, so the same bits: no fused
+    /// multiply-adds, the sums in the same order).
     pub(super) fn apply_value_into(&self, x: &Matrix, scratch: &mut Scratch, t: &mut Matrix, full: bool) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the processor has AVX-512F (checked at run time).
+            unsafe { self.apply_value_avx512(x, scratch, t, full) };
+            return;
+        }
+        self.apply_value_inline(x, scratch, t, full);
+    }
+
+    /// [`Dense::apply_value_into`] compiled for AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn apply_value_avx512(&self, x: &Matrix, scratch: &mut Scratch, t: &mut Matrix, full: bool) {
+        self.apply_value_inline(x, scratch, t, full);
+    }
+
+    /// The body of [`Dense::apply_value_into`].
+    #[inline(always)]
+    fn apply_value_inline(&self, x: &Matrix, scratch: &mut Scratch, t: &mut Matrix, full: bool) {
         let d = self.d;
         let Scratch { z, w } = scratch;
         for (j, row) in self.a_rows.iter().enumerate() {
