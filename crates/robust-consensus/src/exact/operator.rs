@@ -296,19 +296,26 @@ impl Pole {
             return None;
         }
         // z_θ decreases from +∞ (θ → ρ(T₀)⁺) to 0: bisect in ln(θ − ρ(T₀)).
-        let (mut a, mut b) = ((1e-15 * self.r0).ln(), (1e3 * self.r0.max(theta_j)).ln());
+        let (a, b) = ((1e-15 * self.r0).ln(), (1e3 * self.r0.max(theta_j)).ln());
         let at = |x: f64, w: &mut Vec<f64>| self.z(model, self.r0 + x.exp(), w);
         if !(at(a, &mut work) > target && at(b, &mut work) < target) {
             return None;
         }
+        self.bisect(a, b, |c| Some(at(c, &mut work) > target))
+    }
+
+    /// Bisection in `x = ln(θ − ρ(T₀))` between `a` and `b` (either order)
+    /// to 1e-13, `a_side(x)` telling whether `x` is on `a`'s side of the
+    /// root; θ at the last midpoint (None where `a_side` has no answer).
+    fn bisect(&self, mut a: f64, mut b: f64, mut a_side: impl FnMut(f64) -> Option<bool>) -> Option<f64> {
         for _ in 0..200 {
             let c = 0.5 * (a + b);
-            if at(c, &mut work) > target {
+            if a_side(c)? {
                 a = c;
             } else {
                 b = c;
             }
-            if b - a <= 1e-13 {
+            if (b - a).abs() <= 1e-13 {
                 break;
             }
         }
@@ -365,20 +372,7 @@ impl Pole {
             (near, f_near) = (x, fx);
             delta *= 1.5;
         };
-        let (mut a, mut b) = (near, far);
-        for _ in 0..200 {
-            let c = 0.5 * (a + b);
-            let fc = f(c, &mut work)?;
-            if fc.signum() == f_near.signum() {
-                a = c;
-            } else {
-                b = c;
-            }
-            if (b - a).abs() <= 1e-13 {
-                break;
-            }
-        }
-        Some(self.r0 + (0.5 * (a + b)).exp())
+        self.bisect(near, far, |c| Some(f(c, &mut work)?.signum() == f_near.signum()))
     }
 }
 

@@ -772,9 +772,8 @@ fn s_star(
     // from s = 1 (whose strict estimate is at hand). s = 0 is estimated
     // only where ρ̂(1) ≥ 1: otherwise ρ(0) ≤ ρ(1) < 1 (the noise terms are
     // positive), and s = 1 is the first end.
-    let (mut lo, mut hi) = (0.0f64, 1.0f64);
-    let (mut f_lo, mut x_lo) = if at_one.rho < 1.0 {
-        (f_of(at_one.rho), at_one.x.clone())
+    let (mut lo, mut hi, mut f_lo, mut x_lo, mut known) = if at_one.rho < 1.0 {
+        (1.0f64, 2.0f64, f_of(at_one.rho), at_one.x, None)
     } else {
         let Ok(zero) = at(0.0) else { return };
         // Only the side of 1 matters here (and ln ρ̂(0) as the first end).
@@ -792,11 +791,10 @@ fn s_star(
             }
             return;
         }
-        (f_of(e0.rho), e0.x)
+        (0.0, 1.0, f_of(e0.rho), e0.x, Some(at_one))
     };
     let mut x;
     let f_hi;
-    let mut known = Some(at_one);
     loop {
         let Ok(op) = at(hi) else { return };
         let e = match known.take() {
