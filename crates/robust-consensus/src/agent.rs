@@ -198,38 +198,3 @@ pub fn uncontrollable_modes(a: &Matrix, b: &Matrix) -> Vec<Eigenvalue> {
     let a22 = perp.transpose() * (a * &perp);
     eigenvalues(&a22)
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::linalg::from_rows;
-
-    #[test]
-    fn double_integrator_facts() {
-        let agent = Agent {
-            a: from_rows(&[vec![1.0, 1.0], vec![0.0, 1.0]]),
-            b: from_rows(&[vec![0.0], vec![1.0]]),
-        };
-        let f = agent.facts();
-        assert!((f.mahler_measure - 1.0).abs() < 1e-7);
-        assert!(f.stabilizable);
-    }
-
-    #[test]
-    fn mahler_of_triangular_matrix_is_product_of_unstable_diagonal() {
-        // Eigenvalues 2, -3, 0.5: M = 6.
-        let a = from_rows(&[vec![2.0, 1.0, 4.0], vec![0.0, -3.0, 1.0], vec![0.0, 0.0, 0.5]]);
-        assert!((mahler_measure(&a) - 6.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn uncontrollable_unstable_mode_is_found() {
-        // Mode 2 is not reached by B; mode 0.5 is not reached either but is stable.
-        let a = from_rows(&[vec![2.0, 0.0, 0.0], vec![0.0, 0.5, 0.0], vec![0.0, 0.0, 1.5]]);
-        let b = from_rows(&[vec![0.0], vec![0.0], vec![1.0]]);
-        let mode = unstabilizable_mode(&a, &b).expect("not stabilizable");
-        assert!((mode.re - 2.0).abs() < 1e-12);
-        let b2 = from_rows(&[vec![1.0], vec![0.0], vec![1.0]]);
-        assert!(unstabilizable_mode(&a, &b2).is_none());
-    }
-}

@@ -119,17 +119,3 @@ pub fn with_capacity<T>(len: usize, what: &'static str) -> Result<Vec<T>, OutOfM
     })?;
     Ok(v)
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn impossible_reservations_are_errors() {
-        let e = filled(usize::MAX / 16, 0.0f64, "the states").unwrap_err();
-        assert_eq!(e.what, "the states");
-        assert!(e.to_string().starts_with("cannot allocate"));
-        assert!(with_capacity::<[f64; 8]>(usize::MAX / 128, "x").is_err());
-        assert_eq!(filled(3, 1u8, "x").unwrap(), vec![1, 1, 1]);
-    }
-}

@@ -267,7 +267,7 @@ pub fn rice_mean(k: f64, omega: f64) -> f64 {
 }
 
 /// `e^{−z} I_ν(z)` for `ν ∈ {0, 1}`, `z ≥ 0`.
-fn bessel_ie(nu: u32, z: f64) -> f64 {
+pub fn bessel_ie(nu: u32, z: f64) -> f64 {
     if z <= 50.0 {
         // Power series Σ (z/2)^{2k+ν} / (k! (k+ν)!), all terms positive.
         let h = 0.5 * z;
@@ -302,54 +302,5 @@ fn bessel_ie(nu: u32, z: f64) -> f64 {
             }
         }
         sum / (2.0 * std::f64::consts::PI * z).sqrt()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn bessel_reference_values() {
-        // Abramowitz & Stegun table 9.8: e^{-x}I0(x), e^{-x}I1(x).
-        assert!((bessel_ie(0, 1.0) - 0.4657596077).abs() < 1e-9);
-        assert!((bessel_ie(1, 1.0) - 0.2079104154).abs() < 1e-9);
-        assert!((bessel_ie(0, 10.0) - 0.1278333372).abs() < 1e-9);
-        assert!((bessel_ie(1, 10.0) - 0.1212626814).abs() < 1e-9);
-        // Either side of the switch between the series and the Hankel
-        // expansion (values from scipy.special.ive).
-        for (nu, z, want) in [
-            (0, 50.0, 0.0565616266474542),
-            (1, 50.0, 0.0559931238928954),
-            (0, 60.0, 0.051611549173609855),
-            (1, 60.0, 0.051179630189028734),
-            (0, 200.0, 0.02822715994911192),
-            (1, 200.0, 0.02815650339483292),
-        ] {
-            let got = bessel_ie(nu, z);
-            assert!(
-                (got - want).abs() < 1e-14 * want,
-                "ν = {nu}, z = {z}: {got} vs {want}"
-            );
-        }
-    }
-
-    #[test]
-    fn rice_limits() {
-        // Rayleigh: E R = √(πΩ)/2.
-        let mu = rice_mean(0.0, 2.0);
-        assert!((mu - (std::f64::consts::PI * 2.0).sqrt() / 2.0).abs() < 1e-14);
-        let m = ChannelModel::Rice {
-            k_factor: 0.0,
-            omega: 1.0,
-        };
-        assert!((m.variance() - (4.0 / std::f64::consts::PI - 1.0)).abs() < 1e-13);
-        // Strong line of sight: E R → √Ω, Var Δ ≈ 1/(2K).
-        let m = ChannelModel::Rice {
-            k_factor: 400.0,
-            omega: 1.0,
-        };
-        assert!((m.mean() - 1.0).abs() < 1e-3);
-        assert!((m.variance() * 800.0 - 1.0).abs() < 1e-2, "{}", m.variance());
     }
 }

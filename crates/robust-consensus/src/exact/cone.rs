@@ -52,16 +52,17 @@ fn gamma(k: usize) -> f64 {
 }
 
 /// Block layout: `m`, the pairs of the upper triangle, `q`.
-struct Layout {
-    m: usize,
-    pairs: Vec<(usize, usize)>,
+#[doc(hidden)] // pub for tests/building_blocks.rs
+pub struct Layout {
+    pub m: usize,
+    pub pairs: Vec<(usize, usize)>,
 }
 
 impl Layout {
-    fn new(m: usize) -> Layout {
+    pub fn new(m: usize) -> Layout {
         Layout { m, pairs: pairs(m) }
     }
-    fn q(&self) -> usize {
+    pub fn q(&self) -> usize {
         self.pairs.len()
     }
     /// Block `h` of coordinates `x` as a full row-major `m × m` matrix.
@@ -774,42 +775,5 @@ fn irreducible(mat: &Matrix, lay: &Layout, x0: Option<&[f64]>, tol: f64, max_ite
         blocks: 1,
         iterations: it,
         estimate: growth.is_finite().then_some(growth),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// `W ↦ Σ_i a_i W a_iᵀ` on one block: its spectral radius is that of
-    /// `Σ_i a_i ⊗ a_i`.
-    #[test]
-    fn a_sum_of_congruences_is_bracketed() {
-        let m = 2;
-        let lay = Layout::new(m);
-        let a = [[0.6, 0.3, -0.2, 0.5], [0.1, -0.4, 0.7, 0.2]];
-        let q = lay.q();
-        let mut mat = Matrix::zeros(2 * q, 2 * q);
-        // Two groups coupled both ways.
-        for (h, g, ai) in [(0, 0, 0), (0, 1, 1), (1, 0, 1), (1, 1, 0)] {
-            super::super::operator::add_congruence(&mut mat, &lay.pairs, m, h, g, &a[ai], 1.0);
-        }
-        let kron = Matrix::from_fn(8, 8, |i, j| {
-            // vec over (group, r, s): block (h, g) = a ⊗ a.
-            let (h, g) = (i / 4, j / 4);
-            let ai = if h == g { 0 } else { 1 };
-            let (r, s, p, pp) = ((i % 4) / 2, (i % 4) % 2, (j % 4) / 2, (j % 4) % 2);
-            a[ai][r * 2 + p] * a[ai][s * 2 + pp]
-        });
-        let rho = crate::linalg::spectral_radius(kron.as_ref());
-        let p = perron(&mat, m, None, 1e-14, 5000);
-        assert!(
-            p.lower <= rho * (1.0 + 1e-12) && rho <= p.upper * (1.0 + 1e-12),
-            "{} {} {}",
-            p.lower,
-            rho,
-            p.upper
-        );
-        assert!(p.upper - p.lower <= 1e-10 * rho, "{} {}", p.lower, p.upper);
     }
 }

@@ -73,22 +73,3 @@ where
     }
     out
 }
-
-#[cfg(test)]
-mod tests {
-    use super::components;
-
-    #[test]
-    fn a_chain_splits_into_singletons_and_a_cycle_stays_whole() {
-        // 0 → 1 → 2 → 3 (a chain), then 4 ⇄ 5.
-        let arcs = [vec![1], vec![2], vec![3], vec![], vec![5], vec![4]];
-        let c = components(6, |i| arcs[i].clone());
-        assert_eq!(c.len(), 5);
-        assert!(c.contains(&vec![4, 5]));
-        // Reverse topological order: 3 before 2 before 1 before 0.
-        let pos = |v: usize| c.iter().position(|b| b.contains(&v)).unwrap();
-        assert!(pos(3) < pos(2) && pos(2) < pos(1) && pos(1) < pos(0));
-        let ring = [vec![1], vec![2], vec![0]];
-        assert_eq!(components(3, |i| ring[i].clone()), vec![vec![0, 1, 2]]);
-    }
-}

@@ -82,7 +82,8 @@ use faer::linalg::solvers::DenseSolveCore;
 
 /// `κ(k, l)` as an `m² × m²` block, entry `(r·m + p)·m² + s·m + q`
 /// (None: a Stein equation is singular).
-pub(super) fn kernel_block(
+#[doc(hidden)] // pub for tests/building_blocks.rs
+pub fn kernel_block(
     model: &MomentModel,
     fk: &[f64],
     fl: &[f64],
@@ -136,10 +137,12 @@ pub(super) fn kernel_block(
 /// kernel's factors `e_i[r·m + p] = (K v_i)_r (w_iᵀ B)_p` (`w_iᵀ` row `i`
 /// of `V⁻¹`; module docs).
 #[derive(Debug, Clone)]
-struct Diagonal {
-    lambda: Vec<c64>,
+#[doc(hidden)] // pub for tests/building_blocks.rs
+pub struct Diagonal {
+    /// The eigenvalues `λ_i`.
+    pub lambda: Vec<c64>,
     /// `n × m²`, row `i` at `i·m²`.
-    e: Vec<c64>,
+    pub e: Vec<c64>,
 }
 
 /// Eigenvector matrices with `‖V‖_F ‖V⁻¹‖_F` above this many times `n`
@@ -149,7 +152,8 @@ const CONDITION_LIMIT: f64 = 10.0;
 /// [`Diagonal`] of `F` (row-major), None where the eigenvector matrix is
 /// ill-conditioned (near-defective `F`, e.g. equal eigenvalues of decoupled
 /// identical axes) or the eigensolver fails.
-fn diagonalise(model: &MomentModel, f: &[f64]) -> Option<Diagonal> {
+#[doc(hidden)] // pub for tests/building_blocks.rs
+pub fn diagonalise(model: &MomentModel, f: &[f64]) -> Option<Diagonal> {
     let (n, m) = (model.n, model.m);
     let m2 = m * m;
     let fm = Matrix::from_fn(n, n, |r, c| f[r * n + c]);
@@ -180,7 +184,8 @@ fn diagonalise(model: &MomentModel, f: &[f64]) -> Option<Diagonal> {
 /// [`kernel_block`] from two diagonalised modes:
 /// `κ(k, l)[(r,p),(s,q)] = Re Σ_ij e_ki[rp] e_lj[sq] / (θ − λ_ki λ_lj)`
 /// (module docs).
-fn kernel_block_diagonal(dk: &Diagonal, dl: &Diagonal, m2: usize, theta: f64) -> Option<Vec<f64>> {
+#[doc(hidden)] // pub for tests/building_blocks.rs
+pub fn kernel_block_diagonal(dk: &Diagonal, dl: &Diagonal, m2: usize, theta: f64) -> Option<Vec<f64>> {
     let n = dk.lambda.len();
     let mut out = vec![0.0; m2 * m2];
     let mut g = vec![c64::new(0.0, 0.0); m2];
@@ -574,85 +579,5 @@ impl BRows<'_> {
     #[target_feature(enable = "avx512f")]
     unsafe fn accumulate_avx512(&self, b1: &mut [f64], b2: &mut [f64]) {
         self.accumulate(b1, b2);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::exact::model::Coordinates;
-    use rand::{Rng, SeedableRng};
-
-    fn model(n: usize, m: usize, rng: &mut impl Rng) -> MomentModel {
-        MomentModel {
-            agents: 1,
-            n,
-            a: Matrix::zeros(n, n),
-            m,
-            b: (0..n * m).map(|_| rng.random_range(-1.0..1.0)).collect(),
-            k: (0..n * m).map(|_| rng.random_range(-1.0..1.0)).collect(),
-            alpha: 1.0,
-            laplacian: Vec::new(),
-            projected: false,
-            coordinates: Coordinates::Projected,
-            symmetric: true,
-            groups: Vec::new(),
-            terms: Vec::new(),
-        }
-    }
-
-    /// Three double-integrator blocks `[[c, 0.1], [0, c]]` moved by `eps`:
-    /// eigenvector matrices from well-conditioned (`eps` large) to
-    /// near-defective.
-    fn near_jordan(n: usize, eps: f64, rng: &mut impl Rng) -> Vec<f64> {
-        let mut f = vec![0.0; n * n];
-        for i in 0..n {
-            f[i * n + i] = 0.97;
-            if i % 2 == 0 && i + 1 < n {
-                f[i * n + i + 1] = 0.1;
-            }
-        }
-        f.iter_mut().for_each(|x| *x += eps * rng.random_range(-1.0..1.0));
-        f
-    }
-
-    /// The diagonal kernel block against the Kronecker elimination (a
-    /// second algorithm), for every accepted mode: to 1e-12 of the largest
-    /// entry; and an exactly defective mode is left to the elimination.
-    #[test]
-    fn the_diagonal_kernel_matches_the_kronecker_elimination() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let mut accepted = 0;
-        for (n, m) in [(6, 3), (4, 2), (5, 2), (2, 2)] {
-            for trial in 0..100 {
-                let md = model(n, m, &mut rng);
-                let eps = 10f64.powf(-(trial as f64) * 6.0 / 100.0);
-                let f = near_jordan(n, eps, &mut rng);
-                let g: Vec<f64> = (0..n * n)
-                    .map(|i| 0.3 * rng.random_range(-1.0..1.0) + if i % (n + 1) == 0 { 0.5 } else { 0.0 })
-                    .collect();
-                let (Some(dk), Some(dl)) = (diagonalise(&md, &f), diagonalise(&md, &g)) else {
-                    continue;
-                };
-                accepted += 1;
-                let mut w = Vec::new();
-                // θ above the pairs' mean dynamics (near it both algorithms
-                // lose the digits the Stein equation's conditioning costs).
-                let radius = |d: &Diagonal| d.lambda.iter().map(|l| l.norm()).fold(0.0, f64::max);
-                let top = radius(&dk).max(radius(&dl));
-                for theta in [1.1 * top * top, 2.0 * top * top] {
-                    for (a, b, da, db) in [(&f, &g, &dk, &dl), (&f, &f, &dk, &dk), (&g, &f, &dl, &dk)] {
-                        let r = kernel_block(&md, a, b, theta, &mut w).unwrap();
-                        let e = kernel_block_diagonal(da, db, m * m, theta).unwrap();
-                        let top = r.iter().fold(0.0f64, |x, y| x.max(y.abs()));
-                        let err = r.iter().zip(&e).fold(0.0f64, |x, (p, q)| x.max((p - q).abs()));
-                        assert!(err <= 1e-12 * top, "n {n} m {m} eps {eps:e}: {err:e} of {top:e}");
-                    }
-                }
-            }
-        }
-        assert!(accepted > 150, "{accepted}");
-        let md = model(6, 3, &mut rng);
-        assert!(diagonalise(&md, &near_jordan(6, 0.0, &mut rng)).is_none());
     }
 }

@@ -7,10 +7,13 @@ use super::*;
 
 /// The instruction set a lane pass is compiled for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Isa {
+pub enum Isa {
+    /// The baseline build (SSE2 on x86-64).
     Plain,
+    /// AVX2 with FMA.
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    /// AVX-512F.
     #[cfg(target_arch = "x86_64")]
     Avx512,
 }

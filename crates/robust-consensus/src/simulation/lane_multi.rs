@@ -14,7 +14,7 @@
 //! repeats them in registers, with the rows of `A`, `B` and `αK` reduced to
 //! their nonzero entries in both (the zeros of the decoupled axes of a
 //! drone: 9 of the 36 entries of `A` are nonzero, 6 of the 18 of `B`).
-//! The instruction-set test of [`super::lane_kernel`] checks the bits for
+//! The instruction-set test (`tests/building_blocks.rs`) checks the bits for
 //! `m = 2, 3`.
 
 use super::*;

@@ -96,21 +96,23 @@ fn xoshiro_step(s0: &mut u64, s1: &mut u64, s2: &mut u64, s3: &mut u64) -> u64 {
 }
 
 /// Layers of the ziggurat.
-const LAYERS: usize = 2048;
+pub const LAYERS: usize = 2048;
 /// The layer bits of a draw.
 const LAYER_MASK: u64 = LAYERS as u64 - 1;
 /// `X[1]`, where the tail begins.
-const ZIG_R: f64 = 4.216_370_409_511_897;
+pub const ZIG_R: f64 = 4.216_370_409_511_897;
 /// The area of every layer.
-const ZIG_AREA: f64 = 0.000_612_606_517_624_046_4;
+pub const ZIG_AREA: f64 = 0.000_612_606_517_624_046_4;
 
 /// Layer edges `X[i]` and `f(X[i])` (module docs).
-struct Ziggurat {
-    x: [f64; LAYERS + 1],
-    f: [f64; LAYERS + 1],
+#[doc(hidden)] // pub for tests/building_blocks.rs
+pub struct Ziggurat {
+    pub x: [f64; LAYERS + 1],
+    pub f: [f64; LAYERS + 1],
 }
 
-static ZIGGURAT: LazyLock<Ziggurat> = LazyLock::new(|| {
+#[doc(hidden)] // pub for tests/building_blocks.rs
+pub static ZIGGURAT: LazyLock<Ziggurat> = LazyLock::new(|| {
     let f = |x: f64| exp(-0.5 * x * x);
     let mut x = [0.0; LAYERS + 1];
     x[0] = ZIG_AREA / f(ZIG_R);
@@ -123,6 +125,13 @@ static ZIGGURAT: LazyLock<Ziggurat> = LazyLock::new(|| {
 });
 
 impl LaneRng {
+    /// Whether two generators are in the same state (the cached halves
+    /// aside).
+    #[doc(hidden)] // pub for tests/building_blocks.rs
+    pub fn same_state(&self, other: &LaneRng) -> bool {
+        self.s == other.s
+    }
+
     /// One generator per lane from the lanes' seeds.
     pub fn new(seeds: [u64; LANES]) -> Self {
         let mut s = [[0u64; LANES]; 4];
@@ -193,7 +202,8 @@ impl LaneRng {
     }
 
     /// [`LaneRng::fill_normals`] lane after lane (the reference).
-    fn fill_normals_by_lane(&mut self, out: &mut [V]) {
+    #[doc(hidden)] // pub for tests/building_blocks.rs
+    pub fn fill_normals_by_lane(&mut self, out: &mut [V]) {
         let z = &*ZIGGURAT;
         for l in 0..LANES {
             for o in out.iter_mut() {
@@ -246,7 +256,8 @@ impl LaneRng {
     /// [`LaneRng::lane_normal_slow`].
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    fn fill_normals_avx512(&mut self, out: &mut [V]) {
+    #[doc(hidden)] // pub for tests/building_blocks.rs
+    pub fn fill_normals_avx512(&mut self, out: &mut [V]) {
         use std::arch::x86_64::*;
         const _: () = assert!(LANES == 8);
         let z = &*ZIGGURAT;
@@ -518,161 +529,4 @@ pub fn exp(t: f64) -> f64 {
     }
     // 2ᵏ from the integer k in the low bits of kb (two's complement).
     p * f64::from_bits((kb.wrapping_add(1023) << 52) & 0x7ff0_0000_0000_0000)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn ln_and_exp_match_std() {
-        let mut worst: f64 = 0.0;
-        for i in 1..20000 {
-            let u = i as f64 / 20000.0;
-            let want = u.ln();
-            worst = worst.max((ln(u) - want).abs() / want.abs().max(1e-300));
-        }
-        assert!(worst < 4e-16, "ln: {worst}");
-        for u in [1e-300, 2.0f64.powi(-53), 0.5, 0.9999999] {
-            assert!((ln(u) - u.ln()).abs() <= 4e-16 * u.ln().abs().max(1.0), "{u}");
-        }
-        let mut worst: f64 = 0.0;
-        for i in -8000..8000 {
-            let t = i as f64 / 16.0 + 1e-3;
-            worst = worst.max((exp(t) - t.exp()).abs() / t.exp());
-        }
-        assert!(worst < 4e-16, "exp: {worst}");
-    }
-
-    /// The tables satisfy their definition: every layer (and the base strip
-    /// with the tail) has area V, and the top layer closes at f = 1.
-    #[test]
-    fn ziggurat_tables_have_equal_layers() {
-        let z = &*ZIGGURAT;
-        let f = |x: f64| (-0.5 * x * x).exp();
-        // ∫_R^∞ e^{−x²/2} dx = √(π/2)·erfc(R/√2).
-        let tail = (std::f64::consts::PI / 2.0).sqrt() * (1.0 - erf(ZIG_R / std::f64::consts::SQRT_2));
-        assert!((ZIG_R * f(ZIG_R) + tail - ZIG_AREA).abs() < 1e-12, "base strip");
-        assert_eq!(z.x[1], ZIG_R);
-        for i in 1..LAYERS - 1 {
-            let area = z.x[i] * (f(z.x[i + 1]) - f(z.x[i]));
-            assert!((area - ZIG_AREA).abs() < 1e-12, "layer {i}: {area}");
-            assert!(z.x[i + 1] < z.x[i] && (z.f[i] - f(z.x[i])).abs() < 1e-15);
-        }
-        let top = z.x[LAYERS - 1] * (1.0 - f(z.x[LAYERS - 1]));
-        assert!((top - ZIG_AREA).abs() < 1e-9 * ZIG_AREA, "top layer {top}");
-        assert!((z.x[0] * f(ZIG_R) - ZIG_AREA).abs() < 1e-15, "base width");
-    }
-
-    /// The AVX-512 fill and the lane-by-lane fill give the same bits,
-    /// including the rare wedge and tail draws (3.2 million normals reach
-    /// the tail beyond R about 80 times).
-    #[test]
-    fn every_fill_gives_the_same_bits() {
-        let seeds = std::array::from_fn(|l| 11 + 3 * l as u64);
-        let mut reference = LaneRng::new(seeds);
-        let mut out_ref = vec![[0.0; LANES]; 50_000];
-        for _ in 0..8 {
-            reference.fill_normals_by_lane(&mut out_ref);
-        }
-        let mut tails = 0;
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx512f") {
-            let mut fast = LaneRng::new(seeds);
-            let mut out = vec![[0.0; LANES]; 50_000];
-            let mut again = LaneRng::new(seeds);
-            let mut out_again = vec![[0.0; LANES]; 50_000];
-            for _ in 0..8 {
-                // SAFETY: checked just above.
-                unsafe { fast.fill_normals_avx512(&mut out) };
-                again.fill_normals_by_lane(&mut out_again);
-                assert!(
-                    out.iter()
-                        .flatten()
-                        .zip(out_again.iter().flatten())
-                        .all(|(a, b)| a.to_bits() == b.to_bits())
-                );
-                tails += out.iter().flatten().filter(|v| v.abs() >= ZIG_R).count();
-            }
-            assert_eq!(fast.s, reference.s);
-            assert!(tails > 20, "{tails} tail draws");
-        }
-    }
-
-    #[test]
-    fn lane_generator_matches_the_reference_xoshiro() {
-        use rand::{RngCore, SeedableRng};
-        let seeds: [u64; LANES] = std::array::from_fn(|l| [1u64, 2, 3, 99][l % 4] + 1000 * (l as u64 / 4));
-        let mut lanes = LaneRng::new(seeds);
-        for (l, &seed) in seeds.iter().enumerate() {
-            let st = xoshiro_state(seed);
-            let mut bytes = [0u8; 32];
-            for w in 0..4 {
-                bytes[8 * w..8 * w + 8].copy_from_slice(&st[w].to_le_bytes());
-            }
-            let mut reference = rand_xoshiro::Xoshiro256PlusPlus::from_seed(bytes);
-            let mut copy = lanes.clone();
-            for _ in 0..100 {
-                assert_eq!(copy.next_u64()[l], reference.next_u64());
-            }
-        }
-        let _ = lanes.next_u64();
-    }
-
-    #[test]
-    fn normals_have_the_normal_law() {
-        let mut g = LaneRng::new(std::array::from_fn(|l| 7 + l as u64));
-        let n = 400_000;
-        let mut xs = Vec::with_capacity(n);
-        let mut buf = vec![[0.0; LANES]; 1000];
-        while xs.len() < n {
-            g.fill_normals(&mut buf);
-            xs.extend(buf.iter().flatten());
-        }
-        let m = xs.iter().sum::<f64>() / n as f64;
-        let v = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n as f64;
-        let k4 = xs.iter().map(|x| (x - m).powi(4)).sum::<f64>() / n as f64;
-        // Standard errors: 1/√n, √2/√n, √96/√n.
-        let se = 1.0 / (n as f64).sqrt();
-        assert!(m.abs() < 5.0 * se, "mean {m}");
-        assert!((v - 1.0).abs() < 5.0 * 2f64.sqrt() * se, "variance {v}");
-        assert!((k4 - 3.0).abs() < 5.0 * 96f64.sqrt() * se, "fourth moment {k4}");
-        // Kolmogorov–Smirnov against Φ (erf from the series; 1.63/√n is the 1 % level).
-        xs.sort_by(f64::total_cmp);
-        let phi = |x: f64| 0.5 * (1.0 + erf(x / std::f64::consts::SQRT_2));
-        let d = xs
-            .iter()
-            .enumerate()
-            .map(|(i, &x)| {
-                let f = phi(x);
-                (f - i as f64 / n as f64)
-                    .abs()
-                    .max(((i + 1) as f64 / n as f64 - f).abs())
-            })
-            .fold(0.0, f64::max);
-        assert!(d < 1.63 / (n as f64).sqrt(), "KS distance {d}");
-    }
-
-    /// erf by its Taylor series (|x| ≤ 3) or the continued fraction of erfc.
-    fn erf(x: f64) -> f64 {
-        let a = x.abs();
-        let r = if a < 3.0 {
-            let mut term = a;
-            let mut sum = a;
-            let mut k = 0.0;
-            while term.abs() > 1e-17 * sum.abs() {
-                k += 1.0;
-                term *= -a * a / k;
-                sum += term / (2.0 * k + 1.0);
-            }
-            sum * 2.0 / std::f64::consts::PI.sqrt()
-        } else {
-            let mut f = 0.0;
-            for k in (1..60).rev() {
-                f = k as f64 / 2.0 / (a + f);
-            }
-            1.0 - (-a * a).exp() / std::f64::consts::PI.sqrt() / (a + f)
-        };
-        r.copysign(x)
-    }
 }

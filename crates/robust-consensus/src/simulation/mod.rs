@@ -19,7 +19,7 @@
 //! | `mod.rs` | [`Simulator`] (a scenario compiled into link tables and a kernel choice), [`RunOptions`], the block loop of [`Simulator::run`], [`run_seed`] |
 //! | [`sampler`](Sampler) | the channel models' samplers (one gain per draw) |
 //! | `scalar.rs` | the scalar reference kernel: any `m`, any model; the kernel every fast one is tested against |
-//! | `lane_kernel.rs` | the lane kernels: 8 runs side by side, one fused pass per step, and the instruction-set test |
+//! | `lane_kernel.rs` | the lane kernels: 8 runs side by side, one fused pass per step (their instruction-set test: `tests/building_blocks.rs`, through the hidden `testing` hooks) |
 //! | `lane_multi.rs` | the lane pass of multi-input agents (`2 ≤ m ≤ 8`), with its AVX-512 chunks (`n ≤ 8`, `m ≤ 3`) |
 //! | `isa.rs` | instruction-set detection and the AVX-512 link routines |
 //! | `modes.rs` | Markov switching in the lane kernels: the modes' links merged into one table, masked per lane by each lane's mode |
@@ -256,6 +256,58 @@ impl RunOptions {
         self.stop
             .as_ref()
             .is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed))
+    }
+}
+
+/// Hooks of the instruction-set test (tests/building_blocks.rs): not part
+/// of the API.
+#[doc(hidden)]
+pub mod testing {
+    pub use super::isa::Isa;
+    use super::*;
+
+    /// One lane block of `runs` in the lane kernels compiled for `isa`
+    /// (no helper thread).
+    ///
+    /// # Errors
+    /// As [`Simulator::run`].
+    pub fn lane_block(
+        sim: &Simulator,
+        isa: Isa,
+        runs: std::ops::Range<usize>,
+        opts: &RunOptions,
+        recorded: &[usize],
+        relative: &mut [f64],
+    ) -> Result<Vec<RunRecord>, OutOfMemory> {
+        sim.lane_block_with(isa, runs, opts, recorded, relative, None)
+    }
+
+    /// What the lane kernels made of a scenario.
+    #[derive(Debug)]
+    pub struct Facts {
+        /// Whether the lane kernels run it.
+        pub vectorised: bool,
+        /// The band's `K` (0: none) and which chunks have it.
+        pub band: usize,
+        pub banded: Vec<bool>,
+        /// Switching in the lanes with a variance per union link and mode.
+        pub mode_link_var: bool,
+        /// One variance for every link.
+        pub uniform_var: bool,
+        /// Each agent's number of incoming links.
+        pub degrees: Vec<usize>,
+    }
+
+    /// The facts of `sim`.
+    pub fn facts(sim: &Simulator) -> Facts {
+        Facts {
+            vectorised: sim.vectorised(),
+            band: sim.band,
+            banded: sim.banded.clone(),
+            mode_link_var: sim.lane_modes.as_ref().is_some_and(|m| !m.link_var.is_empty()),
+            uniform_var: sim.uniform_var.is_some(),
+            degrees: sim.in_start.windows(2).map(|w| w[1] - w[0]).collect(),
+        }
     }
 }
 
