@@ -52,6 +52,9 @@ fn simulation(c: &mut Criterion) {
         // Markov switching between the ring and a thinner ring: the lane
         // pass on the modes' union of links, masked per lane.
         "markov/bench-ring-switching",
+        // The same with a dropout regime in the thinner ring (mixed kinds:
+        // the lanes add by each run's mode's kind).
+        "markov/bench-ring-mixed",
     ] {
         let s = Scenario::from_file(&examples().join(format!("{name}.toml"))).unwrap();
         let d = analyze_with(&s, no_exact()).unwrap().1;

@@ -564,6 +564,18 @@ mod simulation_lane_kernel {
                  [markov.mode.channel]\nmodel = \"gaussian\"\nvariance = 0.6\n",
                 SWITCHING_HEAD.replace("[[0.0], [0.0], [1.0]]", "[[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]")
             ),
+            // Mixed kinds (a Gaussian mode and a dropout mode) with input
+            // noise in one mode only (the generic loop), one and three
+            // inputs.
+            format!(
+                "{SWITCHING_HEAD}[channel]\nvariance = 0.3\n{SWITCHING_MODES}\
+                 [markov.mode.channel]\nmodel = \"dropout\"\ndelivery = 0.7\ninput_variance = 0.05\n"
+            ),
+            format!(
+                "{DRONES}[markov]\ntransition = [[0.8, 0.2], [0.3, 0.7]]\n[[markov.mode]]\nname = \"near\"\n\
+                 [[markov.mode]]\nname = \"far\"\n[markov.mode.graph]\nradius = 0.07\n[markov.mode.channel]\n\
+                 model = \"dropout\"\ndelivery = 0.6\ninput_variance = 0.05\n"
+            ),
             // And drones under dropout, one delivery per mode.
             format!(
                 "{}[markov]\ntransition = [[0.8, 0.2], [0.3, 0.7]]\n[[markov.mode]]\nname = \"near\"\n\

@@ -433,6 +433,25 @@ fn the_switching_monte_carlo_follows_the_exact_mean_square() {
     assert_eq!(lanes, scalar);
 }
 
+#[test]
+fn mixed_channel_kinds_and_per_mode_input_channels_run_in_the_lanes_and_follow_the_exact_mean_square() {
+    use robust_consensus::simulation::NoiseSampling;
+    // A Gaussian cycle that switches to a path under dropout (a bad regime
+    // of another kind): each lane adds by its own mode's kind, with one
+    // normal per agent and one 32-bit draw per union link every step.
+    let mixed = "model = \"dropout\"\ndelivery = 0.6";
+    let s = cycle_and_path("variance = 0.2\n", mixed);
+    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "by each lane's mode");
+    // Input noise in one mode only (each lane's mode's σ̃; 0 in the other).
+    let s = cycle_and_path("variance = 0.2\n", "variance = 0.5\ninput_variance = 0.1");
+    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "each lane's mode");
+    // Both, for two-input agents (40 000 runs: the path's dropout makes
+    // ‖e‖² heavy-tailed, as in the two-input dropout test).
+    let text = two_input_cycle_and_path_text("variance = 0.2\n", &format!("{mixed}\ninput_variance = 0.05"));
+    let s = scenario(&text.replace("runs = 4000\n", "runs = 40000\n"));
+    monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "by each lane's mode");
+}
+
 /// Per-link variances of the cycle (base `[channel]`) and of the path mode.
 const PER_LINK_CYCLE: &str = "variance = 0.2\n[[channel.link]]\nfrom = 4\nto = 1\nvariance = 0.8\n\
     [[channel.link]]\nfrom = 2\nto = 3\nvariance = 0.0\n";

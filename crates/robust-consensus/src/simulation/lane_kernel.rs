@@ -404,8 +404,12 @@ impl Simulator {
             modes,
         } = p;
         let Scratch { z, zi, xi } = scratch;
-        // Markov switching in the lanes: each union link's modes.
+        // Markov switching in the lanes: each union link's modes; mixed
+        // kinds or per-mode input channels in the generic loop only.
         let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
+        let lane_modes = self.lane_modes.as_deref();
+        let uniform_modes = lane_modes.is_none_or(|m| m.uniform());
+        let mixed = lane_modes.is_some_and(|m| m.dropout_modes != 0);
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
         let mut d = [0.0; LANES];
         let threshold = self.dropout_threshold;
@@ -420,7 +424,7 @@ impl Simulator {
                 rng.fill_normals(&mut zi[..c1 - c0]);
             }
             #[cfg(target_arch = "x86_64")]
-            if WIDE && NS > 0 && self.kernel == Kernel::AggregatedGaussian {
+            if WIDE && NS > 0 && self.kernel == Kernel::AggregatedGaussian && uniform_modes {
                 let chunk = GaussianChunk {
                     x: &mut x[(c0 - first) * n..(c1 - first) * n],
                     y,
@@ -460,16 +464,24 @@ impl Simulator {
                 let mut u = [0.0; LANES];
                 match (self.kernel, modes) {
                     (Kernel::AggregatedGaussian, Some(step)) => {
-                        let lv = modes::agent_link_var(self.lane_modes.as_deref(), s, e);
-                        u = modes::aggregated_modes(
-                            y,
-                            &self.in_from[s..e],
-                            &mask[s..e],
-                            step,
-                            lv,
-                            &z[i - c0],
-                            i,
-                        );
+                        let lv = modes::agent_link_var(lane_modes, s, e);
+                        let (from, mk) = (&self.in_from[s..e], &mask[s..e]);
+                        // Mixed kinds: the dropout lanes' draws too.
+                        #[cfg(target_arch = "x86_64")]
+                        if WIDE && mixed {
+                            // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
+                            u = unsafe {
+                                modes::mixed_links_avx512(y, from, mk, step, lv, &z[i - c0], i, rng)
+                            };
+                        } else {
+                            let draws = if mixed { Some(&mut *rng) } else { None };
+                            u = modes::aggregated_modes(y, from, mk, step, lv, &z[i - c0], i, draws);
+                        }
+                        #[cfg(not(target_arch = "x86_64"))]
+                        {
+                            let draws = if mixed { Some(&mut *rng) } else { None };
+                            u = modes::aggregated_modes(y, from, mk, step, lv, &z[i - c0], i, draws);
+                        }
                     }
                     (Kernel::Dropout, Some(step)) => {
                         for (&j, &mk) in self.in_from[s..e].iter().zip(&mask[s..e]) {
@@ -519,8 +531,14 @@ impl Simulator {
                         }
                     }
                 }
-                if !self.input_sd.is_empty() {
-                    input_gain(std::slice::from_mut(&mut u), self.input_sd[i], &zi[i - c0]);
+                match (lane_modes, modes) {
+                    (Some(lm), Some(step)) if !lm.input_sd.is_empty() => {
+                        modes::lane_input_gain(std::slice::from_mut(&mut u), lm, step, i, &zi[i - c0]);
+                    }
+                    _ if !self.input_sd.is_empty() => {
+                        input_gain(std::slice::from_mut(&mut u), self.input_sd[i], &zi[i - c0]);
+                    }
+                    _ => {}
                 }
                 let state = &mut x[q * n..(q + 1) * n];
                 let mut xi_small = [[0.0; LANES]; 4];

@@ -161,6 +161,8 @@ impl Simulator {
         // Markov switching in the lanes: each union link's modes (the
         // generic loop below; the AVX-512 chunks do not take modes).
         let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
+        let lane_modes = self.lane_modes.as_deref();
+        let mixed = lane_modes.is_some_and(|m| m.dropout_modes != 0);
         let wide = WIDE && modes.is_none();
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
         let mut d = [0.0; LANES];
@@ -221,8 +223,10 @@ impl Simulator {
                     (Kernel::AggregatedGaussian, Some(step)) => {
                         let zq = &z[(i - c0) * m..(i - c0 + 1) * m];
                         let (from, mk) = (&self.in_from[s..e], &mask[s..e]);
-                        let lv = modes::agent_link_var(self.lane_modes.as_deref(), s, e);
-                        modes::aggregated_multi_modes(y, m, from, mk, step, lv, zq, i, &mut u[..m]);
+                        let lv = modes::agent_link_var(lane_modes, s, e);
+                        // Mixed kinds: the dropout lanes' draws too.
+                        let draws = if mixed { Some(&mut *rng) } else { None };
+                        modes::aggregated_multi_modes(y, m, from, mk, step, lv, zq, i, draws, &mut u[..m]);
                     }
                     (Kernel::AggregatedGaussian, None) => {
                         let zq = &z[(i - c0) * m..(i - c0 + 1) * m];
@@ -275,8 +279,12 @@ impl Simulator {
                         }
                     }
                 }
-                if !self.input_sd.is_empty() {
-                    input_gain(&mut u[..m], self.input_sd[i], &zi[i - c0]);
+                match (lane_modes, modes) {
+                    (Some(lm), Some(step)) if !lm.input_sd.is_empty() => {
+                        modes::lane_input_gain(&mut u[..m], lm, step, i, &zi[i - c0]);
+                    }
+                    _ if !self.input_sd.is_empty() => input_gain(&mut u[..m], self.input_sd[i], &zi[i - c0]),
+                    _ => {}
                 }
                 let state = &mut x[q * n..(q + 1) * n];
                 let mut xi_small = [[0.0; LANES]; 8];

@@ -86,9 +86,9 @@
 //! distances, without the index of each link (11 % off the bench ring).
 //! A Markov-switching network (`[markov]`) runs in the lane kernels on
 //! the union of its modes' links, each link's adds masked to the lanes
-//! whose mode has it (`modes.rs`: single input, one variance or delivery
-//! per mode, Gaussian or dropout in all modes, the same input channels),
-//! else in the scalar kernel, each step with that step's mode's tables.
+//! whose mode has it (`modes.rs`: up to 8 inputs, one variance or delivery
+//! per mode or variances per link, Gaussian or dropout in each mode, input
+//! channels common or per mode), else in the scalar kernel, each step with that step's mode's tables.
 //! The mode chain of run `r` is drawn from its own generator seeded from
 //! `(seed, r)` in either kernel.
 //! Multi-input agents (`lane_multi.rs`) keep `y = αK x` as `m` vectors per
@@ -567,6 +567,9 @@ impl Simulator {
                 (None, _) => "Markov switching: the scalar kernel of each step's mode",
                 (Some(_), Kernel::Dropout) => {
                     "Markov switching: bernoulli dropout on each lane's mode's links"
+                }
+                (Some(lm), _) if lm.dropout_modes != 0 => {
+                    "Markov switching: gaussian or bernoulli dropout, by each lane's mode, on its links"
                 }
                 (Some(_), _) => "Markov switching: aggregated gaussian on each lane's mode's links",
             };

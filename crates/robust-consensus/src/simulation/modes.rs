@@ -23,8 +23,17 @@
 //! single-input agents also in the AVX-512 chunks), at most eight modes, in
 //! every mode either independent Gaussian links (aggregated sampling, one
 //! variance or a variance per link; a noise-free mode is a variance of 0)
-//! or Bernoulli dropout under one delivery probability, the same kind in
-//! every mode, and the same input channels in every mode. The mode chain
+//! or Bernoulli dropout under one delivery probability, and input channels
+//! common to the modes or each mode's own ([`LaneModes::input_sd`]).
+//!
+//! Modes of both kinds (a Gaussian regime and a dropout one: a bad regime
+//! that drops packets rather than adding noise) run in the Gaussian pass
+//! with one 32-bit draw per union link besides, every step and whatever the
+//! lanes' modes ([`aggregated_modes`], [`aggregated_multi_modes`]): each lane adds a
+//! link by its own mode's kind, so the other kind's draws go unused in
+//! that lane. Mixed kinds and per-mode input channels run in the generic
+//! pass (compiled for every instruction set; the single-input AVX-512
+//! chunks take one kind and common input channels). The mode chain
 //! of a run is drawn exactly as the scalar kernel draws it (its own
 //! generator seeded from `(seed, run)`), so a run's modes do not depend on
 //! the kernel.
@@ -48,6 +57,22 @@ pub(super) struct LaneModes {
     pub(super) mask_modes: usize,
     /// Each mode's dropout threshold (`delivery · 2³²`; dropout modes).
     pub(super) threshold: Vec<u64>,
+    /// Where the modes mix the two kinds: bit `s` for each mode `s` of
+    /// Bernoulli dropout links (the others Gaussian). 0 otherwise.
+    pub(super) dropout_modes: u8,
+    /// Where the modes' input channels differ: `σ̃_i` of agent `i` in mode
+    /// `s` at `input_sd[s·N + i]` (0 in a mode without input noise).
+    /// Empty otherwise (the simulator's own `input_sd` then holds them).
+    pub(super) input_sd: Vec<f64>,
+}
+
+impl LaneModes {
+    /// Whether every mode has links of one kind and the same input
+    /// channels (the AVX-512 chunks of one input take these modes; mixed
+    /// kinds and per-mode input channels run in the generic pass).
+    pub(super) fn uniform(&self) -> bool {
+        self.dropout_modes == 0 && self.input_sd.is_empty()
+    }
 }
 
 /// The modes of a block's lanes at one step, as the pass reads them.
@@ -64,6 +89,9 @@ pub(super) struct LaneStep {
     /// [`LaneModes::link_var`]).
     pub(super) mode: [usize; lanes::LANES],
     pub(super) modes: usize,
+    /// The lanes whose mode has dropout links (mixed kinds: bit `l` for
+    /// lane `l`); 0 otherwise.
+    pub(super) dropout: u8,
 }
 
 impl LaneStep {
@@ -83,6 +111,7 @@ impl LaneStep {
             threshold: mode.map(|s| m.threshold.get(s).copied().unwrap_or(0)),
             mode: *mode,
             modes: m.mask_modes,
+            dropout: (0..lanes::LANES).fold(0u8, |acc, l| acc | ((m.dropout_modes >> mode[l] & 1) << l)),
         }
     }
 }
@@ -111,22 +140,51 @@ impl Simulator {
                     .zip(&modes[0].input_sd)
                     .all(|(a, b)| a.to_bits() == b.to_bits())
         });
-        if self.m > lanes::MAX_INPUTS || modes.is_empty() || modes.len() > 8 || !same_inputs {
+        if self.m > lanes::MAX_INPUTS || modes.is_empty() || modes.len() > 8 {
             return self;
         }
         let var: Option<Vec<f64>> = modes.iter().map(gaussian).collect();
         let threshold: Option<Vec<u64>> = modes.iter().map(dropout).collect();
         // Noise-free in every mode: the Gaussian kind with variances 0.
-        let (kernel, var, threshold) = match (var, threshold) {
-            (Some(v), _) => (Kernel::AggregatedGaussian, v, Vec::new()),
-            (None, Some(t)) => (Kernel::Dropout, Vec::new(), t),
-            (None, None) => return self,
+        // Mixed kinds: the Gaussian pass with one 32-bit draw per union
+        // link besides, each lane adding by its mode's kind (`dropout_modes`;
+        // a dropout mode's variance 0, a Gaussian mode's threshold unused).
+        let (kernel, var, threshold, dropout_modes) = match (var, threshold) {
+            (Some(v), _) => (Kernel::AggregatedGaussian, v, Vec::new(), 0u8),
+            (None, Some(t)) => (Kernel::Dropout, Vec::new(), t, 0u8),
+            (None, None) => {
+                let mut var = Vec::with_capacity(modes.len());
+                let mut threshold = Vec::with_capacity(modes.len());
+                let mut bits = 0u8;
+                for (s, m) in modes.iter().enumerate() {
+                    match (gaussian(m), dropout(m)) {
+                        (Some(v), _) => {
+                            var.push(v);
+                            threshold.push(0);
+                        }
+                        (None, Some(t)) => {
+                            var.push(0.0);
+                            threshold.push(t);
+                            bits |= 1 << s;
+                        }
+                        (None, None) => return self,
+                    }
+                }
+                (Kernel::AggregatedGaussian, var, threshold, bits)
+            }
         };
         let per_link = kernel == Kernel::AggregatedGaussian
             && modes
                 .iter()
                 .any(|m| m.kernel == Kernel::AggregatedGaussian && m.uniform_var.is_none());
-        let var = if per_link { vec![1.0; var.len()] } else { var };
+        let var = if per_link {
+            // A dropout mode keeps its 0 (its lanes add no variance).
+            (0..var.len())
+                .map(|s| if dropout_modes >> s & 1 != 0 { 0.0 } else { 1.0 })
+                .collect()
+        } else {
+            var
+        };
         let agents = self.agents;
         let mut in_start = Vec::with_capacity(agents + 1);
         let mut in_from = Vec::new();
@@ -181,13 +239,29 @@ impl Simulator {
         self.band = 0;
         self.banded = Vec::new();
         self.kernel = kernel;
-        self.input_sd = modes[0].input_sd.clone();
+        // Input channels: the common ones, or each mode's (a mode without
+        // input noise: σ̃ = 0, whose gain fma(0, z̃, 1) = 1 is exact).
+        let input_sd = if same_inputs {
+            self.input_sd = modes[0].input_sd.clone();
+            Vec::new()
+        } else {
+            self.input_sd = vec![0.0; agents];
+            let mut all = vec![0.0; count * agents];
+            for (s, m) in modes.iter().enumerate() {
+                if !m.input_sd.is_empty() {
+                    all[s * agents..(s + 1) * agents].copy_from_slice(&m.input_sd);
+                }
+            }
+            all
+        };
         self.lane_modes = Some(Box::new(LaneModes {
             mask,
             var,
             link_var,
             mask_modes: count,
             threshold,
+            dropout_modes,
+            input_sd,
         }));
         self
     }
@@ -201,7 +275,14 @@ impl Simulator {
 /// agent's slice of [`LaneModes::link_var`], else empty), `s₂ ← fma(σ_jl²·c_j,
 /// c_j, s₂)` with link `j`'s variance in lane `l`'s mode, and `σ_l² = 1`.
 /// The exact operations of [`masked_links_avx512`] (the same bits).
+///
+/// With `rng` (mixed kinds, [`LaneModes::dropout_modes`]): one 32-bit
+/// uniform per lane and union link in link order ([`lanes::LaneRng::next_u32`],
+/// drawn whatever the lanes' modes); a lane in a dropout mode adds `c_j` to
+/// `s₁` only where its draw is below its mode's threshold, and nothing to
+/// `s₂`, and its `u = s₁`.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)] // the pieces of one agent's draw
 pub(super) fn aggregated_modes(
     y: &[lanes::V],
     from: &[u32],
@@ -210,6 +291,7 @@ pub(super) fn aggregated_modes(
     link_var: &[f64],
     z: &lanes::V,
     i: usize,
+    mut rng: Option<&mut lanes::LaneRng>,
 ) -> lanes::V {
     use lanes::LANES;
     let yi = y[i];
@@ -217,12 +299,14 @@ pub(super) fn aggregated_modes(
     let mut s2 = [0.0; LANES];
     for (t, (&j, &mk)) in from.iter().zip(mask).enumerate() {
         let yj = &y[j as usize];
-        let k = step.lanes[mk as usize];
+        let (gaussian, adds) = link_lanes(step, mk, rng.as_deref_mut());
         let v = lane_link_var(step, link_var, t);
         for l in 0..LANES {
             let c = yi[l] - yj[l];
-            if k >> l & 1 != 0 {
+            if adds >> l & 1 != 0 {
                 s1[l] += c;
+            }
+            if gaussian >> l & 1 != 0 {
                 s2[l] = match v {
                     Some(v) => (v[l] * c).mul_add(c, s2[l]),
                     None => c.mul_add(c, s2[l]),
@@ -230,7 +314,33 @@ pub(super) fn aggregated_modes(
             }
         }
     }
-    std::array::from_fn(|l| (step.var[l] * s2[l]).sqrt().mul_add(z[l], s1[l]))
+    std::array::from_fn(|l| {
+        if step.dropout >> l & 1 != 0 {
+            s1[l]
+        } else {
+            (step.var[l] * s2[l]).sqrt().mul_add(z[l], s1[l])
+        }
+    })
+}
+
+/// The lanes that take a union link of modes `mask` at this step:
+/// `(gaussian, adds)`, the lanes whose mode has it and is Gaussian (they
+/// add to the variance sums), and those that add its difference (those and
+/// the dropout lanes whose draw delivered it). Draws one 32-bit uniform
+/// per lane from `rng` (mixed kinds); without it every lane is Gaussian.
+#[inline(always)]
+fn link_lanes(step: &LaneStep, mask: u8, rng: Option<&mut lanes::LaneRng>) -> (u8, u8) {
+    let k = step.lanes[mask as usize];
+    match rng {
+        None => (k, k),
+        Some(rng) => {
+            let r = rng.next_u32();
+            let delivered =
+                (0..lanes::LANES).fold(0u8, |acc, l| acc | (u8::from(r[l] < step.threshold[l]) << l));
+            let gaussian = k & !step.dropout;
+            (gaussian, gaussian | (k & step.dropout & delivered))
+        }
+    }
 }
 
 /// Link `t`'s variance in each lane's mode, from an agent's slice of
@@ -258,6 +368,9 @@ pub(super) fn agent_link_var(lm: Option<&LaneModes>, s: usize, e: usize) -> &[f6
 /// with lane `l`'s mode's variance, and `u = s₁ + L z` ([`lanes::factor_times`]). The lanes whose
 /// mode lacks a link add nothing for it (the same bits in every build:
 /// this generic code is the only one for switching multi-input agents).
+/// With `rng` (mixed kinds) the draws and the dropout lanes' adds of
+/// [`aggregated_modes`]; the dropout lanes keep `C = 0` (their variance 0),
+/// so [`lanes::factor_times`] adds nothing to their `u = s₁`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)] // the pieces of one agent's draw
 pub(super) fn aggregated_multi_modes(
@@ -269,6 +382,7 @@ pub(super) fn aggregated_multi_modes(
     link_var: &[f64],
     z: &[lanes::V],
     i: usize,
+    mut rng: Option<&mut lanes::LaneRng>,
     u: &mut [lanes::V],
 ) {
     use lanes::{LANES, MAX_INPUTS, MAX_PAIRS};
@@ -277,12 +391,12 @@ pub(super) fn aggregated_multi_modes(
     let mut s1 = [[0.0; LANES]; MAX_INPUTS];
     for (t, (&j, &mk)) in from.iter().zip(mask).enumerate() {
         let yj = &y[j as usize * m..(j as usize + 1) * m];
-        let k = step.lanes[mk as usize];
+        let (gaussian, adds) = link_lanes(step, mk, rng.as_deref_mut());
         let v = lane_link_var(step, link_var, t);
         let mut d = [[0.0; LANES]; MAX_INPUTS];
         for p in 0..m {
             for l in 0..LANES {
-                if k >> l & 1 != 0 {
+                if adds >> l & 1 != 0 {
                     d[p][l] = yi[p][l] - yj[p][l];
                     s1[p][l] += d[p][l];
                 }
@@ -292,7 +406,7 @@ pub(super) fn aggregated_multi_modes(
         for p in 0..m {
             for q in p..m {
                 for l in 0..LANES {
-                    if k >> l & 1 != 0 {
+                    if gaussian >> l & 1 != 0 {
                         let w = match v {
                             Some(v) => v[l] * d[p][l],
                             None => d[p][l],
@@ -311,6 +425,19 @@ pub(super) fn aggregated_multi_modes(
     }
     u[..m].copy_from_slice(&s1[..m]);
     lanes::factor_times(m, &mut c, z, u);
+}
+
+/// The input channel of agent `i` with each lane's mode's `σ̃`
+/// ([`LaneModes::input_sd`]): `uₚ ← uₚ·fma(σ̃_l, z̃_l, 1)`.
+#[inline(always)]
+pub(super) fn lane_input_gain(u: &mut [lanes::V], lm: &LaneModes, step: &LaneStep, i: usize, z: &lanes::V) {
+    let agents = lm.input_sd.len() / lm.mask_modes.max(1);
+    let sd: lanes::V = std::array::from_fn(|l| lm.input_sd[step.mode[l] * agents + i]);
+    for up in u {
+        for l in 0..lanes::LANES {
+            up[l] *= sd[l].mul_add(z[l], 1.0);
+        }
+    }
 }
 
 /// `(Σⱼ cⱼ, σ²·Σⱼ cⱼ²)` of [`aggregated_modes`] in AVX-512 registers, each
@@ -348,6 +475,53 @@ pub(super) fn masked_links_avx512<const D: usize, const PER_LINK: bool>(
     // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
     let var = unsafe { _mm512_loadu_pd(step.var.as_ptr()) };
     (s1, _mm512_mul_pd(var, s2))
+}
+
+/// [`aggregated_modes`] with its draws (mixed kinds, one input) in AVX-512
+/// registers: the same operations in the same order (a masked add for
+/// `s₁`, a masked fused multiply-add for `s₂`, the dropout lanes' `u = s₁`
+/// blended in), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)] // the pieces of one agent's draw
+pub(super) fn mixed_links_avx512(
+    y: &[lanes::V],
+    from: &[u32],
+    mask: &[u8],
+    step: &LaneStep,
+    link_var: &[f64],
+    z: &lanes::V,
+    i: usize,
+    rng: &mut lanes::LaneRng,
+) -> lanes::V {
+    use std::arch::x86_64::*;
+    // SAFETY (every load and store): a `V` is 8 contiguous f64, and
+    // `[u64; 8]` 8 contiguous u64, accessed unaligned.
+    let load = |v: &lanes::V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
+    let yi = load(&y[i]);
+    let threshold = unsafe { _mm512_loadu_si512(step.threshold.as_ptr().cast()) };
+    let dropout: __mmask8 = step.dropout;
+    let mut s1 = _mm512_setzero_pd();
+    let mut s2 = _mm512_setzero_pd();
+    for (t, (&j, &mk)) in from.iter().zip(mask).enumerate() {
+        let c = _mm512_sub_pd(yi, load(&y[j as usize]));
+        let r = rng.next_u32();
+        let delivered = _mm512_cmplt_epu64_mask(unsafe { _mm512_loadu_si512(r.as_ptr().cast()) }, threshold);
+        let k: __mmask8 = step.lanes[mk as usize];
+        let gaussian = k & !dropout;
+        let adds = gaussian | (k & dropout & delivered);
+        s1 = _mm512_mask_add_pd(s1, adds, s1, c);
+        let w = match lane_link_var(step, link_var, t) {
+            Some(v) => _mm512_mul_pd(load(&v), c),
+            None => c,
+        };
+        s2 = _mm512_mask3_fmadd_pd(w, c, s2, gaussian);
+    }
+    let g = _mm512_fmadd_pd(_mm512_sqrt_pd(_mm512_mul_pd(load(&step.var), s2)), load(z), s1);
+    let mut out = [0.0; lanes::LANES];
+    unsafe { _mm512_storeu_pd(out.as_mut_ptr(), _mm512_mask_blend_pd(dropout, g, s1)) };
+    out
 }
 
 /// [`masked_links_avx512`] with the degrees up to 8 unrolled.
