@@ -518,6 +518,12 @@ mod simulation_lane_kernel {
             // random geometric graph, one variance; and under dropout.
             DRONES.to_string(),
             DRONES.replace("variance = 0.4", "model = \"dropout\"\ndelivery = 0.7"),
+            // Two inputs under dropout with input noise (the AVX2 dropout
+            // links of two inputs).
+            "[agent]\nA = [[1.0, 0.5, 0.0], [0.0, 1.0, 0.3], [0.1, 0.0, 1.0]]\nB = [[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 300\nfamily = \"watts-strogatz\"\nneighbors = 3\nrewire = 0.3\nseed = 4\n\
+             [channel]\nmodel = \"dropout\"\ndelivery = 0.6\ninput_variance = 0.05\n[protocol]\nalpha = 0.1\ndelta = 0.5\n"
+                .to_string(),
             // Markov switching in the lanes: two modes with different
             // graphs (a link table of their union, masked per lane) and
             // variances, input noise, a state of dimension 3 (the AVX-512

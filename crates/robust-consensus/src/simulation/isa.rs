@@ -1,7 +1,8 @@
-//! Instruction-set variants: detection at run time, and the AVX-512
-//! routines of the link sums that the lane pass calls (the AVX2 and
-//! baseline builds use the portable code of [`super::lanes`]; every variant
-//! gives the same bits, tested in [`super::lane_kernel`]).
+//! Instruction-set variants: detection at run time, the AVX-512 routines
+//! of the link sums that the lane pass calls, and the AVX2 ones of
+//! multi-input agents (otherwise the AVX2 and baseline builds use the
+//! portable code of [`super::lanes`]); every variant gives the same bits,
+//! tested in `tests/building_blocks.rs`.
 
 use super::*;
 
@@ -163,6 +164,118 @@ pub(super) unsafe fn aggregated_avx512(
     let mut out = [0.0; lanes::LANES];
     unsafe { _mm512_storeu_pd(out.as_mut_ptr(), u) };
     out
+}
+
+/// [`lanes::aggregated_multi`] for `M` inputs (`P = M(M + 1)/2` pairs)
+/// under AVX2: the lanes in two halves of four, each over all the links, so
+/// that a half's differences, sums and products stay in the 16 registers
+/// (the portable code, eight lanes of three inputs at once, spilled them to
+/// the stack: 9.9 s against 7.4 s for bench-drones on an AVX2 processor).
+/// The same operations in the same order in every lane, so the same bits.
+///
+/// # Safety
+/// The processor must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn aggregated_multi_avx2<const M: usize, const P: usize>(
+    y: &[lanes::V],
+    from: &[u32],
+    var: lanes::Var<'_>,
+    z: &[lanes::V],
+    i: usize,
+    u: &mut [lanes::V],
+) {
+    use lanes::{LANES, Var};
+    use std::arch::x86_64::*;
+    let mut c = [[0.0; LANES]; P];
+    let mut s1 = [[0.0; LANES]; M];
+    let own = &y[i * M..(i + 1) * M];
+    for off in [0, LANES / 2] {
+        // SAFETY (every load and store): four of a `V`'s 8 contiguous f64
+        // from `off ≤ 4`, unaligned.
+        let load = |v: &lanes::V| unsafe { _mm256_loadu_pd(v.as_ptr().add(off)) };
+        let yi: [__m256d; M] = std::array::from_fn(|p| load(&own[p]));
+        let mut s = [_mm256_setzero_pd(); M];
+        let mut cc = [_mm256_setzero_pd(); P];
+        for (t, &j) in from.iter().enumerate() {
+            let yj = &y[j as usize * M..(j as usize + 1) * M];
+            let d: [__m256d; M] = std::array::from_fn(|p| _mm256_sub_pd(yi[p], load(&yj[p])));
+            for p in 0..M {
+                s[p] = _mm256_add_pd(s[p], d[p]);
+            }
+            let mut k = 0;
+            for p in 0..M {
+                let w = match var {
+                    Var::Uniform(_) => d[p],
+                    Var::PerLink(v) => _mm256_mul_pd(_mm256_set1_pd(v[t]), d[p]),
+                };
+                for dq in &d[p..] {
+                    cc[k] = _mm256_fmadd_pd(w, *dq, cc[k]);
+                    k += 1;
+                }
+            }
+        }
+        for (out, v) in s1.iter_mut().zip(s) {
+            unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(off), v) };
+        }
+        for (out, v) in c.iter_mut().zip(cc) {
+            unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(off), v) };
+        }
+    }
+    lanes::draw_from_sums::<M>(M, var, &mut c, &s1, z, u);
+}
+
+/// The dropout links of a multi-input agent `i` under AVX2: per link one
+/// 32-bit uniform per lane ([`lanes::LaneRng::next_u32`]), `g = 1` below
+/// the threshold and 0 otherwise, and `uₚ ← uₚ + g·(yᵢₚ − yⱼₚ)` (a product,
+/// then a sum), the operations of the generic loop of
+/// [`Simulator::lane_pass_multi`] in the same order, so the same bits
+/// (that loop compiled to scalar code: 17.4 s for bench-drones-dropout).
+///
+/// # Safety
+/// The processor must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn dropout_multi_avx2<const M: usize>(
+    y: &[lanes::V],
+    from: &[u32],
+    i: usize,
+    threshold: u64,
+    rng: &mut lanes::LaneRng,
+    u: &mut [lanes::V],
+) {
+    use std::arch::x86_64::*;
+    // The draws are below 2³², the threshold at most 2³²: a signed
+    // comparison of 64-bit lanes is the unsigned one.
+    let threshold = _mm256_set1_epi64x(threshold as i64);
+    let one = _mm256_set1_pd(1.0);
+    // SAFETY (every load and store): four of a `V`'s 8 contiguous f64 (or
+    // of 8 contiguous u64) from `off ≤ 4`, unaligned.
+    let load = |v: &lanes::V, off: usize| unsafe { _mm256_loadu_pd(v.as_ptr().add(off)) };
+    let own = &y[i * M..(i + 1) * M];
+    let yi: [[__m256d; 2]; M] = std::array::from_fn(|p| [load(&own[p], 0), load(&own[p], 4)]);
+    let mut acc: [[__m256d; 2]; M] = std::array::from_fn(|_| [_mm256_setzero_pd(); 2]);
+    for &j in from {
+        let yj = &y[j as usize * M..(j as usize + 1) * M];
+        let r = rng.next_u32();
+        let g: [__m256d; 2] = std::array::from_fn(|h| {
+            let rh = unsafe { _mm256_loadu_si256(r.as_ptr().add(4 * h).cast()) };
+            _mm256_and_pd(_mm256_castsi256_pd(_mm256_cmpgt_epi64(threshold, rh)), one)
+        });
+        for p in 0..M {
+            for h in 0..2 {
+                let d = _mm256_sub_pd(yi[p][h], load(&yj[p], 4 * h));
+                acc[p][h] = _mm256_add_pd(acc[p][h], _mm256_mul_pd(g[h], d));
+            }
+        }
+    }
+    for (out, a) in u.iter_mut().zip(acc) {
+        for (h, v) in a.into_iter().enumerate() {
+            unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(4 * h), v) };
+        }
+    }
 }
 
 /// One chunk of agents for [`Simulator::gaussian_chunk_avx512`]: their

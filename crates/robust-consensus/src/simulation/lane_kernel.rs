@@ -362,6 +362,9 @@ impl Simulator {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn lane_pass_avx2(&self, p: Part<'_>) -> lanes::V {
+        if self.m > 1 {
+            return self.lane_multi_dims::<false, true>(p);
+        }
         self.lane_pass_dims::<false>(p)
     }
 
@@ -370,7 +373,7 @@ impl Simulator {
     #[inline(always)]
     pub(super) fn lane_pass_dims<const WIDE: bool>(&self, p: Part<'_>) -> lanes::V {
         if self.m > 1 {
-            return self.lane_multi_dims::<WIDE>(p);
+            return self.lane_multi_dims::<WIDE, false>(p);
         }
         match self.n {
             1 => self.lane_pass_impl::<WIDE, 1>(p),

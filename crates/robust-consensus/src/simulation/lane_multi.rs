@@ -14,6 +14,11 @@
 //! repeats them in registers, with the rows of `A`, `B` and `αK` reduced to
 //! their nonzero entries in both (the zeros of the decoupled axes of a
 //! drone: 9 of the 36 entries of `A` are nonzero, 6 of the 18 of `B`).
+//! Under AVX2 (16 registers of four lanes, too few for eight lanes of
+//! three inputs) the link sums of two and three inputs run in
+//! [`isa::aggregated_multi_avx2`] (two halves of four lanes, each over all
+//! the links) and [`isa::dropout_multi_avx2`], the rest of the agent's
+//! step in the generic code with the dimensions fixed at compile time.
 //! The instruction-set test (`tests/building_blocks.rs`) checks the bits for
 //! `m = 2, 3`.
 
@@ -104,29 +109,26 @@ impl Simulator {
     /// The multi-input pass: the AVX-512 chunks for state dimensions 1 to 8
     /// and two or three inputs, the generic code otherwise.
     #[inline(always)]
-    pub(super) fn lane_multi_dims<const WIDE: bool>(&self, p: Part<'_>) -> lanes::V {
-        if !WIDE {
-            return self.lane_pass_multi::<false, 0, 0>(p);
-        }
+    pub(super) fn lane_multi_dims<const WIDE: bool, const AVX2: bool>(&self, p: Part<'_>) -> lanes::V {
         macro_rules! by_states {
             ($ms:literal) => {
                 match self.n {
-                    1 => self.lane_pass_multi::<true, 1, $ms>(p),
-                    2 => self.lane_pass_multi::<true, 2, $ms>(p),
-                    3 => self.lane_pass_multi::<true, 3, $ms>(p),
-                    4 => self.lane_pass_multi::<true, 4, $ms>(p),
-                    5 => self.lane_pass_multi::<true, 5, $ms>(p),
-                    6 => self.lane_pass_multi::<true, 6, $ms>(p),
-                    7 => self.lane_pass_multi::<true, 7, $ms>(p),
-                    8 => self.lane_pass_multi::<true, 8, $ms>(p),
-                    _ => self.lane_pass_multi::<true, 0, 0>(p),
+                    1 => self.lane_pass_multi::<WIDE, AVX2, 1, $ms>(p),
+                    2 => self.lane_pass_multi::<WIDE, AVX2, 2, $ms>(p),
+                    3 => self.lane_pass_multi::<WIDE, AVX2, 3, $ms>(p),
+                    4 => self.lane_pass_multi::<WIDE, AVX2, 4, $ms>(p),
+                    5 => self.lane_pass_multi::<WIDE, AVX2, 5, $ms>(p),
+                    6 => self.lane_pass_multi::<WIDE, AVX2, 6, $ms>(p),
+                    7 => self.lane_pass_multi::<WIDE, AVX2, 7, $ms>(p),
+                    8 => self.lane_pass_multi::<WIDE, AVX2, 8, $ms>(p),
+                    _ => self.lane_pass_multi::<WIDE, AVX2, 0, 0>(p),
                 }
             };
         }
         match self.m {
             2 => by_states!(2),
             3 => by_states!(3),
-            _ => self.lane_pass_multi::<true, 0, 0>(p),
+            _ => self.lane_pass_multi::<WIDE, AVX2, 0, 0>(p),
         }
     }
 
@@ -138,7 +140,7 @@ impl Simulator {
     /// time (then `WIDE` runs the AVX-512 chunks of the Gaussian kernel),
     /// or 0.
     #[inline(always)]
-    pub(super) fn lane_pass_multi<const WIDE: bool, const NS: usize, const MS: usize>(
+    pub(super) fn lane_pass_multi<const WIDE: bool, const AVX2: bool, const NS: usize, const MS: usize>(
         &self,
         p: Part<'_>,
     ) -> lanes::V {
@@ -216,6 +218,10 @@ impl Simulator {
             }
             for i in c0..c1 {
                 let q = i - first;
+                #[cfg(target_arch = "x86_64")]
+                if MS > 0 {
+                    self.prefetch_inputs::<MS>(y, i + PREFETCH_AHEAD);
+                }
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
                 let yi = &y[i * m..(i + 1) * m];
                 let mut u = [[0.0; LANES]; MAX_INPUTS];
@@ -230,8 +236,19 @@ impl Simulator {
                     }
                     (Kernel::AggregatedGaussian, None) => {
                         let zq = &z[(i - c0) * m..(i - c0 + 1) * m];
-                        let from = &self.in_from[s..e];
-                        lanes::aggregated_multi(y, m, from, self.link_var(s, e), zq, i, &mut u[..m]);
+                        let (from, var) = (&self.in_from[s..e], self.link_var(s, e));
+                        match MS {
+                            // SAFETY: `AVX2` is set only by `lane_pass_avx2`.
+                            #[cfg(target_arch = "x86_64")]
+                            2 if AVX2 => unsafe {
+                                isa::aggregated_multi_avx2::<2, 3>(y, from, var, zq, i, &mut u[..m])
+                            },
+                            #[cfg(target_arch = "x86_64")]
+                            3 if AVX2 => unsafe {
+                                isa::aggregated_multi_avx2::<3, 6>(y, from, var, zq, i, &mut u[..m])
+                            },
+                            _ => lanes::aggregated_multi(y, m, from, var, zq, i, &mut u[..m]),
+                        }
                     }
                     (Kernel::Dropout, Some(step)) => {
                         // One draw per union link; delivered in lane `l` when
@@ -253,6 +270,20 @@ impl Simulator {
                                     u[p][l] += g[l] * (yi[p][l] - yj[p][l]);
                                 }
                             }
+                        }
+                    }
+                    #[cfg(target_arch = "x86_64")]
+                    (Kernel::Dropout, None) if AVX2 && MS > 0 => {
+                        // SAFETY: `AVX2` is set only by `lane_pass_avx2`.
+                        unsafe {
+                            isa::dropout_multi_avx2::<MS>(
+                                y,
+                                &self.in_from[s..e],
+                                i,
+                                threshold,
+                                rng,
+                                &mut u[..m],
+                            )
                         }
                     }
                     (Kernel::Dropout, None) => {
@@ -287,24 +318,28 @@ impl Simulator {
                     _ => {}
                 }
                 let state = &mut x[q * n..(q + 1) * n];
-                let mut xi_small = [[0.0; LANES]; 8];
-                let xi: &mut [lanes::V] = if n <= 8 { &mut xi_small[..n] } else { &mut xi[..] };
-                xi.copy_from_slice(state);
-                add_disagreement(&mut d, xi, c);
-                for (r, out) in state.iter_mut().enumerate() {
+                add_disagreement(&mut d, state, c);
+                // x(k + 1) into a copy, then over the state with the sums
+                // (copying the state first instead was a `memcpy` call
+                // per agent: 11 % of bench-drones-dropout under AVX2).
+                let mut next_small = [[0.0; LANES]; 8];
+                let next: &mut [lanes::V] = if n <= 8 { &mut next_small[..n] } else { &mut xi[..] };
+                for (r, out) in next.iter_mut().enumerate() {
                     let (ac, av) = rows.a.row(r);
-                    let mut v = sparse_gain(ac, av, xi);
+                    let mut v = sparse_gain(ac, av, state);
                     let (bc, bv) = rows.b.row(r);
                     for (&col, &b) in bc.iter().zip(bv) {
                         for l in 0..LANES {
                             v[l] = b.mul_add(u[col][l], v[l]);
                         }
                     }
-                    let sr = &mut sums_next[r];
+                    *out = v;
+                }
+                for ((out, sr), v) in state.iter_mut().zip(sums_next.iter_mut()).zip(next.iter()) {
                     for l in 0..LANES {
                         sr[l] += v[l];
                     }
-                    *out = v;
+                    *out = *v;
                 }
                 for (pi, out) in y_next[q * m..(q + 1) * m].iter_mut().enumerate() {
                     let (kc, kv) = rows.ak.row(pi);

@@ -396,12 +396,34 @@ pub const PIVOT_TOLERANCE: f64 = 1e-12;
 /// is written into `u[..m]`.
 #[inline(always)]
 pub fn aggregated_multi(y: &[V], m: usize, from: &[u32], var: Var<'_>, z: &[V], i: usize, u: &mut [V]) {
+    match m {
+        2 => aggregated_multi_in::<2, 3>(y, m, from, var, z, i, u),
+        3 => aggregated_multi_in::<3, 6>(y, m, from, var, z, i, u),
+        _ => aggregated_multi_in::<MAX_INPUTS, MAX_PAIRS>(y, m, from, var, z, i, u),
+    }
+}
+
+/// [`aggregated_multi`] with room for `M ≥ m` inputs and `P ≥ m(m + 1)/2`
+/// pairs on the stack: the same operations whatever the room (2 and 3
+/// inputs get their own sizes, so that a step does not clear the
+/// 2 304 bytes of the largest covariance for every agent: 12 % of the
+/// drones' run under AVX2 went to that `memset`).
+#[inline(always)]
+fn aggregated_multi_in<const M: usize, const P: usize>(
+    y: &[V],
+    m: usize,
+    from: &[u32],
+    var: Var<'_>,
+    z: &[V],
+    i: usize,
+    u: &mut [V],
+) {
     let yi = &y[i * m..(i + 1) * m];
-    let mut c = [[0.0; LANES]; MAX_PAIRS];
-    let mut s1 = [[0.0; LANES]; MAX_INPUTS];
+    let mut c = [[0.0; LANES]; P];
+    let mut s1 = [[0.0; LANES]; M];
     for (t, &j) in from.iter().enumerate() {
         let yj = &y[j as usize * m..(j as usize + 1) * m];
-        let mut d = [[0.0; LANES]; MAX_INPUTS];
+        let mut d = [[0.0; LANES]; M];
         for p in 0..m {
             for l in 0..LANES {
                 d[p][l] = yi[p][l] - yj[p][l];
@@ -422,13 +444,27 @@ pub fn aggregated_multi(y: &[V], m: usize, from: &[u32], var: Var<'_>, z: &[V], 
             }
         }
     }
+    draw_from_sums::<M>(m, var, &mut c, &s1, z, u);
+}
+
+/// The end of [`aggregated_multi`] from the link sums `s₁` and `C` (before
+/// the one variance): `C ← σ²·C` under one variance, then `u = s₁ + L z`.
+#[inline(always)]
+pub(super) fn draw_from_sums<const M: usize>(
+    m: usize,
+    var: Var<'_>,
+    c: &mut [V],
+    s1: &[V],
+    z: &[V],
+    u: &mut [V],
+) {
     if let Var::Uniform(v) = var {
         for ck in c[..m * (m + 1) / 2].iter_mut() {
             *ck = ck.map(|x| v * x);
         }
     }
     u[..m].copy_from_slice(&s1[..m]);
-    factor_times(m, &mut c, z, u);
+    factor_times::<M>(m, c, z, u);
 }
 
 /// `u ← u + L z` for the Cholesky factor `L` of the packed symmetric
@@ -443,8 +479,8 @@ pub fn aggregated_multi(y: &[V], m: usize, from: &[u32], var: Var<'_>, z: &[V], 
 /// `uₖ ← fma(√d, zₖ, uₖ)` (0 for a zero pivot). So `Lᵢₖ = C_ki/√d`, and
 /// `L Lᵀ = C` up to the pivots taken as zero.
 #[inline(always)]
-pub fn factor_times(m: usize, c: &mut [V; MAX_PAIRS], z: &[V], u: &mut [V]) {
-    let mut tol = [[0.0; LANES]; MAX_INPUTS];
+pub fn factor_times<const M: usize>(m: usize, c: &mut [V], z: &[V], u: &mut [V]) {
+    let mut tol = [[0.0; LANES]; M];
     for k in 0..m {
         tol[k] = c[pair(m, k, k)].map(|x| PIVOT_TOLERANCE * x);
     }

@@ -382,18 +382,44 @@ pub(super) fn aggregated_multi_modes(
     link_var: &[f64],
     z: &[lanes::V],
     i: usize,
+    rng: Option<&mut lanes::LaneRng>,
+    u: &mut [lanes::V],
+) {
+    use lanes::{MAX_INPUTS, MAX_PAIRS};
+    // Room on the stack by `m`, as in `lanes::aggregated_multi`.
+    match m {
+        2 => aggregated_multi_modes_in::<2, 3>(y, m, from, mask, step, link_var, z, i, rng, u),
+        3 => aggregated_multi_modes_in::<3, 6>(y, m, from, mask, step, link_var, z, i, rng, u),
+        _ => {
+            aggregated_multi_modes_in::<MAX_INPUTS, MAX_PAIRS>(y, m, from, mask, step, link_var, z, i, rng, u)
+        }
+    }
+}
+
+/// [`aggregated_multi_modes`] with room for `M` inputs and `P` pairs.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn aggregated_multi_modes_in<const M: usize, const P: usize>(
+    y: &[lanes::V],
+    m: usize,
+    from: &[u32],
+    mask: &[u8],
+    step: &LaneStep,
+    link_var: &[f64],
+    z: &[lanes::V],
+    i: usize,
     mut rng: Option<&mut lanes::LaneRng>,
     u: &mut [lanes::V],
 ) {
-    use lanes::{LANES, MAX_INPUTS, MAX_PAIRS};
+    use lanes::LANES;
     let yi = &y[i * m..(i + 1) * m];
-    let mut c = [[0.0; LANES]; MAX_PAIRS];
-    let mut s1 = [[0.0; LANES]; MAX_INPUTS];
+    let mut c = [[0.0; LANES]; P];
+    let mut s1 = [[0.0; LANES]; M];
     for (t, (&j, &mk)) in from.iter().zip(mask).enumerate() {
         let yj = &y[j as usize * m..(j as usize + 1) * m];
         let (gaussian, adds) = link_lanes(step, mk, rng.as_deref_mut());
         let v = lane_link_var(step, link_var, t);
-        let mut d = [[0.0; LANES]; MAX_INPUTS];
+        let mut d = [[0.0; LANES]; M];
         for p in 0..m {
             for l in 0..LANES {
                 if adds >> l & 1 != 0 {
@@ -424,7 +450,7 @@ pub(super) fn aggregated_multi_modes(
         }
     }
     u[..m].copy_from_slice(&s1[..m]);
-    lanes::factor_times(m, &mut c, z, u);
+    lanes::factor_times::<M>(m, &mut c, z, u);
 }
 
 /// The input channel of agent `i` with each lane's mode's `σ̃`
