@@ -3,6 +3,7 @@
 //! compiled for AVX-512F, AVX2 with FMA or the baseline ([`super::isa`]),
 //! the agents cut in tiles that two threads share ([`super::tiles`]).
 
+use super::lane_multi::PREFETCH_SINGLE;
 use super::*;
 
 impl Simulator {
@@ -462,6 +463,10 @@ impl Simulator {
             }
             for i in c0..c1 {
                 let q = i - first;
+                #[cfg(target_arch = "x86_64")]
+                if self.band == 0 {
+                    self.prefetch_inputs::<1>(y, i + PREFETCH_SINGLE);
+                }
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
                 let yi = y[i];
                 let mut u = [0.0; LANES];

@@ -30,6 +30,13 @@ use super::*;
 /// against 7.1 s without, 5.5 s four agents ahead).
 const PREFETCH_AHEAD: usize = 2;
 
+/// How many agents ahead the generic pass of one input prefetches the
+/// neighbours' `y` where the graph has no band: on bench-regular (a
+/// random 6-regular graph, `y` of 640 kB beyond a 512 kB L2) under AVX2,
+/// 8 % off the run with 4, the same with 2, slower with 8 or 16 (medians
+/// of 7, alternated).
+pub(super) const PREFETCH_SINGLE: usize = 4;
+
 /// A matrix row by row with its zero entries left out: row `r`'s nonzero
 /// entries are `cols[start[r]..start[r + 1]]` with values `vals[..]`, in
 /// column order. With `first_term`, a row with no nonzero entry keeps its
@@ -605,7 +612,7 @@ impl Simulator {
     /// neighbours into L1, if there is an agent `i`.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    fn prefetch_inputs<const MS: usize>(&self, y: &[lanes::V], i: usize) {
+    pub(super) fn prefetch_inputs<const MS: usize>(&self, y: &[lanes::V], i: usize) {
         use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
         if i >= self.agents {
             return;
