@@ -49,6 +49,11 @@ fn simulation(c: &mut Criterion) {
         "bench-ring-dropout",
         "bench-drones",
         "bench-drones-dropout",
+        // Irregular graphs: a random 6-regular graph (no locality), a
+        // random geometric one, and the latter as a shuffled edge list.
+        "bench-regular",
+        "bench-geometric",
+        "bench-geometric-shuffled",
         // Markov switching between the ring and a thinner ring: the lane
         // pass on the modes' union of links, masked per lane.
         "markov/bench-ring-switching",
