@@ -539,15 +539,7 @@ impl Simulator {
                         }
                     }
                 }
-                match (lane_modes, modes) {
-                    (Some(lm), Some(step)) if !lm.input_sd.is_empty() => {
-                        modes::lane_input_gain(std::slice::from_mut(&mut u), lm, step, i, &zi[i - c0]);
-                    }
-                    _ if !self.input_sd.is_empty() => {
-                        input_gain(std::slice::from_mut(&mut u), self.input_sd[i], &zi[i - c0]);
-                    }
-                    _ => {}
-                }
+                self.input_channel(std::slice::from_mut(&mut u), i, modes, zi, i - c0);
                 let state = &mut x[q * n..(q + 1) * n];
                 let mut xi_small = [[0.0; LANES]; 4];
                 let xi: &mut [lanes::V] = if n <= 4 { &mut xi_small[..n] } else { &mut xi[..] };

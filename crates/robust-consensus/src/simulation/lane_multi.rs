@@ -317,13 +317,7 @@ impl Simulator {
                         }
                     }
                 }
-                match (lane_modes, modes) {
-                    (Some(lm), Some(step)) if !lm.input_sd.is_empty() => {
-                        modes::lane_input_gain(&mut u[..m], lm, step, i, &zi[i - c0]);
-                    }
-                    _ if !self.input_sd.is_empty() => input_gain(&mut u[..m], self.input_sd[i], &zi[i - c0]),
-                    _ => {}
-                }
+                self.input_channel(&mut u[..m], i, modes, zi, i - c0);
                 let state = &mut x[q * n..(q + 1) * n];
                 add_disagreement(&mut d, state, c);
                 // x(k + 1) into a copy, then over the state with the sums

@@ -453,6 +453,29 @@ fn aggregated_multi_modes_in<const M: usize, const P: usize>(
     lanes::factor_times::<M>(m, &mut c, z, u);
 }
 
+impl Simulator {
+    /// The input channel of agent `i` on its input `u` in every lane pass:
+    /// each lane's mode's `σ̃` where the modes' input channels differ
+    /// ([`lane_input_gain`]), else the common one ([`input_gain`]), else
+    /// nothing. `zi` holds the chunk's input normals (agent `i`'s at
+    /// `k`; empty without input noise).
+    #[inline(always)]
+    pub(super) fn input_channel(
+        &self,
+        u: &mut [lanes::V],
+        i: usize,
+        step: Option<&LaneStep>,
+        zi: &[lanes::V],
+        k: usize,
+    ) {
+        match (self.lane_modes.as_deref(), step) {
+            (Some(lm), Some(step)) if !lm.input_sd.is_empty() => lane_input_gain(u, lm, step, i, &zi[k]),
+            _ if !self.input_sd.is_empty() => input_gain(u, self.input_sd[i], &zi[k]),
+            _ => {}
+        }
+    }
+}
+
 /// The input channel of agent `i` with each lane's mode's `σ̃`
 /// ([`LaneModes::input_sd`]): `uₚ ← uₚ·fma(σ̃_l, z̃_l, 1)`.
 #[inline(always)]
