@@ -612,6 +612,12 @@ impl Simulator {
                 let (s1, s2) = band_links_avx512::<BAND>(p.y, yi, i);
                 (s1, _mm512_mul_pd(band_var, s2))
             } else {
+                // As in the generic pass: the neighbours' `y` four agents
+                // ahead where the graph has no band (measured under AVX2
+                // only, where it took 8 % off bench-regular).
+                if self.band == 0 {
+                    self.prefetch_inputs::<1>(p.y, i + PREFETCH_SINGLE);
+                }
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
                 scaled_links_avx512(p.y, yi, &self.in_from[s..e], self.link_var(s, e))
             };
