@@ -113,6 +113,42 @@ impl MultiRows {
 }
 
 impl Simulator {
+    /// One instantiation of the multi-input pass (`NS`, `MS`) in a function
+    /// of its own, compiled for the instruction set (`WIDE`: AVX-512F,
+    /// `AVX2`: AVX2 with FMA, set only by the passes compiled for them).
+    /// Inlined all into one pass, as before, the 19 instantiations gave an
+    /// unoptimised build's pass a frame of 1.1 MB, and a worker thread's
+    /// stack overflowed.
+    fn multi_at<const WIDE: bool, const AVX2: bool, const NS: usize, const MS: usize>(
+        &self,
+        p: Part<'_>,
+    ) -> lanes::V {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if WIDE {
+                // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
+                return unsafe { self.multi_avx512::<NS, MS>(p) };
+            }
+            if AVX2 {
+                // SAFETY: `AVX2` is set only by `lane_pass_avx2`.
+                return unsafe { self.multi_avx2::<NS, MS>(p) };
+            }
+        }
+        self.lane_pass_multi::<false, false, NS, MS>(p)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn multi_avx512<const NS: usize, const MS: usize>(&self, p: Part<'_>) -> lanes::V {
+        self.lane_pass_multi::<true, false, NS, MS>(p)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn multi_avx2<const NS: usize, const MS: usize>(&self, p: Part<'_>) -> lanes::V {
+        self.lane_pass_multi::<false, true, NS, MS>(p)
+    }
+
     /// The multi-input pass: the AVX-512 chunks for state dimensions 1 to 8
     /// and two or three inputs, the generic code otherwise.
     #[inline(always)]
@@ -120,22 +156,22 @@ impl Simulator {
         macro_rules! by_states {
             ($ms:literal) => {
                 match self.n {
-                    1 => self.lane_pass_multi::<WIDE, AVX2, 1, $ms>(p),
-                    2 => self.lane_pass_multi::<WIDE, AVX2, 2, $ms>(p),
-                    3 => self.lane_pass_multi::<WIDE, AVX2, 3, $ms>(p),
-                    4 => self.lane_pass_multi::<WIDE, AVX2, 4, $ms>(p),
-                    5 => self.lane_pass_multi::<WIDE, AVX2, 5, $ms>(p),
-                    6 => self.lane_pass_multi::<WIDE, AVX2, 6, $ms>(p),
-                    7 => self.lane_pass_multi::<WIDE, AVX2, 7, $ms>(p),
-                    8 => self.lane_pass_multi::<WIDE, AVX2, 8, $ms>(p),
-                    _ => self.lane_pass_multi::<WIDE, AVX2, 0, 0>(p),
+                    1 => self.multi_at::<WIDE, AVX2, 1, $ms>(p),
+                    2 => self.multi_at::<WIDE, AVX2, 2, $ms>(p),
+                    3 => self.multi_at::<WIDE, AVX2, 3, $ms>(p),
+                    4 => self.multi_at::<WIDE, AVX2, 4, $ms>(p),
+                    5 => self.multi_at::<WIDE, AVX2, 5, $ms>(p),
+                    6 => self.multi_at::<WIDE, AVX2, 6, $ms>(p),
+                    7 => self.multi_at::<WIDE, AVX2, 7, $ms>(p),
+                    8 => self.multi_at::<WIDE, AVX2, 8, $ms>(p),
+                    _ => self.multi_at::<WIDE, AVX2, 0, 0>(p),
                 }
             };
         }
         match self.m {
             2 => by_states!(2),
             3 => by_states!(3),
-            _ => self.lane_pass_multi::<WIDE, AVX2, 0, 0>(p),
+            _ => self.multi_at::<WIDE, AVX2, 0, 0>(p),
         }
     }
 
