@@ -170,7 +170,8 @@ pub(super) unsafe fn aggregated_avx512(
 /// under AVX2: the lanes in two halves of four, each over all the links, so
 /// that a half's differences, sums and products stay in the 16 registers
 /// (the portable code, eight lanes of three inputs at once, spilled them to
-/// the stack: 9.9 s against 7.4 s for bench-drones on an AVX2 processor).
+/// the stack: 9.9 s against 8.4–8.9 s for bench-drones on an AVX2
+/// processor).
 /// The same operations in the same order in every lane, so the same bits.
 ///
 /// # Safety

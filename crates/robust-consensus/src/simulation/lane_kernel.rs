@@ -3,8 +3,14 @@
 //! compiled for AVX-512F, AVX2 with FMA or the baseline ([`super::isa`]),
 //! the agents cut in tiles that two threads share ([`super::tiles`]).
 
-use super::lane_multi::PREFETCH_SINGLE;
 use super::*;
+
+/// How many agents ahead the one-input passes prefetch the neighbours'
+/// `y` where the graph has no band ([`Simulator::prefetch_inputs`]): on
+/// bench-regular (a random 6-regular graph, `y` of 640 kB beyond a 512 kB
+/// L2) under AVX2, 8 % off the run with 4, the same with 2, slower with 8
+/// or 16 (medians of 7, alternated).
+const PREFETCH_SINGLE: usize = 4;
 
 impl Simulator {
     /// Whether the lane kernels apply (a deterministic, aggregated-Gaussian
@@ -350,31 +356,28 @@ impl Simulator {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Isa::Avx2` is only detected where the processor has it.
             Isa::Avx2 => unsafe { self.lane_pass_avx2(p) },
-            Isa::Plain => self.lane_pass_dims::<false>(p),
+            Isa::Plain => self.lane_pass_dims::<false, false>(p),
         }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     pub(super) fn lane_pass_avx512(&self, p: Part<'_>) -> lanes::V {
-        self.lane_pass_dims::<true>(p)
+        self.lane_pass_dims::<true, false>(p)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn lane_pass_avx2(&self, p: Part<'_>) -> lanes::V {
-        if self.m > 1 {
-            return self.lane_multi_dims::<false, true>(p);
-        }
-        self.lane_pass_dims::<false>(p)
+        self.lane_pass_dims::<false, true>(p)
     }
 
     /// The state dimension fixed at compile time for 1 to 4 (so the small
     /// loops over it unroll).
     #[inline(always)]
-    pub(super) fn lane_pass_dims<const WIDE: bool>(&self, p: Part<'_>) -> lanes::V {
+    pub(super) fn lane_pass_dims<const WIDE: bool, const AVX2: bool>(&self, p: Part<'_>) -> lanes::V {
         if self.m > 1 {
-            return self.lane_multi_dims::<WIDE, false>(p);
+            return self.lane_multi_dims::<WIDE, AVX2>(p);
         }
         match self.n {
             1 => self.lane_pass_impl::<WIDE, 1>(p),

@@ -24,18 +24,11 @@
 
 use super::*;
 
-/// How many agents ahead the AVX-512 chunks prefetch the neighbours'
-/// inputs (on bench-drones' randomly numbered graph, whose `y` of 1.9 MB per
+/// How many agents ahead the multi-input passes prefetch the neighbours'
+/// inputs (measured in the AVX-512 chunks: on bench-drones' randomly numbered graph, whose `y` of 1.9 MB per
 /// block does not stay in a core's L2 beside the streamed states: 5.6 s
-/// against 7.1 s without, 5.5 s four agents ahead).
+/// against 7.1 s without, 5.5 s four agents ahead; under AVX2 about 3 %).
 const PREFETCH_AHEAD: usize = 2;
-
-/// How many agents ahead the generic pass of one input prefetches the
-/// neighbours' `y` where the graph has no band: on bench-regular (a
-/// random 6-regular graph, `y` of 640 kB beyond a 512 kB L2) under AVX2,
-/// 8 % off the run with 4, the same with 2, slower with 8 or 16 (medians
-/// of 7, alternated).
-pub(super) const PREFETCH_SINGLE: usize = 4;
 
 /// A matrix row by row with its zero entries left out: row `r`'s nonzero
 /// entries are `cols[start[r]..start[r + 1]]` with values `vals[..]`, in
