@@ -506,6 +506,14 @@ mod simulation_lane_kernel {
              [channel]\nvariance = 0.2\n[[channel.link]]\nfrom = 2\nto = 1\nvariance = 0.6\n\
              [[channel.link]]\nfrom = 7\nto = 9\nvariance = 0.05\n[protocol]\nalpha = 0.02\ndelta = 0.9\n"
                 .to_string(),
+            // One variance on an irregular graph (degrees 1 to 20): the
+            // link sums of four agents side by side, over the largest
+            // degree of the four, masked; 203 agents, so the last chunk
+            // has three left over.
+            "[agent]\nA = [[1.0, 0.2], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 203\nfamily = \"random-geometric\"\nradius = 0.15\nseed = 9\n\
+             [channel]\nvariance = 0.2\ninput_variance = 0.05\n[protocol]\nalpha = 0.02\ndelta = 0.9\n"
+                .to_string(),
             // Two inputs: a coupled 3-state agent on a path (agents of
             // degree 1: a rank-one covariance), input noise, per-link
             // variances.
@@ -610,6 +618,10 @@ mod simulation_lane_kernel {
                 // loads, the first and the last (its ends) the general ones.
                 assert_eq!(f.band, 2);
                 assert_eq!(f.banded, [false, true, true, false]);
+            }
+            if text.contains("agents = 203") {
+                assert!(f.uniform_var && f.band == 0);
+                assert!(f.degrees.iter().min() < Some(&4) && f.degrees.iter().max() > Some(&12));
             }
             if text.contains("channel.link") && s.markov.is_some() {
                 // Each union link's variance in each mode.

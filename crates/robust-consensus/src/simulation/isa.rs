@@ -69,6 +69,66 @@ pub(super) fn links_avx512<const D: usize, const PER_LINK: bool>(
     (s1, s2)
 }
 
+/// [`links_avx512`] for `G` agents side by side, for the chunks of a
+/// graph without a band: agent `a`'s links are `from[start[a]..][..deg[a]]`
+/// (and `var` alike), and the loop runs over the largest of the `G`
+/// degrees for all of them, each agent's adds past its own degree masked
+/// off (a masked add or fused multiply-add leaves its accumulator as it
+/// was, so each agent's links get the same operations in the same order:
+/// the same bits). Its `y` there is not loaded (masked loads); `from` and
+/// `var` must hold `start[a]` plus that largest degree entries (the caller
+/// checks it). Returns `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of each agent, or `Σⱼ cⱼ²`
+/// for the second without `PER_LINK`.
+///
+/// Why: one agent's sums are a chain of dependent adds (four cycles a
+/// link for the fused multiply-add), which the processor overlapped with
+/// the next agent's only in part; four chains side by side keep the
+/// vector units busy. And one loop for the group instead of a jump by
+/// each agent's degree: on the random geometric graph of bench-geometric
+/// (degrees 2 to 27) that jump and the exit of the loop were mispredicted
+/// nearly every agent, a fifth of the time of the link sums.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(super) fn grouped_links_avx512<const G: usize, const PER_LINK: bool>(
+    y: &[lanes::V],
+    yi: [std::arch::x86_64::__m512d; G],
+    from: &[u32],
+    var: &[f64],
+    start: [usize; G],
+    deg: [usize; G],
+) -> [(std::arch::x86_64::__m512d, std::arch::x86_64::__m512d); G] {
+    use std::arch::x86_64::*;
+    let max = deg.iter().copied().max().unwrap_or(0);
+    for &st in &start {
+        assert!(st + max <= from.len() && (!PER_LINK || st + max <= var.len()));
+    }
+    let mut s1 = [_mm512_setzero_pd(); G];
+    let mut s2 = [_mm512_setzero_pd(); G];
+    for t in 0..max {
+        for a in 0..G {
+            let k: __mmask8 = if t < deg[a] { 0xff } else { 0 };
+            // SAFETY: `start[a] + t < from.len()` (asserted above).
+            let j = unsafe { *from.get_unchecked(start[a] + t) } as usize;
+            debug_assert!(j < y.len());
+            // SAFETY: `j` is an agent (every entry of `in_from` is), so
+            // `y[j]` is 8 contiguous f64, loaded unaligned, and only where
+            // `k` is set.
+            let yj = unsafe { _mm512_maskz_loadu_pd(k, y.as_ptr().add(j).cast()) };
+            let c = _mm512_sub_pd(yi[a], yj);
+            s1[a] = _mm512_mask_add_pd(s1[a], k, s1[a], c);
+            let w = if PER_LINK {
+                // SAFETY: `start[a] + t < var.len()` (asserted above).
+                _mm512_mul_pd(_mm512_set1_pd(unsafe { *var.get_unchecked(start[a] + t) }), c)
+            } else {
+                c
+            };
+            s2[a] = _mm512_mask3_fmadd_pd(w, c, s2[a], k);
+        }
+    }
+    std::array::from_fn(|a| (s1[a], s2[a]))
+}
+
 /// [`links_avx512`] under one variance for an agent `i` whose links are
 /// the band `i − K, …, i − 1, i + 1, …, i + K` ([`band_of`]), in that
 /// order (the link order): the same operations, with the neighbours at

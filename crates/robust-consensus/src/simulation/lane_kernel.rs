@@ -564,6 +564,57 @@ impl Simulator {
         d
     }
 
+    /// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of every agent of `agents` (at most
+    /// [`CHUNK`]) into `out`, four at a time ([`grouped_links_avx512`]),
+    /// the second sum times the one variance where there is one (as
+    /// [`scaled_links_avx512`] gives them). The caller checks that the
+    /// links past the last agent's own exist.
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn chunk_links_avx512(
+        &self,
+        y: &[lanes::V],
+        agents: std::ops::Range<usize>,
+        out: &mut [std::mem::MaybeUninit<(std::arch::x86_64::__m512d, std::arch::x86_64::__m512d)>],
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
+        let load = |v: &lanes::V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
+        let (st, from, var) = (&self.in_start, &self.in_from[..], &self.in_var[..]);
+        let scale = |(s1, s2): (__m512d, __m512d)| match self.uniform_var {
+            Some(v) => (s1, _mm512_mul_pd(_mm512_set1_pd(v), s2)),
+            None => (s1, s2),
+        };
+        let group = |i: usize| -> [(__m512d, __m512d); 4] {
+            let yi = std::array::from_fn(|a| load(&y[i + a]));
+            let start = std::array::from_fn(|a| st[i + a]);
+            let deg = std::array::from_fn(|a| st[i + a + 1] - st[i + a]);
+            match self.uniform_var {
+                Some(_) => grouped_links_avx512::<4, false>(y, yi, from, &[], start, deg),
+                None => grouped_links_avx512::<4, true>(y, yi, from, var, start, deg),
+            }
+        };
+        let single = |i: usize| -> (__m512d, __m512d) {
+            let (yi, start, deg) = ([load(&y[i])], [st[i]], [st[i + 1] - st[i]]);
+            match self.uniform_var {
+                Some(_) => grouped_links_avx512::<1, false>(y, yi, from, &[], start, deg)[0],
+                None => grouped_links_avx512::<1, true>(y, yi, from, var, start, deg)[0],
+            }
+        };
+        let mut i = agents.start;
+        while i + 4 <= agents.end {
+            for (a, sums) in group(i).into_iter().enumerate() {
+                out[i - agents.start + a].write(scale(sums));
+            }
+            i += 4;
+        }
+        while i < agents.end {
+            out[i - agents.start].write(scale(single(i)));
+            i += 1;
+        }
+    }
+
     /// The agents of one chunk under aggregated Gaussian links, in AVX-512
     /// registers: what the generic loop of [`Simulator::lane_pass_impl`] does for
     /// them, with the same operations in the same order (so the same bits;
@@ -599,6 +650,21 @@ impl Simulator {
         let band_var = _mm512_set1_pd(self.uniform_var.unwrap_or(0.0));
         // Markov switching: the union links' modes and the lanes' step.
         let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
+        // Without a band, the link sums of the whole chunk first, four
+        // agents side by side ([`grouped_links_avx512`]; `y` is read and
+        // `y_next` written, so the order changes nothing), where the links
+        // that the loop reads past each agent's own exist (all but the
+        // last agents of the graph).
+        let agents = p.first..p.first + p.y_next.len();
+        let grouped = BAND == 0 && !MODES && agents.len() <= CHUNK && !agents.is_empty() && {
+            let st = &self.in_start[agents.start..=agents.end];
+            let max = st.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
+            st[st.len() - 2] + max <= self.in_from.len()
+        };
+        let mut link_sums = [std::mem::MaybeUninit::<(__m512d, __m512d)>::uninit(); CHUNK];
+        if grouped {
+            self.chunk_links_avx512(p.y, agents.clone(), &mut link_sums);
+        }
         for (q, (xq, yq)) in p.x.chunks_exact_mut(NS).zip(p.y_next.iter_mut()).enumerate() {
             let i = p.first + q;
             let yi = load(&p.y[i]);
@@ -615,14 +681,22 @@ impl Simulator {
                 let (s1, s2) = band_links_avx512::<BAND>(p.y, yi, i);
                 (s1, _mm512_mul_pd(band_var, s2))
             } else {
-                // As in the generic pass: the neighbours' `y` four agents
-                // ahead where the graph has no band (measured under AVX2
-                // only, where it took 8 % off bench-regular).
-                if self.band == 0 {
-                    self.prefetch_inputs::<1>(p.y, i + PREFETCH_SINGLE);
+                if grouped {
+                    // SAFETY: written for every agent of the chunk above.
+                    unsafe { link_sums[q].assume_init() }
+                } else {
+                    // As in the generic pass: the neighbours' `y` four
+                    // agents ahead where the graph has no band (under AVX2
+                    // 8 % off bench-regular; on a Zen 5 processor before
+                    // the grouped sums, 0, 4, 8 or 16 ahead within 2 %; a
+                    // prefetch of the next chunk's links during the
+                    // grouped path's updates made it 7 to 17 % slower).
+                    if self.band == 0 {
+                        self.prefetch_inputs::<1>(p.y, i + PREFETCH_SINGLE);
+                    }
+                    let (s, e) = (self.in_start[i], self.in_start[i + 1]);
+                    scaled_links_avx512(p.y, yi, &self.in_from[s..e], self.link_var(s, e))
                 }
-                let (s, e) = (self.in_start[i], self.in_start[i + 1]);
-                scaled_links_avx512(p.y, yi, &self.in_from[s..e], self.link_var(s, e))
             };
             // `u[l] = fma(√s2[l], z[l], s1[l])`.
             let mut u = _mm512_fmadd_pd(_mm512_sqrt_pd(s2), load(&p.z[q]), s1);
