@@ -477,6 +477,12 @@ mod simulation_lane_kernel {
         [graph]\ntopology = \"undirected\"\nagents = 400\nfamily = \"random-geometric\"\nradius = 0.1\nseed = 7\n\
         [channel]\nvariance = 0.4\n[protocol]\nalpha = 0.04\ndelta = 0.9\n";
 
+    /// Double integrators on a random geometric graph of 700 agents (in
+    /// the generator's draw order: numbered at random).
+    const GEOMETRIC_700: &str = "[agent]\nA = [[1.0, 0.2], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+        [graph]\ntopology = \"undirected\"\nagents = 700\nfamily = \"random-geometric\"\nradius = 0.08\nseed = 3\n\
+        [channel]\nvariance = 0.2\n[protocol]\nalpha = 0.02\ndelta = 0.9\n";
+
     /// A ring lattice of 3-state agents that switches to a thinner graph
     /// (`[channel]` and the second mode's overrides to follow).
     const SWITCHING_HEAD: &str = "[agent]\nA = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.9]]\nB = [[0.0], [0.0], [1.0]]\n\
@@ -491,6 +497,22 @@ mod simulation_lane_kernel {
     /// for one, two and three inputs.
     #[test]
     fn every_instruction_set_gives_the_same_bits() {
+        // Two of the geometric graph's links with variances of their own.
+        let geometric = Scenario::from_toml(GEOMETRIC_700, std::path::Path::new(".")).unwrap();
+        let geometric_links: String = geometric
+            .graph
+            .edges()
+            .iter()
+            .take(2)
+            .zip([0.6, 0.05])
+            .map(|(e, v)| {
+                format!(
+                    "[[channel.link]]\nfrom = {}\nto = {}\nvariance = {v}\n",
+                    e.0 + 1,
+                    e.1 + 1
+                )
+            })
+            .collect();
         let scenarios = [
             robust_consensus::scenario::PAPER_EXAMPLE.to_string(),
             robust_consensus::scenario::PAPER_EXAMPLE.replace("variance = 1.5", "model = \"dropout\"\ndelivery = 0.7"),
@@ -514,6 +536,11 @@ mod simulation_lane_kernel {
              [graph]\ntopology = \"undirected\"\nagents = 203\nfamily = \"random-geometric\"\nradius = 0.15\nseed = 9\n\
              [channel]\nvariance = 0.2\ninput_variance = 0.05\n[protocol]\nalpha = 0.02\ndelta = 0.9\n"
                 .to_string(),
+            // A random geometric graph of 700 agents numbered at random: the
+            // link sums in the Cuthill–McKee order of their own pass (and
+            // the grouped sums elsewhere), one variance and per-link ones.
+            GEOMETRIC_700.to_string(),
+            GEOMETRIC_700.replace("[protocol]", &format!("{geometric_links}[protocol]")),
             // Two inputs: a coupled 3-state agent on a path (agents of
             // degree 1: a rank-one covariance), input noise, per-link
             // variances.
@@ -619,6 +646,9 @@ mod simulation_lane_kernel {
                 assert_eq!(f.band, 2);
                 assert_eq!(f.banded, [false, true, true, false]);
             }
+            // The traversal order where it brings the links much closer
+            // together, and only there.
+            assert_eq!(f.ordered, text.contains("agents = 700"), "{text}");
             if text.contains("agents = 203") {
                 assert!(f.uniform_var && f.band == 0);
                 assert!(f.degrees.iter().min() < Some(&4) && f.degrees.iter().max() > Some(&12));

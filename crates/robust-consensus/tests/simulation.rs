@@ -142,7 +142,16 @@ fn outputs_are_bit_identical_for_any_thread_count() {
          [channel]\nmodel = \"dropout\"\ndelivery = 0.7\n\
          [protocol]\nalpha = 0.04\ndelta = 0.9\n[simulation]\nruns = 11\nsteps = 40\nseed = 8\nx0 = \"random\"\n"
     ));
+    // One input on a random geometric graph of 1100 agents numbered at
+    // random: the link sums in a traversal order of their own, in a pass
+    // before each step's (with the helper thread too).
+    let geometric = scenario(
+        "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n[graph]\ntopology = \"undirected\"\nagents = 1100\n\
+         family = \"random-geometric\"\nradius = 0.06\nseed = 4\n[channel]\nvariance = 0.5\n\
+         [protocol]\nalpha = 0.04\ndelta = 0.9\n[simulation]\nruns = 21\nsteps = 50\nseed = 9\nx0 = \"random\"\n",
+    );
     for (name, sc) in [
+        ("geometric of 1100, gaussian", &geometric),
         ("drones, gaussian", &drones),
         ("drones, dropout", &drones_dropout),
         ("paper", &s),

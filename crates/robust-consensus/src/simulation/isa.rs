@@ -353,4 +353,6 @@ pub(super) struct GaussianChunk<'a> {
     pub(super) centre: &'a [lanes::V],
     /// The lanes' modes at this step (Markov switching in the lanes).
     pub(super) modes: Option<&'a LaneStep>,
+    /// Every agent's link sums, computed beforehand (or empty).
+    pub(super) link_sums: &'a [[lanes::V; 2]],
 }

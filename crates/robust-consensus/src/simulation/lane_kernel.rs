@@ -180,6 +180,13 @@ impl Simulator {
         let rel_base = relative.as_mut_ptr();
         let mut centre: Vec<V> = vec![[0.0; LANES]; n];
         let mut next_rec = 0;
+        // The link sums computed in the traversal order ([`super::order`]).
+        let ordered = self.ordered_links(isa) && switching.is_none();
+        let mut link_sums: Vec<[V; 2]> = limits::filled(
+            if ordered { na } else { 0 },
+            [[0.0; LANES]; 2],
+            "the link sums of a block of runs",
+        )?;
         for k in 0..=opts.steps {
             let record_now = next_rec < recorded.len() && recorded[next_rec] == k;
             let last = k == opts.steps;
@@ -195,7 +202,11 @@ impl Simulator {
                 }
                 self.lane_disagreement(&x, &centre)
             } else {
-                next_tile.0.store(0, Ordering::Relaxed);
+                let sums_ptr = if ordered {
+                    link_sums.as_mut_ptr()
+                } else {
+                    std::ptr::null_mut()
+                };
                 let pass = TilePass {
                     x: x.as_mut_ptr(),
                     y: y.as_ptr(),
@@ -209,10 +220,24 @@ impl Simulator {
                     copy: keep,
                     pending: pending.take(),
                     modes: step.as_ref().map_or(std::ptr::null(), |s| s as *const LaneStep),
+                    link_sums: sums_ptr,
+                    links_only: false,
                 };
-                match relay {
-                    Some(relay) => relay.run(pass, |pass| self.work_tiles(isa, pass, &mut scratch, false)),
-                    None => self.work_tiles(isa, pass, &mut scratch, false),
+                // Where the traversal order is used, the link sums in that
+                // order first, in a pass of their own (each agent's sums
+                // are read by whichever thread runs its tile of the next).
+                let links = TilePass {
+                    links_only: true,
+                    copy: false,
+                    pending: None,
+                    ..pass
+                };
+                for p in [ordered.then_some(links), Some(pass)].into_iter().flatten() {
+                    next_tile.0.store(0, Ordering::Relaxed);
+                    match relay {
+                        Some(relay) => relay.run(p, |p| self.work_tiles(isa, p, &mut scratch, false)),
+                        None => self.work_tiles(isa, p, &mut scratch, false),
+                    }
                 }
                 std::mem::swap(&mut y, &mut y_next);
                 in_tile_order(&tile_sums, &mut sums);
@@ -279,6 +304,26 @@ impl Simulator {
             unsafe { rec.add(std::slice::from_raw_parts_mut(rec.rel, na * n), &before) };
         }
         Ok(records)
+    }
+
+    /// Whether the one-input AVX-512 chunks run with the link sums
+    /// computed beforehand in the traversal order ([`super::order`]):
+    /// one input, `n ≤ 4`, aggregated Gaussian links, an order found.
+    pub(super) fn ordered_links(&self, isa: Isa) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            isa == Isa::Avx512
+                && !self.order.is_empty()
+                && self.m == 1
+                && (1..=4).contains(&self.n)
+                && self.kernel == Kernel::AggregatedGaussian
+                && self.lane_modes.is_none()
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = isa;
+            false
+        }
     }
 
     /// `y_i = αK x_i ∈ ℝᵐ` of every lane, row by row ([`gain`]).
@@ -409,6 +454,7 @@ impl Simulator {
             sums: sums_next,
             rng,
             modes,
+            link_sums,
         } = p;
         let Scratch { z, zi, xi } = scratch;
         // Markov switching in the lanes: each union link's modes; mixed
@@ -441,6 +487,7 @@ impl Simulator {
                     first: c0,
                     centre: c,
                     modes,
+                    link_sums,
                 };
                 if modes.is_some() {
                     // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
@@ -615,6 +662,70 @@ impl Simulator {
         }
     }
 
+    /// The link sums of the agents at `positions` of the traversal order
+    /// (a tile of it, [`super::order`]) into their entries of `out`
+    /// (indexed by agent): what [`Simulator::chunk_links_avx512`] gives
+    /// them, four agents of the order side by side over the ordered link
+    /// tables, or one by one where the links that the loop reads past an
+    /// agent's own would run off the table.
+    ///
+    /// # Safety
+    /// The processor must support AVX-512F; `out` holds an entry for every
+    /// agent, and no one else reads or writes those of these agents
+    /// meanwhile.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn order_links_avx512(
+        &self,
+        y: &[lanes::V],
+        positions: std::ops::Range<usize>,
+        out: *mut [lanes::V; 2],
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY: a `V` is 8 contiguous f64, loaded and stored unaligned;
+        // `out` has an entry for every agent (the caller's promise).
+        let load = |v: &lanes::V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
+        let put = |i: usize, (s1, s2): (__m512d, __m512d)| unsafe {
+            let o = &mut *out.add(i);
+            _mm512_storeu_pd(o[0].as_mut_ptr(), s1);
+            let s2 = match self.uniform_var {
+                Some(v) => _mm512_mul_pd(_mm512_set1_pd(v), s2),
+                None => s2,
+            };
+            _mm512_storeu_pd(o[1].as_mut_ptr(), s2);
+        };
+        let order::OrderedLinks { start: st, from, var } = &self.ordered;
+        let agent = |p: usize| self.order[p] as usize;
+        let one = |p: usize| {
+            let (yi, start, deg) = ([load(&y[agent(p)])], [st[p]], [st[p + 1] - st[p]]);
+            let s = match self.uniform_var {
+                Some(_) => grouped_links_avx512::<1, false>(y, yi, from, &[], start, deg)[0],
+                None => grouped_links_avx512::<1, true>(y, yi, from, var, start, deg)[0],
+            };
+            put(agent(p), s);
+        };
+        let mut p = positions.start;
+        while p + 4 <= positions.end {
+            let deg: [usize; 4] = std::array::from_fn(|a| st[p + a + 1] - st[p + a]);
+            let start: [usize; 4] = std::array::from_fn(|a| st[p + a]);
+            let max = deg.iter().copied().max().unwrap_or(0);
+            if start.iter().any(|&s| s + max > from.len()) {
+                (p..p + 4).for_each(&one);
+            } else {
+                let yi = std::array::from_fn(|a| load(&y[agent(p + a)]));
+                let sums = match self.uniform_var {
+                    Some(_) => grouped_links_avx512::<4, false>(y, yi, from, &[], start, deg),
+                    None => grouped_links_avx512::<4, true>(y, yi, from, var, start, deg),
+                };
+                for (a, s) in sums.into_iter().enumerate() {
+                    put(agent(p + a), s);
+                }
+            }
+            p += 4;
+        }
+        (p..positions.end).for_each(one);
+    }
+
     /// The agents of one chunk under aggregated Gaussian links, in AVX-512
     /// registers: what the generic loop of [`Simulator::lane_pass_impl`] does for
     /// them, with the same operations in the same order (so the same bits;
@@ -656,7 +767,8 @@ impl Simulator {
         // that the loop reads past each agent's own exist (all but the
         // last agents of the graph).
         let agents = p.first..p.first + p.y_next.len();
-        let grouped = BAND == 0 && !MODES && agents.len() <= CHUNK && !agents.is_empty() && {
+        let ordered = !p.link_sums.is_empty();
+        let grouped = BAND == 0 && !MODES && !ordered && agents.len() <= CHUNK && !agents.is_empty() && {
             let st = &self.in_start[agents.start..=agents.end];
             let max = st.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
             st[st.len() - 2] + max <= self.in_from.len()
@@ -681,7 +793,11 @@ impl Simulator {
                 let (s1, s2) = band_links_avx512::<BAND>(p.y, yi, i);
                 (s1, _mm512_mul_pd(band_var, s2))
             } else {
-                if grouped {
+                if ordered {
+                    // Computed in the traversal order by the pass before.
+                    let [s1, s2] = &p.link_sums[i];
+                    (load(s1), load(s2))
+                } else if grouped {
                     // SAFETY: written for every agent of the chunk above.
                     unsafe { link_sums[q].assume_init() }
                 } else {
@@ -793,6 +909,9 @@ pub(super) struct Part<'a> {
     pub(super) rng: &'a mut lanes::LaneRng,
     /// The lanes' modes at this step (Markov switching in the lanes).
     pub(super) modes: Option<&'a LaneStep>,
+    /// Every agent's link sums, computed beforehand in the traversal
+    /// order (one input, AVX-512), or empty.
+    pub(super) link_sums: &'a [[lanes::V; 2]],
 }
 
 /// The relative states of a recorded step, still to be added in: where

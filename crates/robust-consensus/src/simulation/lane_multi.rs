@@ -194,6 +194,7 @@ impl Simulator {
             sums: sums_next,
             rng,
             modes,
+            link_sums: _,
         } = p;
         let Scratch { z, zi, xi } = scratch;
         // Markov switching in the lanes: each union link's modes (the
@@ -226,6 +227,7 @@ impl Simulator {
                     first: c0,
                     centre: c,
                     modes: None,
+                    link_sums: &[],
                 };
                 // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
                 unsafe {
@@ -247,6 +249,7 @@ impl Simulator {
                     first: c0,
                     centre: c,
                     modes: None,
+                    link_sums: &[],
                 };
                 // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
                 unsafe { self.dropout_multi_avx512::<NS, MS>(chunk, rng, &mut d, sums_next) };

@@ -144,6 +144,7 @@ mod isa;
 mod lane_kernel;
 mod lane_multi;
 mod modes;
+mod order;
 mod sampler;
 mod scalar;
 mod tiles;
@@ -296,6 +297,9 @@ pub mod testing {
         pub uniform_var: bool,
         /// Each agent's number of incoming links.
         pub degrees: Vec<usize>,
+        /// Whether the one-input AVX-512 pass computes the link sums in a
+        /// traversal order of its own (`order.rs`).
+        pub ordered: bool,
     }
 
     /// The facts of `sim`.
@@ -307,6 +311,7 @@ pub mod testing {
             mode_link_var: sim.lane_modes.as_ref().is_some_and(|m| !m.link_var.is_empty()),
             uniform_var: sim.uniform_var.is_some(),
             degrees: sim.in_start.windows(2).map(|w| w[1] - w[0]).collect(),
+            ordered: !sim.order.is_empty(),
         }
     }
 }
@@ -361,6 +366,14 @@ pub struct Simulator {
     /// Whether every agent of chunk `q` (agents `q·CHUNK` on) has exactly
     /// those links (empty when `band` is 0).
     banded: Vec<bool>,
+    /// The order in which the one-input AVX-512 pass computes the link
+    /// sums, where it brings linked agents much closer together than the
+    /// numbering does (`order.rs`); empty otherwise.
+    order: Vec<u32>,
+    /// The links of the agents in that order, as `in_start`, `in_from`
+    /// and `in_var` (each agent's in the same order): read one after the
+    /// other by the pass that follows the order.
+    ordered: order::OrderedLinks,
     /// The sampler of each channel (slot).
     slot_sampler: Vec<Sampler>,
     /// Input-channel standard deviations `σ̃_i` (empty: no input noise).
@@ -472,6 +485,12 @@ impl Simulator {
         } else {
             (0, Vec::new())
         };
+        let order = if kernel == Kernel::AggregatedGaussian && m == 1 && band == 0 {
+            order::traversal_order(&in_start, &in_from).unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        let ordered = order::OrderedLinks::of(&order, &in_start, &in_from, &in_var);
         let (a, b, ak) = (
             rows(&s.agent.a, 1.0),
             rows(&s.agent.b, 1.0),
@@ -498,6 +517,8 @@ impl Simulator {
             uniform_var,
             band,
             banded,
+            ordered,
+            order,
             slot_sampler,
             input_sd,
             kernel,

@@ -238,6 +238,8 @@ impl Simulator {
         self.uniform_var = Some(1.0);
         self.band = 0;
         self.banded = Vec::new();
+        self.order = Vec::new();
+        self.ordered = Default::default();
         self.kernel = kernel;
         // Input channels: the common ones, or each mode's (a mode without
         // input noise: σ̃ = 0, whose gain fma(0, z̃, 1) = 1 is exact).

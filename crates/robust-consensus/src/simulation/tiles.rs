@@ -46,6 +46,18 @@ impl Simulator {
             }
             let t = (if from_back { tiles - 1 - back } else { front }) as usize;
             let (a, b) = (t * TILE, ((t + 1) * TILE).min(na));
+            #[cfg(target_arch = "x86_64")]
+            if p.links_only {
+                // SAFETY: the agents of this tile of the order are this
+                // thread's (each agent is in one tile of it), so their
+                // entries of the link sums are; nobody writes `y` during
+                // the pass, and `links_only` is set for AVX-512 only.
+                unsafe {
+                    let y = std::slice::from_raw_parts(p.y, na * m);
+                    self.order_links_avx512(y, a..b, p.link_sums);
+                }
+                continue;
+            }
             // SAFETY: tile `t` went to this thread alone (the counter), so
             // its ranges of `x`, `before`, `y_next`, the relative states,
             // the sums and `d` and its generator are this thread's until the
@@ -69,6 +81,11 @@ impl Simulator {
                     sums: std::slice::from_raw_parts_mut(p.sums.add(t * n), n),
                     rng: &mut (*p.rngs.add(t)).0,
                     modes: p.modes.as_ref(),
+                    link_sums: if p.link_sums.is_null() {
+                        &[]
+                    } else {
+                        std::slice::from_raw_parts(p.link_sums, na)
+                    },
                 };
                 *p.d.add(t) = self.lane_pass(isa, part);
             }
@@ -131,4 +148,9 @@ pub(super) struct TilePass {
     /// The lanes' modes at this step, or null (Markov switching in the
     /// lanes; owned by the block, unchanged during the pass).
     pub(super) modes: *const LaneStep,
+    /// Each agent's link sums, computed in the traversal order
+    /// ([`super::order`]) by a pass of their own (`links_only`: no state
+    /// is read or written) and read by the next pass; null without them.
+    pub(super) link_sums: *mut [lanes::V; 2],
+    pub(super) links_only: bool,
 }
