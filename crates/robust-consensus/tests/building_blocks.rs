@@ -649,6 +649,21 @@ mod simulation_lane_kernel {
             // The traversal order where it brings the links much closer
             // together, and only there.
             assert_eq!(f.ordered, text.contains("agents = 700"), "{text}");
+            if f.ordered {
+                // A permutation of the agents that brings linked agents at
+                // least 8 times closer together (mean |p(i) − p(j)|).
+                let na = s.graph.agents();
+                let mut pos = vec![usize::MAX; na];
+                for (p, &i) in f.order.iter().enumerate() {
+                    assert_eq!(pos[i as usize], usize::MAX, "agent {i} twice");
+                    pos[i as usize] = p;
+                }
+                assert!(pos.iter().all(|&p| p < na));
+                let span = |at: &dyn Fn(usize) -> usize| -> usize {
+                    s.graph.edges().iter().map(|&(i, j)| at(i).abs_diff(at(j))).sum()
+                };
+                assert!(8 * span(&|i| pos[i]) <= span(&|i| i));
+            }
             if text.contains("agents = 203") {
                 assert!(f.uniform_var && f.band == 0);
                 assert!(f.degrees.iter().min() < Some(&4) && f.degrees.iter().max() > Some(&12));

@@ -299,8 +299,9 @@ pub mod testing {
         /// Each agent's number of incoming links.
         pub degrees: Vec<usize>,
         /// Whether the one-input AVX-512 pass computes the link sums in a
-        /// traversal order of its own (`order.rs`).
+        /// traversal order of its own (`order.rs`), and that order.
         pub ordered: bool,
+        pub order: Vec<u32>,
     }
 
     /// The facts of `sim`.
@@ -313,6 +314,7 @@ pub mod testing {
             uniform_var: sim.uniform_var.is_some(),
             degrees: sim.in_start.windows(2).map(|w| w[1] - w[0]).collect(),
             ordered: !sim.order.is_empty(),
+            order: sim.order.clone(),
         }
     }
 }
