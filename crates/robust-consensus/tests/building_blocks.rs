@@ -648,8 +648,9 @@ mod simulation_lane_kernel {
             }
             // The traversal order where it brings the links much closer
             // together, and only there.
-            assert_eq!(f.ordered, text.contains("agents = 700"), "{text}");
-            if f.ordered {
+            let ordered = !f.order.is_empty();
+            assert_eq!(ordered, text.contains("agents = 700"), "{text}");
+            if ordered {
                 // A permutation of the agents that brings linked agents at
                 // least 8 times closer together (mean |p(i) − p(j)|).
                 let na = s.graph.agents();

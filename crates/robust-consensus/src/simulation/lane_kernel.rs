@@ -9,7 +9,10 @@ use super::*;
 /// `y` where the graph has no band ([`Simulator::prefetch_inputs`]): on
 /// bench-regular (a random 6-regular graph, `y` of 640 kB beyond a 512 kB
 /// L2) under AVX2, 8 % off the run with 4, the same with 2, slower with 8
-/// or 16 (medians of 7, alternated).
+/// or 16 (medians of 7, alternated). The AVX-512 chunks do not prefetch:
+/// on a Zen 5 processor 0, 4, 8 or 16 ahead were within 2 % before their
+/// link sums were grouped, and a prefetch of the next chunk's links during
+/// the grouped chunk's updates made it 7 to 17 % slower.
 const PREFETCH_SINGLE: usize = 4;
 
 impl Simulator {
@@ -307,17 +310,13 @@ impl Simulator {
     }
 
     /// Whether the one-input AVX-512 chunks run with the link sums
-    /// computed beforehand in the traversal order ([`super::order`]):
-    /// one input, `n ≤ 4`, aggregated Gaussian links, an order found.
+    /// computed beforehand in the traversal order ([`super::order`]): an
+    /// order was found (one input, `n ≤ 4`, aggregated Gaussian links
+    /// without a band or switching: `Simulator::new`).
     pub(super) fn ordered_links(&self, isa: Isa) -> bool {
         #[cfg(target_arch = "x86_64")]
         {
-            isa == Isa::Avx512
-                && !self.order.is_empty()
-                && self.m == 1
-                && (1..=4).contains(&self.n)
-                && self.kernel == Kernel::AggregatedGaussian
-                && self.lane_modes.is_none()
+            isa == Isa::Avx512 && !self.order.is_empty()
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
@@ -611,63 +610,66 @@ impl Simulator {
         d
     }
 
-    /// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of every agent of `agents` (at most
-    /// [`CHUNK`]) into `out`, four at a time ([`grouped_links_avx512`]),
-    /// the second sum times the one variance where there is one (as
-    /// [`scaled_links_avx512`] gives them). The caller checks that the
-    /// links past the last agent's own exist.
+    /// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of the rows `rows` of a link table (`start`,
+    /// `from`, `var` as `in_start`, `in_from`, `in_var`), row `r` the links
+    /// of agent `agent(r)`, handed to `put(r, sums)` with the second sum
+    /// times the one variance where there is one (as
+    /// [`scaled_links_avx512`] gives them): four rows side by side
+    /// ([`grouped_links_avx512`]), or one by one where the links the loop
+    /// reads past a row's own would run off the table (the last agents).
     #[cfg(target_arch = "x86_64")]
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn chunk_links_avx512(
+    fn grouped_rows_avx512(
         &self,
         y: &[lanes::V],
-        agents: std::ops::Range<usize>,
-        out: &mut [std::mem::MaybeUninit<(std::arch::x86_64::__m512d, std::arch::x86_64::__m512d)>],
+        (start, from, var): (&[usize], &[u32], &[f64]),
+        rows: std::ops::Range<usize>,
+        agent: impl Fn(usize) -> usize,
+        mut put: impl FnMut(usize, (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d)),
     ) {
         use std::arch::x86_64::*;
         // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
         let load = |v: &lanes::V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
-        let (st, from, var) = (&self.in_start, &self.in_from[..], &self.in_var[..]);
         let scale = |(s1, s2): (__m512d, __m512d)| match self.uniform_var {
             Some(v) => (s1, _mm512_mul_pd(_mm512_set1_pd(v), s2)),
             None => (s1, s2),
         };
-        let group = |i: usize| -> [(__m512d, __m512d); 4] {
-            let yi = std::array::from_fn(|a| load(&y[i + a]));
-            let start = std::array::from_fn(|a| st[i + a]);
-            let deg = std::array::from_fn(|a| st[i + a + 1] - st[i + a]);
+        let sums = |r: [usize; 4]| -> [(__m512d, __m512d); 4] {
+            let yi = r.map(|r| load(&y[agent(r)]));
+            let (st, deg) = (r.map(|r| start[r]), r.map(|r| start[r + 1] - start[r]));
             match self.uniform_var {
-                Some(_) => grouped_links_avx512::<4, false>(y, yi, from, &[], start, deg),
-                None => grouped_links_avx512::<4, true>(y, yi, from, var, start, deg),
+                Some(_) => grouped_links_avx512::<4, false>(y, yi, from, &[], st, deg),
+                None => grouped_links_avx512::<4, true>(y, yi, from, var, st, deg),
             }
         };
-        let single = |i: usize| -> (__m512d, __m512d) {
-            let (yi, start, deg) = ([load(&y[i])], [st[i]], [st[i + 1] - st[i]]);
+        let single = |r: usize| -> (__m512d, __m512d) {
+            let (yi, st, deg) = ([load(&y[agent(r)])], [start[r]], [start[r + 1] - start[r]]);
             match self.uniform_var {
-                Some(_) => grouped_links_avx512::<1, false>(y, yi, from, &[], start, deg)[0],
-                None => grouped_links_avx512::<1, true>(y, yi, from, var, start, deg)[0],
+                Some(_) => grouped_links_avx512::<1, false>(y, yi, from, &[], st, deg)[0],
+                None => grouped_links_avx512::<1, true>(y, yi, from, var, st, deg)[0],
             }
         };
-        let mut i = agents.start;
-        while i + 4 <= agents.end {
-            for (a, sums) in group(i).into_iter().enumerate() {
-                out[i - agents.start + a].write(scale(sums));
+        let mut r = rows.start;
+        while r + 4 <= rows.end {
+            let group = [r, r + 1, r + 2, r + 3];
+            let max = group.iter().map(|&r| start[r + 1] - start[r]).max().unwrap_or(0);
+            if group.iter().all(|&r| start[r] + max <= from.len()) {
+                for (&r, s) in group.iter().zip(sums(group)) {
+                    put(r, scale(s));
+                }
+            } else {
+                group.iter().for_each(|&r| put(r, scale(single(r))));
             }
-            i += 4;
+            r += 4;
         }
-        while i < agents.end {
-            out[i - agents.start].write(scale(single(i)));
-            i += 1;
-        }
+        (r..rows.end).for_each(|r| put(r, scale(single(r))));
     }
 
     /// The link sums of the agents at `positions` of the traversal order
     /// (a tile of it, [`super::order`]) into their entries of `out`
-    /// (indexed by agent): what [`Simulator::chunk_links_avx512`] gives
-    /// them, four agents of the order side by side over the ordered link
-    /// tables, or one by one where the links that the loop reads past an
-    /// agent's own would run off the table.
+    /// (indexed by agent), over the link tables laid out in that order
+    /// ([`Simulator::grouped_rows_avx512`]).
     ///
     /// # Safety
     /// The processor must support AVX-512F; `out` holds an entry for every
@@ -682,48 +684,17 @@ impl Simulator {
         out: *mut [lanes::V; 2],
     ) {
         use std::arch::x86_64::*;
-        // SAFETY: a `V` is 8 contiguous f64, loaded and stored unaligned;
-        // `out` has an entry for every agent (the caller's promise).
-        let load = |v: &lanes::V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
-        let put = |i: usize, (s1, s2): (__m512d, __m512d)| unsafe {
-            let o = &mut *out.add(i);
-            _mm512_storeu_pd(o[0].as_mut_ptr(), s1);
-            let s2 = match self.uniform_var {
-                Some(v) => _mm512_mul_pd(_mm512_set1_pd(v), s2),
-                None => s2,
-            };
-            _mm512_storeu_pd(o[1].as_mut_ptr(), s2);
-        };
-        let order::OrderedLinks { start: st, from, var } = &self.ordered;
+        let o = &self.ordered;
         let agent = |p: usize| self.order[p] as usize;
-        let one = |p: usize| {
-            let (yi, start, deg) = ([load(&y[agent(p)])], [st[p]], [st[p + 1] - st[p]]);
-            let s = match self.uniform_var {
-                Some(_) => grouped_links_avx512::<1, false>(y, yi, from, &[], start, deg)[0],
-                None => grouped_links_avx512::<1, true>(y, yi, from, var, start, deg)[0],
-            };
-            put(agent(p), s);
-        };
-        let mut p = positions.start;
-        while p + 4 <= positions.end {
-            let deg: [usize; 4] = std::array::from_fn(|a| st[p + a + 1] - st[p + a]);
-            let start: [usize; 4] = std::array::from_fn(|a| st[p + a]);
-            let max = deg.iter().copied().max().unwrap_or(0);
-            if start.iter().any(|&s| s + max > from.len()) {
-                (p..p + 4).for_each(&one);
-            } else {
-                let yi = std::array::from_fn(|a| load(&y[agent(p + a)]));
-                let sums = match self.uniform_var {
-                    Some(_) => grouped_links_avx512::<4, false>(y, yi, from, &[], start, deg),
-                    None => grouped_links_avx512::<4, true>(y, yi, from, var, start, deg),
-                };
-                for (a, s) in sums.into_iter().enumerate() {
-                    put(agent(p + a), s);
-                }
+        self.grouped_rows_avx512(y, (&o.start, &o.from, &o.var), positions, agent, |p, (s1, s2)| {
+            // SAFETY: `out` has an entry for every agent (the caller's
+            // promise); a `V` is 8 contiguous f64, stored unaligned.
+            unsafe {
+                let o = &mut *out.add(agent(p));
+                _mm512_storeu_pd(o[0].as_mut_ptr(), s1);
+                _mm512_storeu_pd(o[1].as_mut_ptr(), s2);
             }
-            p += 4;
-        }
-        (p..positions.end).for_each(one);
+        });
     }
 
     /// The agents of one chunk under aggregated Gaussian links, in AVX-512
@@ -762,20 +733,23 @@ impl Simulator {
         // Markov switching: the union links' modes and the lanes' step.
         let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
         // Without a band, the link sums of the whole chunk first, four
-        // agents side by side ([`grouped_links_avx512`]; `y` is read and
-        // `y_next` written, so the order changes nothing), where the links
-        // that the loop reads past each agent's own exist (all but the
-        // last agents of the graph).
-        let agents = p.first..p.first + p.y_next.len();
+        // agents side by side ([`Simulator::grouped_rows_avx512`]; `y` is
+        // read and `y_next` written, so the order changes nothing), unless
+        // the pass before computed them in the traversal order.
         let ordered = !p.link_sums.is_empty();
-        let grouped = BAND == 0 && !MODES && !ordered && agents.len() <= CHUNK && !agents.is_empty() && {
-            let st = &self.in_start[agents.start..=agents.end];
-            let max = st.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
-            st[st.len() - 2] + max <= self.in_from.len()
-        };
+        let grouped = BAND == 0 && !MODES && !ordered;
         let mut link_sums = [std::mem::MaybeUninit::<(__m512d, __m512d)>::uninit(); CHUNK];
         if grouped {
-            self.chunk_links_avx512(p.y, agents.clone(), &mut link_sums);
+            let (first, table) = (p.first, (&self.in_start[..], &self.in_from[..], &self.in_var[..]));
+            self.grouped_rows_avx512(
+                p.y,
+                table,
+                first..first + p.y_next.len(),
+                |i| i,
+                |i, sums| {
+                    link_sums[i - first].write(sums);
+                },
+            );
         }
         for (q, (xq, yq)) in p.x.chunks_exact_mut(NS).zip(p.y_next.iter_mut()).enumerate() {
             let i = p.first + q;
@@ -792,27 +766,13 @@ impl Simulator {
                 // and the same product by the one variance.
                 let (s1, s2) = band_links_avx512::<BAND>(p.y, yi, i);
                 (s1, _mm512_mul_pd(band_var, s2))
+            } else if ordered {
+                // Computed in the traversal order by the pass before.
+                let [s1, s2] = &p.link_sums[i];
+                (load(s1), load(s2))
             } else {
-                if ordered {
-                    // Computed in the traversal order by the pass before.
-                    let [s1, s2] = &p.link_sums[i];
-                    (load(s1), load(s2))
-                } else if grouped {
-                    // SAFETY: written for every agent of the chunk above.
-                    unsafe { link_sums[q].assume_init() }
-                } else {
-                    // As in the generic pass: the neighbours' `y` four
-                    // agents ahead where the graph has no band (under AVX2
-                    // 8 % off bench-regular; on a Zen 5 processor before
-                    // the grouped sums, 0, 4, 8 or 16 ahead within 2 %; a
-                    // prefetch of the next chunk's links during the
-                    // grouped path's updates made it 7 to 17 % slower).
-                    if self.band == 0 {
-                        self.prefetch_inputs::<1>(p.y, i + PREFETCH_SINGLE);
-                    }
-                    let (s, e) = (self.in_start[i], self.in_start[i + 1]);
-                    scaled_links_avx512(p.y, yi, &self.in_from[s..e], self.link_var(s, e))
-                }
+                // SAFETY: written for every agent of the chunk above.
+                unsafe { link_sums[q].assume_init() }
             };
             // `u[l] = fma(√s2[l], z[l], s1[l])`.
             let mut u = _mm512_fmadd_pd(_mm512_sqrt_pd(s2), load(&p.z[q]), s1);

@@ -298,9 +298,8 @@ pub mod testing {
         pub uniform_var: bool,
         /// Each agent's number of incoming links.
         pub degrees: Vec<usize>,
-        /// Whether the one-input AVX-512 pass computes the link sums in a
-        /// traversal order of its own (`order.rs`), and that order.
-        pub ordered: bool,
+        /// The traversal order in which the one-input AVX-512 pass
+        /// computes the link sums (`order.rs`), empty where none is used.
         pub order: Vec<u32>,
     }
 
@@ -313,7 +312,6 @@ pub mod testing {
             mode_link_var: sim.lane_modes.as_ref().is_some_and(|m| !m.link_var.is_empty()),
             uniform_var: sim.uniform_var.is_some(),
             degrees: sim.in_start.windows(2).map(|w| w[1] - w[0]).collect(),
-            ordered: !sim.order.is_empty(),
             order: sim.order.clone(),
         }
     }
@@ -488,7 +486,8 @@ impl Simulator {
         } else {
             (0, Vec::new())
         };
-        let order = if kernel == Kernel::AggregatedGaussian && m == 1 && band == 0 {
+        // The AVX-512 one-input chunks (n ≤ 4) are the ones that use it.
+        let order = if kernel == Kernel::AggregatedGaussian && m == 1 && (1..=4).contains(&n) && band == 0 {
             order::traversal_order(&in_start, &in_from).unwrap_or_default()
         } else {
             Vec::new()
