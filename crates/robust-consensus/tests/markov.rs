@@ -551,3 +551,29 @@ fn the_critical_entry_probability_of_a_bad_mode_brackets_the_dense_boundary() {
     assert!(dense_coupled_rho(&scenario(&text(b))) >= 1.0);
     assert!(switching::critical_transition(&s, design.alpha, &design.k, 1, 1).is_err());
 }
+
+/// The rounding bound of the checks grows with the graph's degree, not its
+/// size ([`Dense::rounding_depth`] in `exact/certificate.rs`): on the
+/// jammed ring of 100 agents (`(N − 1)·n = 198`) the Perron tuple proves
+/// `ρ` within `2·10⁻⁵` of the estimate on both sides. With the first
+/// bound, `γ` of `2d + links + …` (over six times larger here), both
+/// checks failed at that width and the bracket was `10⁻³` wide.
+#[test]
+fn the_checks_of_a_large_ring_prove_a_narrow_bracket() {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/markov/jammed-ring-100.toml"),
+    )
+    .unwrap();
+    let s = scenario(&text);
+    let opts = robust_consensus::analysis::AnalyzeOptions {
+        exact: false,
+        ..Default::default()
+    };
+    let design = analyze_with(&s, opts).expect("a design").1;
+    let sw = s.markov.as_ref().unwrap();
+    let op = switching::Coupled::of(&s, sw, design.alpha, &design.k, 1.0).unwrap();
+    let (rho, x, _) = op.perron(None, &sw.stationary(), false);
+    assert!(rho > 0.99 && rho < 1.0, "ρ̂ = {rho}");
+    assert!(op.below(&x, rho * (1.0 + 2e-5)), "ρ < ρ̂(1 + 2e-5) not shown");
+    assert!(op.at_least(&x, rho * (1.0 - 2e-5)), "ρ ≥ ρ̂(1 − 2e-5) not shown");
+}

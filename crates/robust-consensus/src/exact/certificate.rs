@@ -630,7 +630,54 @@ impl Dense {
         }
     }
 
-    /// `T(X)` and the entrywise bound `|X|`-propagated for its rounding.
+    /// The depth `k` of [`Dense::apply`]'s rounding: every entry of the
+    /// computed `T(X)` is within `γ_k` of the entry of the bound it
+    /// returns (computed exactly), so `|fl(T(X)) − T(X)| ≤ γ_{2k}·bound`
+    /// with the bound's own rounding (a sum of nonnegative products of the
+    /// same depth, so at least `(1 − γ_k)` of its exact value) absorbed
+    /// (`γ_k/(1 − γ_k) ≤ γ_{2k}`).
+    ///
+    /// `k = max(2r, D) + N`, counted on the operator's sparsity rather than
+    /// its side `d` (which the first version used, `γ_{2d + …}`, over ten
+    /// times larger on a ring of 200 agents):
+    ///
+    /// * `ÂXÂᵀ` by two products whose sums hold at most `r` (the most
+    ///   nonzero entries of a row of `Â`) nonzero products each: a product
+    ///   with an exact zero is an exact zero, and adding one is exact, in any
+    ///   order of summation (blocked, fused or not), so the inner products
+    ///   are those of length `r`: `γ_r` each, `γ_{2r}` in all;
+    /// * one noise term `w (u⊗B)(K(Σ_{a,b∈v} v_a v_b X_ab)Kᵀ)(u⊗B)ᵀ` as
+    ///   [`Dense::core`] and [`Dense::add_outer`] form it: `|v|² + 1`
+    ///   (the block: two roundings per summand), `n² + 1` (`K·Kᵀ`),
+    ///   `m² + 1` (`B·Bᵀ`) and 3 (the weight `w·u_a·u_b` and its product):
+    ///   `D = max over terms of |v|² + n² + m² + 6`;
+    /// * the additions into an entry: at most `N` (the most terms whose
+    ///   `u` holds one agent: only those touch its rows), each rounding
+    ///   everything added before.
+    ///
+    /// Underflow is not covered by `γ` (an absolute error of at most half
+    /// the smallest subnormal per operation); [`Dense::apply`]'s callers add
+    /// `f64::MIN_POSITIVE` (`2⁵²` such halves) to every entry's bound.
+    pub(super) fn rounding_depth(&self) -> usize {
+        let r = self.a_rows.iter().map(Vec::len).max().unwrap_or(0);
+        let depth = self
+            .terms
+            .iter()
+            .map(|(_, v, _)| v.len() * v.len() + self.n * self.n + self.m * self.m + 6)
+            .max()
+            .unwrap_or(0);
+        let mut touch = vec![0usize; self.d / self.n.max(1)];
+        for (u, _, _) in &self.terms {
+            for &(a, _) in u {
+                touch[a] += 1;
+            }
+        }
+        let most = touch.into_iter().max().unwrap_or(0);
+        (2 * r).max(depth) + most
+    }
+
+    /// `T(X)` and the entrywise bound `|X|`-propagated for its rounding
+    /// (to be multiplied by `γ_{2k}`, `k` = [`Dense::rounding_depth`]).
     pub(super) fn apply(&self, x: &Matrix) -> (Matrix, Matrix) {
         let abs = |m: &Matrix| Matrix::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)].abs());
         let mut t = &self.a_hat * (x * self.a_hat.transpose());
@@ -679,7 +726,9 @@ pub(super) fn gamma(k: usize) -> f64 {
 /// `R̂ᵀR̂ = fl(S) − τD² + ΔH` with `|ΔH| ≤ γ_{d+1}|R̂ᵀ||R̂|`, and by
 /// Cauchy–Schwarz `(|R̂ᵀ||R̂|)_ij ≤ ‖r_i‖‖r_j‖ = √(S̃_ii S̃_jj)`, so
 /// `‖D⁻¹ΔHD⁻¹‖₂ ≤ γ_{d+1} d (1 + τ)`-ish; success with
-/// `τ > γ_{d+1} d (1 + 2γ) + ‖D⁻¹ err D⁻¹‖_F` proves the bound. τ is taken
+/// `τ > γ_{d+1} d (1 + 2γ) + ‖D⁻¹ err D⁻¹‖` proves the bound (the norm the
+/// smaller of the Frobenius one and the largest row or column sum, both
+/// bounds of the spectral norm of any matrix within `err` entrywise). τ is taken
 /// as half the scaled matrix's smallest computed eigenvalue when that is
 /// larger, so the margin reported is not needlessly small.
 pub(super) fn verified_min_eigenvalue(s: &Matrix, err: &Matrix) -> Option<f64> {
@@ -689,15 +738,27 @@ pub(super) fn verified_min_eigenvalue(s: &Matrix, err: &Matrix) -> Option<f64> {
     }
     let dg: Vec<f64> = (0..d).map(|i| s[(i, i)].sqrt()).collect();
     let scaled = Matrix::from_fn(d, d, |i, j| s[(i, j)] / (dg[i] * dg[j]));
-    // Rounding of the scaling itself: two divisions per entry.
+    // Rounding of the scaling itself: two divisions per entry. The error
+    // matrix `Δ` (`|Δ| ≤ E` entrywise) has `‖Δ‖₂ ≤ ‖E‖₂`, bounded both by
+    // `‖E‖_F` and by `√(‖E‖₁‖E‖_∞) ≤ max(‖E‖₁, ‖E‖_∞)` (the largest row or
+    // column sum): the smaller one is used, each with its own summation's
+    // rounding (nonnegative terms) bounded.
     let mut e2 = 0.0;
+    let mut rows = vec![0.0_f64; d];
+    let mut cols = 0.0_f64;
     for j in 0..d {
-        for i in 0..d {
+        let mut col = 0.0;
+        for (i, row) in rows.iter_mut().enumerate() {
             let e = err[(i, j)] / (dg[i] * dg[j]) + 4.0 * f64::EPSILON * scaled[(i, j)].abs();
             e2 += e * e;
+            col += e;
+            *row += e;
         }
+        cols = cols.max(col);
     }
-    let floor = gamma(d + 1) * d as f64 * (1.0 + 4.0 * gamma(d + 1)) + e2.sqrt();
+    let frobenius = (e2 * (1.0 + gamma(d * d + 1))).sqrt() * (1.0 + f64::EPSILON);
+    let sums = rows.into_iter().fold(cols, f64::max) * (1.0 + gamma(d + 1));
+    let floor = gamma(d + 1) * d as f64 * (1.0 + 4.0 * gamma(d + 1)) + frobenius.min(sums);
     let estimate = crate::linalg::symmetric_eigenvalues(scaled.as_ref())
         .first()
         .copied()
@@ -791,11 +852,11 @@ pub fn verify(file: &CertificateFile) -> Result<Verification, CertificateError> 
             }
             let (t, bound) = dense.apply(&x);
             let s = &x - &t;
-            // Rounding of T(X) (products of length d and 2d + 2m, summed)
-            // and of the subtraction, entrywise.
-            let g = gamma(2 * d + 2 * dense.m + dense.terms.len() + 4);
+            // Rounding of T(X) ([`Dense::rounding_depth`]) and of the
+            // subtraction, entrywise.
+            let g = gamma(2 * dense.rounding_depth());
             let err = Matrix::from_fn(d, d, |i, j| {
-                g * bound[(i, j)] + f64::EPSILON * (x[(i, j)].abs() + t[(i, j)].abs())
+                g * bound[(i, j)] + f64::MIN_POSITIVE + f64::EPSILON * (x[(i, j)].abs() + t[(i, j)].abs())
             });
             let lam_x = verified_min_eigenvalue(&x, &Matrix::zeros(d, d));
             let lam_s = verified_min_eigenvalue(&s, &err);

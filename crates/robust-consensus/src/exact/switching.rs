@@ -41,7 +41,13 @@
 //! Each definiteness is shown by a Cholesky factorisation with its rounding
 //! bounded, and `𝒯(X)` with the entrywise rounding bound of its products
 //! ([`super::certificate`]'s `verified_min_eigenvalue`), so a verdict
-//! follows from numbers this module checked. `X` is the power method's iterate (plus a small multiple of the identity for the first check). At
+//! follows from numbers this module checked. The bound's factor `γ_k`
+//! counts the nonzero products of each sum (`Dense::rounding_depth`: the
+//! degree of the graph, not its size), and the error's spectral norm is
+//! bounded by the smaller of its Frobenius norm and its largest row sum:
+//! on the jammed ring of 200 agents the Perron tuple, whose correlation
+//! matrix has eigenvalues from `1.8·10⁻⁶` to `10²`, proves `ρ < 1` at
+//! `ρ̂ = 0.99948` (with `γ_{2d + …}` it left the verdict undecided). `X` is the power method's iterate (plus a small multiple of the identity for the first check). At
 //! θ = 1 the first is a Lyapunov certificate of the switching network.
 //! Where neither holds at θ = 1 the verdict is undecided, with the bracket.
 //!
@@ -246,14 +252,16 @@ impl Coupled {
             self.modes.iter().zip(x).map(|(m, xs)| m.apply(xs)).unzip();
         let y = self.combine(&vals);
         let b = self.combine(&bounds);
-        let worst = self
-            .modes
+        // Each mode's depth ([`Dense::rounding_depth`]), then the
+        // combination: one product by `p_st` and at most `S` additions;
+        // doubled for the rounding of the bound itself (a sum of
+        // nonnegative terms of the same depth).
+        let worst = self.modes.iter().map(Dense::rounding_depth).max().unwrap_or(0);
+        let g = gamma(2 * (worst + self.modes.len() + 1));
+        let err = b
             .iter()
-            .map(|m| 2 * m.m + m.terms.len())
-            .max()
-            .unwrap_or(0);
-        let g = gamma(2 * self.d + worst + self.modes.len() + 6);
-        let err = b.iter().map(|bt| bt * faer::Scale(g)).collect();
+            .map(|bt| Matrix::from_fn(self.d, self.d, |i, j| g * bt[(i, j)] + f64::MIN_POSITIVE))
+            .collect();
         (y, err)
     }
 
