@@ -418,25 +418,40 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 sw.critical_transition = Some(ct);
             }
             if let Some(path) = &certificate {
-                let exact = analysis.exact.as_ref();
-                let Some(file) = exact.and_then(|e| e.certificate_file.as_ref()) else {
-                    let why = match exact {
-                        Some(e) if e.skipped => e.reason.clone().unwrap_or_default(),
-                        Some(e) => e
-                            .certificate
-                            .as_ref()
-                            .map_or("no verdict".to_string(), |c| c.statement.clone()),
-                        None => "no exact analysis".into(),
-                    };
-                    return Err(Failure {
+                // The switching network's file, or the single network's;
+                // where there is none, why.
+                let text = if let Some(sw) = &analysis.switching {
+                    match &sw.certificate_file {
+                        Some(file) => Ok(serde_json::to_string(file)),
+                        None => Err(match (&sw.skipped, &sw.certificate) {
+                            (Some(why), _) => why.clone(),
+                            (None, Some(v)) => v.statement.clone(),
+                            (None, None) => "the verdict is undecided".into(),
+                        }),
+                    }
+                } else {
+                    let exact = analysis.exact.as_ref();
+                    match exact.and_then(|e| e.certificate_file.as_ref()) {
+                        Some(file) => Ok(serde_json::to_string(file)),
+                        None => Err(match exact {
+                            Some(e) if e.skipped => e.reason.clone().unwrap_or_default(),
+                            Some(e) => e
+                                .certificate
+                                .as_ref()
+                                .map_or("no verdict".to_string(), |c| c.statement.clone()),
+                            None => "no exact analysis".into(),
+                        }),
+                    }
+                };
+                let text = text
+                    .map_err(|why| Failure {
                         status: 1,
                         message: format!("no certificate to write to {}: {why}", path.display()),
-                    });
-                };
-                let text = serde_json::to_string(file).map_err(|e| Failure {
-                    status: 1,
-                    message: e.to_string(),
-                })?;
+                    })?
+                    .map_err(|e| Failure {
+                        status: 1,
+                        message: e.to_string(),
+                    })?;
                 std::fs::write(path, text)
                     .map_err(|e| bad_input(format!("cannot write {}: {e}", path.display())))?;
             }
@@ -552,10 +567,30 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }
         Command::Verify { file, json } => {
             let text = read_text(&file)?;
-            let cert: robust_consensus::exact::certificate::CertificateFile =
-                serde_json::from_str(&text).map_err(|e| bad_input(format!("{}: {e}", file.display())))?;
-            let v = robust_consensus::exact::certificate::verify(&cert)
-                .map_err(|e| bad_input(format!("{}: {e}", file.display())))?;
+            let malformed = |e: &dyn std::fmt::Display| bad_input(format!("{}: {e}", file.display()));
+            // The format tag tells a switching network's file from a
+            // single network's.
+            let tag: serde_json::Value = serde_json::from_str(&text).map_err(|e| malformed(&e))?;
+            let (single, switching) = (
+                robust_consensus::exact::certificate::FORMAT,
+                robust_consensus::exact::switching::certificate::SWITCHING_FORMAT,
+            );
+            let format = tag.get("format").and_then(|f| f.as_str());
+            if format != Some(single) && format != Some(switching) {
+                return Err(malformed(&format!(
+                    "format: {}: expected \"{single}\" or \"{switching}\"",
+                    format.map_or("missing".to_string(), |f| format!("\"{f}\""))
+                )));
+            }
+            let v = if format == Some(switching) {
+                let cert: robust_consensus::exact::switching::certificate::SwitchingCertificateFile =
+                    serde_json::from_value(tag).map_err(|e| malformed(&e))?;
+                robust_consensus::exact::switching::certificate::verify(&cert).map_err(|e| malformed(&e))?
+            } else {
+                let cert: robust_consensus::exact::certificate::CertificateFile =
+                    serde_json::from_value(tag).map_err(|e| malformed(&e))?;
+                robust_consensus::exact::certificate::verify(&cert).map_err(|e| malformed(&e))?
+            };
             if json {
                 println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
             } else {

@@ -321,6 +321,18 @@ fn switching_section(t: &mut Table, a: &Analysis) {
     if let Some([lo, hi]) = e.s_star_bracket {
         t.row("s* bracket (verified)", format!("[{lo:.9}, {hi:.9}]"));
     }
+    if let Some(v) = &e.certificate {
+        let what = if v.holds {
+            format!(
+                "{} (checked: margin {:.3e}; --certificate writes it)",
+                v.kind,
+                v.margin.unwrap_or(f64::NAN)
+            )
+        } else {
+            format!("{}: did NOT check ({})", v.kind, v.statement)
+        };
+        t.row("certificate", what);
+    }
     if let Some(c) = &e.critical_transition {
         let ends = |v: Option<bool>| match v {
             Some(true) => "consensus",

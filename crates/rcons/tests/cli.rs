@@ -824,6 +824,31 @@ fn scratch_dir(name: &str) -> PathBuf {
     d
 }
 
+/// `rcons analyze SCENARIO --certificate CERT --json`, which must succeed:
+/// its JSON report.
+fn certify(scenario: &Path, cert: &Path, name: &str) -> serde_json::Value {
+    let o = rcons(&[
+        "analyze",
+        scenario.to_str().unwrap(),
+        "--certificate",
+        cert.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{name}: {}", stderr(&o));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+/// `rcons verify` on `file` written into `dir` must be bad input (exit 2)
+/// whose message contains `needle`, without a panic.
+fn assert_bad_certificate(dir: &Path, file: &serde_json::Value, needle: &str) {
+    let p = dir.join("malformed.json");
+    std::fs::write(&p, serde_json::to_string(file).unwrap()).unwrap();
+    let o = rcons(&["verify", p.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{needle}: {}", stderr(&o));
+    assert!(stderr(&o).contains(needle), "{needle}: {}", stderr(&o));
+    assert!(!stderr(&o).contains("panicked"));
+}
+
 /// Every example whose exact analysis runs (all but the 10⁴- and
 /// 9·10⁴-agent ones, skipped for memory, and regular6-1000, whose dense
 /// certificate of dimension 1998 is left to the README's command) writes a
@@ -848,15 +873,7 @@ fn every_example_certificate_verifies() {
             continue;
         }
         let cert = dir.join(format!("{name}.json"));
-        let o = rcons(&[
-            "analyze",
-            f.to_str().unwrap(),
-            "--certificate",
-            cert.to_str().unwrap(),
-            "--json",
-        ]);
-        assert!(o.status.success(), "{name}: {}", stderr(&o));
-        let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let j = certify(f, &cert, &name);
         let kind = j["exact"]["certificate"]["kind"].as_str().unwrap().to_string();
         let o = rcons(&["verify", cert.to_str().unwrap(), "--json"]);
         assert!(o.status.success(), "{name}: {} {}", stdout(&o), stderr(&o));
@@ -894,12 +911,7 @@ fn a_tampered_certificate_fails_and_a_malformed_one_is_bad_input() {
         for (k, v) in edit.as_object().unwrap() {
             m[k] = v.clone();
         }
-        let p = dir.join("malformed.json");
-        std::fs::write(&p, serde_json::to_string(&m).unwrap()).unwrap();
-        let o = rcons(&["verify", p.to_str().unwrap()]);
-        assert_eq!(o.status.code(), Some(2), "{needle}: {}", stderr(&o));
-        assert!(stderr(&o).contains(needle), "{needle}: {}", stderr(&o));
-        assert!(!stderr(&o).contains("panicked"));
+        assert_bad_certificate(&dir, &m, needle);
     }
     let mut m = c.clone();
     m["operator"]["links"][0]["variance"] = serde_json::json!(-1.0);
@@ -1196,4 +1208,63 @@ fn a_switching_network_is_analysed_and_refused_where_not_built() {
     let paper = examples().join("paper.toml");
     let o = rcons(&["analyze", paper.to_str().unwrap(), "--critical-transition", "1,2"]);
     assert_eq!(o.status.code(), Some(2));
+}
+
+/// A switching network's certificate (`[markov]`): `rcons analyze
+/// --certificate` writes it, `rcons verify` checks it, of the kind of the
+/// verdict (consensus: lyapunov; a jammer too strong: unstable); a tampered
+/// one fails (exit 1), a malformed one is bad input naming the field.
+#[test]
+fn a_switching_certificate_verifies_and_a_tampered_one_fails() {
+    let dir = scratch_dir("switching-certificate");
+    let good = examples().join("markov/jammed-ring.toml");
+    let strong = dir.join("strong-jammer.toml");
+    let text = std::fs::read_to_string(&good).unwrap();
+    assert!(text.contains("variance = 1.5"));
+    std::fs::write(&strong, text.replace("variance = 1.5", "variance = 9.5")).unwrap();
+    for (scenario, kind) in [(good, "lyapunov"), (strong, "unstable")] {
+        let cert = dir.join(format!("{kind}.json"));
+        let j = certify(&scenario, &cert, kind);
+        assert_eq!(j["switching"]["certificate"]["kind"], kind);
+        assert_eq!(j["switching"]["mean_square_stable"], kind == "lyapunov");
+        let o = rcons(&["verify", cert.to_str().unwrap()]);
+        assert!(o.status.success(), "{kind}: {} {}", stdout(&o), stderr(&o));
+        assert!(
+            stdout(&o).contains(&format!("{kind} certificate holds")),
+            "{}",
+            stdout(&o)
+        );
+    }
+    let cert = dir.join("lyapunov.json");
+    let c: serde_json::Value = serde_json::from_slice(&std::fs::read(&cert).unwrap()).unwrap();
+    // The jammed mode's variance raised until 𝒯(X) ≺ X fails.
+    let mut t = c.clone();
+    for l in t["modes"][1]["operator"]["links"].as_array_mut().unwrap() {
+        l["variance"] = serde_json::json!(9.5);
+    }
+    let bad = dir.join("tampered.json");
+    std::fs::write(&bad, serde_json::to_string(&t).unwrap()).unwrap();
+    let o = rcons(&["verify", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stdout(&o));
+    assert!(stdout(&o).contains("does NOT hold"), "{}", stdout(&o));
+    // A row that is not stochastic, a tuple of the wrong count, a bad link
+    // of mode 2, an unknown kind: exit 2 naming the field.
+    let edits: [(&str, serde_json::Value, &str); 4] = [
+        (
+            "transition",
+            serde_json::json!([[0.9, 0.2], [0.4, 0.6]]),
+            "transition[1]: sums to",
+        ),
+        ("X", serde_json::json!([[[1.0]]]), "X: has 1 matrices for 2 modes"),
+        ("kind", serde_json::json!("magic"), "kind: \"magic\""),
+        ("format", serde_json::json!("other/1"), "format"),
+    ];
+    for (key, value, needle) in edits {
+        let mut m = c.clone();
+        m[key] = value;
+        assert_bad_certificate(&dir, &m, needle);
+    }
+    let mut m = c.clone();
+    m["modes"][1]["operator"]["links"][0]["variance"] = serde_json::json!(-1.0);
+    assert_bad_certificate(&dir, &m, "modes[2].operator.links[1]");
 }

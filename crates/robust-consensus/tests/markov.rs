@@ -83,6 +83,16 @@ fn check_against_reference(s: &Scenario, name: &str) -> switching::SwitchingRepo
         r.rho_lower
     );
     assert!(r.rho_lower > 0.0, "{name}: a verified lower bound");
+    // The verdict's certificate, checked as `rcons verify` checks its
+    // file (after a round trip through JSON), on the reference's side of 1.
+    if (want - 1.0).abs() > 1e-6 {
+        let file = r.certificate_file.as_ref().expect("a certificate file");
+        let text = serde_json::to_string(file).unwrap();
+        let back: switching::certificate::SwitchingCertificateFile = serde_json::from_str(&text).unwrap();
+        let v = switching::certificate::verify(&back).expect("a well-formed file");
+        assert!(v.holds, "{name}: {}", v.statement);
+        assert_eq!(v.kind, if want < 1.0 { "lyapunov" } else { "unstable" }, "{name}");
+    }
     r
 }
 

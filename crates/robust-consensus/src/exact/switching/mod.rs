@@ -48,7 +48,10 @@
 //! on the jammed ring of 200 agents the Perron tuple, whose correlation
 //! matrix has eigenvalues from `1.8·10⁻⁶` to `10²`, proves `ρ < 1` at
 //! `ρ̂ = 0.99948` (with `γ_{2d + …}` it left the verdict undecided). `X` is the power method's iterate (plus a small multiple of the identity for the first check). At
-//! θ = 1 the first is a Lyapunov certificate of the switching network.
+//! θ = 1 the first is a Lyapunov certificate of the switching network, the
+//! second one of its instability: the tuple that shows the verdict is
+//! written into a file anyone can check ([`certificate`]: `rcons analyze
+//! --certificate`, `rcons verify`).
 //! Where neither holds at θ = 1 the verdict is undecided, with the bracket.
 //!
 //! `s*` scales every channel variance of every mode by `s` (input-channel
@@ -75,6 +78,8 @@
 use std::time::Instant;
 
 use serde::Serialize;
+
+pub mod certificate;
 
 use super::certificate::{Dense, Operator, Scratch, gamma, operator_from, verified_min_eigenvalue};
 use crate::channel::Channels;
@@ -137,6 +142,14 @@ pub struct SwitchingReport {
     pub s_star_unbounded: bool,
     /// Applications of `𝒯` in all.
     pub iterations: usize,
+    /// The check of the verdict's certificate ([`certificate`]: what the
+    /// checker found in the file written by `--certificate`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub certificate: Option<crate::exact::certificate::Verification>,
+    /// The certificate file itself (written on request, not in the
+    /// report: `S·d²` numbers).
+    #[serde(skip)]
+    pub certificate_file: Option<certificate::SwitchingCertificateFile>,
     /// The critical value of one transition probability, on request
     /// ([`critical_transition`]; `rcons analyze --critical-transition i,j`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -446,16 +459,21 @@ impl Coupled {
     /// ρ(𝒯) is far enough below θ for it to settle within those terms
     /// (`rho ≤ θ(1 − 15/K)`); closer to θ it would run all of them in vain.
     pub fn below_or_lyapunov(&self, x: &[Matrix], rho: f64, theta: f64) -> bool {
-        if self.below(x, theta) {
-            return true;
+        self.below_or_lyapunov_tuple(x, rho, theta).is_some()
+    }
+
+    /// [`Coupled::below_or_lyapunov`] with the tuple that passed.
+    pub fn below_or_lyapunov_tuple(&self, x: &[Matrix], rho: f64, theta: f64) -> Option<Vec<Matrix>> {
+        if let Some(t) = self.below_tuple(x, theta) {
+            return Some(t);
         }
         let settles = rho <= theta * (1.0 - 15.0 / NEUMANN_TERMS as f64);
         if !settles {
-            return false;
+            return None;
         }
         let every = vec![true; self.modes.len()];
         self.lyapunov_sum(&every, theta, NEUMANN_TERMS)
-            .is_some_and(|sum| self.below(&sum, theta))
+            .and_then(|sum| self.below_tuple(&sum, theta))
     }
 
     /// Whether `ρ(𝒯) < θ` is verified with `X + εI` (module docs).
@@ -467,15 +485,15 @@ impl Coupled {
     /// those modes alone ([`Coupled::lyapunov_sum`]), which satisfy
     /// their own inequality whenever those modes decay faster than θ.
     pub fn below(&self, x: &[Matrix], theta: f64) -> bool {
+        self.below_tuple(x, theta).is_some()
+    }
+
+    /// [`Coupled::below`] with the tuple that passed (`X + εI`, or with
+    /// the transient modes' parts replaced).
+    pub fn below_tuple(&self, x: &[Matrix], theta: f64) -> Option<Vec<Matrix>> {
         let d = self.d;
         let mean_diag = x.iter().map(trace).sum::<f64>() / (d * x.len()) as f64;
-        let check = |xe: &[Matrix]| -> bool {
-            let (y, err) = self.apply_checked(xe);
-            xe.iter().zip(y.iter().zip(&err)).all(|(xt, (yt, et))| {
-                verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some()
-                    && difference_definite(xt, yt, et, theta, -1.0)
-            })
-        };
+        let check = |xe: &[Matrix]| self.margins_below(xe, theta).is_some();
         for eps in [0.0, 1e-6, 1e-3] {
             let xe: Vec<Matrix> = x
                 .iter()
@@ -486,17 +504,15 @@ impl Coupled {
                 })
                 .collect();
             if check(&xe) {
-                return true;
+                return Some(xe);
             }
         }
         let total: f64 = x.iter().map(trace).sum();
         let negligible: Vec<bool> = x.iter().map(|xt| trace(xt) <= 1e-13 * total).collect();
         if !negligible.iter().any(|&n| n) || negligible.iter().all(|&n| n) {
-            return false;
+            return None;
         }
-        let Some(z) = self.lyapunov_sum(&negligible, theta, RESTRICTED_TERMS) else {
-            return false;
-        };
+        let z = self.lyapunov_sum(&negligible, theta, RESTRICTED_TERMS)?;
         let z_diag = z.iter().map(trace).sum::<f64>() / (d * x.len()) as f64;
         for eta in [1e-6, 1e-10, 1e-14] {
             let scale = eta * mean_diag / z_diag;
@@ -507,10 +523,10 @@ impl Coupled {
                 .map(|((xt, zt), &n)| if n { zt * faer::Scale(scale) } else { xt.clone() })
                 .collect();
             if check(&xe) {
-                return true;
+                return Some(xe);
             }
         }
-        false
+        None
     }
 
     /// `Z = Σ_{k<K} (𝒯_N/θ)ᵏ(I)` on the modes `within` (zero on the
@@ -567,8 +583,13 @@ impl Coupled {
     /// trace: transient modes, which the Perron vector leaves) are set to
     /// exactly zero first, which any `X ⪰ 0` allows.
     pub fn at_least(&self, x: &[Matrix], theta: f64) -> bool {
+        self.at_least_tuple(x, theta).is_some()
+    }
+
+    /// [`Coupled::at_least`] with the tuple that passed (the negligible
+    /// parts zeroed).
+    pub fn at_least_tuple(&self, x: &[Matrix], theta: f64) -> Option<Vec<Matrix>> {
         let d = self.d;
-        let zero = |m: &Matrix| (0..d).all(|j| (0..d).all(|i| m[(i, j)] == 0.0));
         let total: f64 = x.iter().map(trace).sum();
         let x: Vec<Matrix> = x
             .iter()
@@ -580,18 +601,47 @@ impl Coupled {
                 }
             })
             .collect();
-        let x = &x[..];
+        self.margins_at_least(&x, theta).map(|_| x)
+    }
+
+    /// The verified margins `(a, b)` of `X_t ≻ 0` and `θX_t − 𝒯(X)_t ≻ 0`
+    /// for every mode `t` (the smallest over the modes of the lower bounds
+    /// of `verified_min_eigenvalue`: the diagonally scaled matrices), None
+    /// where one of them is not shown.
+    pub(crate) fn margins_below(&self, x: &[Matrix], theta: f64) -> Option<(f64, f64)> {
+        let d = self.d;
+        let (y, err) = self.apply_checked(x);
+        let (mut a, mut b) = (f64::INFINITY, f64::INFINITY);
+        for (xt, (yt, et)) in x.iter().zip(y.iter().zip(&err)) {
+            a = a.min(verified_min_eigenvalue(xt, &Matrix::zeros(d, d))?);
+            b = b.min(difference_margin(xt, yt, et, theta, -1.0)?);
+        }
+        Some((a, b))
+    }
+
+    /// The verified margins `(a, b)` of `X ⪰ 0` (every `X_t` exactly zero
+    /// or `≻ 0`, not all zero) and `𝒯(X)_t − θX_t ≻ 0` for every mode `t`
+    /// (where `X_t` and `𝒯(X)_t` are both exactly zero, `0 ⪰ 0` holds
+    /// as it is); None where one of them is not shown. `a` is over the
+    /// modes with `X_t ≠ 0`.
+    pub(crate) fn margins_at_least(&self, x: &[Matrix], theta: f64) -> Option<(f64, f64)> {
+        let d = self.d;
+        let zero = |m: &Matrix| (0..d).all(|j| (0..d).all(|i| m[(i, j)] == 0.0));
         if x.iter().all(zero) {
-            return false;
+            return None;
         }
         let (y, err) = self.apply_checked(x);
-        x.iter().zip(y.iter().zip(&err)).all(|(xt, (yt, et))| {
+        let (mut a, mut b) = (f64::INFINITY, f64::INFINITY);
+        for (xt, (yt, et)) in x.iter().zip(y.iter().zip(&err)) {
             if zero(xt) && zero(yt) {
-                return true;
+                continue;
             }
-            (zero(xt) || verified_min_eigenvalue(xt, &Matrix::zeros(d, d)).is_some())
-                && difference_definite(xt, yt, et, theta, 1.0)
-        })
+            if !zero(xt) {
+                a = a.min(verified_min_eigenvalue(xt, &Matrix::zeros(d, d))?);
+            }
+            b = b.min(difference_margin(xt, yt, et, theta, 1.0)?);
+        }
+        Some((a, b))
     }
 }
 
@@ -634,17 +684,17 @@ fn unpack_into(c: &[f64], m: &mut Matrix) {
     }
 }
 
-/// Whether `sign·(Y − θX) ≻ 0` is verified, `Y = 𝒯(X)_t` formed with the
+/// A verified margin of `sign·(Y − θX) ≻ 0` (None: not shown), `Y = 𝒯(X)_t` formed with the
 /// entrywise error `err` (the subtraction's rounding added): `sign = −1`
 /// for `θX − 𝒯(X) ≻ 0` ([`Coupled::below`]), `+1` for `𝒯(X) − θX`
 /// ([`Coupled::at_least`]).
-fn difference_definite(x: &Matrix, y: &Matrix, err: &Matrix, theta: f64, sign: f64) -> bool {
+fn difference_margin(x: &Matrix, y: &Matrix, err: &Matrix, theta: f64, sign: f64) -> Option<f64> {
     let d = x.nrows();
     let s = Matrix::from_fn(d, d, |i, j| sign * (y[(i, j)] - theta * x[(i, j)]));
     let e = Matrix::from_fn(d, d, |i, j| {
         err[(i, j)] + 2.0 * f64::EPSILON * ((theta * x[(i, j)]).abs() + y[(i, j)].abs())
     });
-    verified_min_eigenvalue(&s, &e).is_some()
+    verified_min_eigenvalue(&s, &e)
 }
 
 fn trace(m: &Matrix) -> f64 {
@@ -697,6 +747,8 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         iterations: 0,
         critical_transition: None,
         seconds: 0.0,
+        certificate: None,
+        certificate_file: None,
     };
     if d > DENSE_LIMIT {
         report.skipped = Some(format!(
@@ -732,14 +784,42 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
             break;
         }
     }
-    report.mean_square_stable =
-        if report.rho_upper.is_some_and(|u| u <= 1.0) || op.below_or_lyapunov(&e.x, e.rho, 1.0) {
-            Some(true)
-        } else if report.rho_lower >= 1.0 || op.at_least(&e.x, 1.0) {
-            Some(false)
-        } else {
-            None
-        };
+    // The verdict at θ = 1 with the tuple that shows it, the likelier
+    // side first; then the certificate file, checked as `rcons verify`
+    // checks it.
+    let below = |op: &Coupled| {
+        op.below_or_lyapunov_tuple(&e.x, e.rho, 1.0)
+            .map(|x| ("lyapunov", x))
+    };
+    let above = |op: &Coupled| op.at_least_tuple(&e.x, 1.0).map(|x| ("unstable", x));
+    let shown = if e.rho < 1.0 {
+        below(&op).or_else(|| above(&op))
+    } else {
+        above(&op).or_else(|| below(&op))
+    };
+    report.mean_square_stable = match &shown {
+        Some((kind, _)) => Some(*kind == "lyapunov"),
+        None if report.rho_upper.is_some_and(|u| u <= 1.0) => Some(true),
+        None if report.rho_lower >= 1.0 => Some(false),
+        None => None,
+    };
+    if let Some((kind, x)) = &shown {
+        let operators = sw
+            .modes
+            .iter()
+            .map(|m| mode_operator(s, &m.graph, &m.channels, alpha, k, 1.0))
+            .collect();
+        let mut file = certificate::file_of(kind, &report.modes, operators, &sw.transition, x);
+        if let Ok(v) = certificate::verify(&file) {
+            if let Some(m) = v.margin {
+                file.margin = m;
+            }
+            if v.holds {
+                report.certificate_file = Some(file);
+            }
+            report.certificate = Some(v);
+        }
+    }
     s_star(&mut report, &at, &est, Estimate { rho: e.rho, x: e.x }, &mut its);
     report.iterations = its;
     report.seconds = start.elapsed().as_secs_f64();
