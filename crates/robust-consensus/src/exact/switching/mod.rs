@@ -713,8 +713,10 @@ fn normalise(x: &mut [Matrix]) {
 /// The relative residual of a loose estimate ([`Coupled::perron`]).
 pub const LOOSE: f64 = 1e-12;
 
-/// Relative widths tried for the verified brackets, narrowest first.
-const WIDTHS: [f64; 7] = [1e-11, 1e-9, 1e-7, 1e-5, 1e-3, 1e-2, 1e-1];
+/// Relative widths tried for the verified brackets, narrowest first (the
+/// 3's: on a ring of 200 agents the s* bracket's checks hold only from a
+/// few percent, where the step from 1e-2 to 1e-1 lost most of it).
+const WIDTHS: [f64; 9] = [1e-11, 1e-9, 1e-7, 1e-5, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1];
 
 /// How [`s_star`] estimates ρ: the operator, a warm start, a counter.
 type EstimateFn<'a> = dyn Fn(&Coupled, Option<Vec<Matrix>>, Option<f64>, &mut usize) -> Estimate + 'a;
@@ -986,7 +988,7 @@ fn s_star(
     // Verified ends: ρ < 1 below, ρ ≥ 1 above, each at the narrowest
     // width of WIDTHS found by bisection over them (a check that holds at
     // a width holds, as a rule, at the wider ones): three or four strict
-    // estimates a side instead of up to seven.
+    // estimates a side instead of up to nine.
     let narrowest = |check: &mut dyn FnMut(f64) -> bool| -> Option<f64> {
         let mut pass = None;
         let (mut a, mut b) = (0usize, WIDTHS.len());
