@@ -992,8 +992,11 @@ fn s_star(
     let narrowest = |check: &mut dyn FnMut(f64) -> bool| -> Option<f64> {
         let mut pass = None;
         let (mut a, mut b) = (0usize, WIDTHS.len());
+        // The first probe at 1e-5, where most networks' checks first
+        // hold (the middle of the list before the 3's were added).
+        let mut first = WIDTHS.iter().position(|&w| w == 1e-5);
         while a < b {
-            let m = (a + b) / 2;
+            let m = first.take().unwrap_or((a + b) / 2);
             if check(WIDTHS[m]) {
                 pass = Some(WIDTHS[m]);
                 b = m;
