@@ -34,8 +34,8 @@
 //! by a Cholesky factorisation with its rounding bounded. The analysis
 //! finds `X` by Arnoldi iteration on packed tuples (a separate code path,
 //! `Dense::apply_value_into`); only the checked products are shared.
-//! The file holds `S·d²` numbers (about 6 MB of JSON for two modes of a
-//! ring of 200 double integrators).
+//! The file holds `S·d²` numbers (for two modes of a ring of 200 double
+//! integrators, `d = 398`: 316 808 numbers, some 6 MB of JSON).
 
 use serde::{Deserialize, Serialize};
 
