@@ -133,6 +133,11 @@ enum Command {
         /// per agent (same law, slower).
         #[arg(long)]
         per_link_noise: bool,
+        /// Skip the exact analysis, and with it the exact D(k) column and
+        /// overlay (on a few thousand agents the exact analysis can take far
+        /// longer than the runs; the Monte Carlo files are the same).
+        #[arg(long)]
+        no_exact: bool,
     },
     /// Parameter sweep: every point of the grid of the file's [sweep]
     /// section, analysed (theorem, exact ρ and s*) and optionally simulated,
@@ -548,6 +553,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             quiet,
             save_runs,
             per_link_noise,
+            no_exact,
         } => {
             let scenario = load(file.as_deref())?.0;
             simulate::run(
@@ -562,6 +568,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     quiet,
                     save_runs,
                     per_link_noise,
+                    no_exact,
                 },
             )?;
         }

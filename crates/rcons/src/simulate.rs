@@ -24,6 +24,7 @@ pub struct Args {
     pub quiet: bool,
     pub save_runs: usize,
     pub per_link_noise: bool,
+    pub no_exact: bool,
 }
 
 fn internal(e: impl std::fmt::Display) -> Failure {
@@ -67,7 +68,18 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
     let extra = (args.save_runs > 0).then_some("runs.csv");
     let files: Vec<&str> = OUT_FILES.iter().copied().chain(extra).collect();
     crate::check_out(&args.out, &files)?;
-    let (analysis, design) = plan::prepare(&scenario).map_err(bad_input)?;
+    let (analysis, design) = if args.no_exact {
+        robust_consensus::analysis::analyze_with(
+            &scenario,
+            robust_consensus::analysis::AnalyzeOptions {
+                exact: false,
+                ..Default::default()
+            },
+        )
+    } else {
+        plan::prepare(&scenario)
+    }
+    .map_err(bad_input)?;
     let sim = Simulator::new(&scenario, &design, sampling);
     let opts = overrides.options(&scenario);
     // Memory before any work.
@@ -133,9 +145,14 @@ pub fn run(scenario: Scenario, args: Args) -> Result<(), Failure> {
     }
     // The exact D(k) overlay, where it is cheap.
     let exact_report = analysis.exact.as_ref().filter(|e| !e.skipped);
-    let exact = plan::exact_mean_square(&scenario, &design, analysis.exact.as_ref(), &opts)
-        .map_err(|note| notes.push(note))
-        .ok();
+    let exact = if args.no_exact {
+        notes.push("exact D(k) not computed: --no-exact".into());
+        None
+    } else {
+        plan::exact_mean_square(&scenario, &design, analysis.exact.as_ref(), &opts)
+            .map_err(|note| notes.push(note))
+            .ok()
+    };
     let mut files = Vec::new();
     let p = args.out.join("mean_square.csv");
     let mode_names: Vec<String> = scenario

@@ -1268,3 +1268,46 @@ fn a_switching_certificate_verifies_and_a_tampered_one_fails() {
     m["modes"][1]["operator"]["links"][0]["variance"] = serde_json::json!(-1.0);
     assert_bad_certificate(&dir, &m, "modes[2].operator.links[1]");
 }
+
+/// `rcons simulate --no-exact` skips the exact analysis: the same Monte
+/// Carlo numbers, no `exact` column, no exact ρ in the summary, a note.
+#[test]
+fn simulate_without_the_exact_analysis_gives_the_same_runs() {
+    let dir = scratch_dir("no-exact");
+    let (with, without) = (dir.join("with"), dir.join("without"));
+    for (out, extra) in [(&with, None), (&without, Some("--no-exact"))] {
+        let mut args = vec![
+            "simulate",
+            "--runs",
+            "40",
+            "--steps",
+            "30",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let o = rcons(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let read = |d: &Path| std::fs::read_to_string(d.join("mean_square.csv")).unwrap();
+    let (a, b) = (read(&with), read(&without));
+    assert!(a.lines().next().unwrap().contains(",exact"), "{a}");
+    assert!(!b.lines().next().unwrap().contains("exact"), "{b}");
+    // Every line of the run without is the line with, its exact entry dropped.
+    let header: Vec<&str> = a.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|&h| h == "exact").unwrap();
+    for (la, lb) in a.lines().zip(b.lines()).skip(1) {
+        let mut cells: Vec<&str> = la.split(',').collect();
+        cells.remove(col);
+        assert_eq!(cells.join(","), lb);
+    }
+    assert_eq!(a.lines().count(), b.lines().count());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(without.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["exact_spectral_radius"].is_null(), "{summary}");
+    assert!(summary.to_string().contains("--no-exact"), "{summary}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(with.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["exact_spectral_radius"].as_f64().is_some(), "{summary}");
+}
