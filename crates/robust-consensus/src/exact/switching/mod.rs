@@ -985,7 +985,11 @@ fn s_star(
     };
     let s_hat = 0.5 * (lo + hi);
     report.s_star = Some(s_hat);
-    // Verified ends: ρ < 1 below, ρ ≥ 1 above, each at the narrowest
+    // Verified ends: ρ < 1 below, ρ ≥ 1 above, each from a loose
+    // estimate (the checks verify the tuple, whatever its accuracy: on
+    // the jammed rings of 100 and 200 agents and four-modes-100 the same
+    // brackets as from strict ones, in 3 317 applications instead of
+    // 3 745, 8 902 instead of 11 107, 5 560 instead of 5 864), at the narrowest
     // width of WIDTHS found by bisection over them (a check that holds at
     // a width holds, as a rule, at the wider ones): three or four strict
     // estimates a side instead of up to nine.
@@ -1009,7 +1013,7 @@ fn s_star(
     let low = narrowest(&mut |w| {
         let sl = s_hat * (1.0 - w);
         at(sl).is_ok_and(|op| {
-            let e = est(&op, Some(x_lo.clone()), None, its);
+            let e = est(&op, Some(x_lo.clone()), Some(LOOSE), its);
             op.below_or_lyapunov(&e.x, e.rho, 1.0)
         })
     })
@@ -1017,7 +1021,7 @@ fn s_star(
     let high = narrowest(&mut |w| {
         let sh = s_hat * (1.0 + w);
         at(sh).is_ok_and(|op| {
-            let e = est(&op, Some(x_hi.clone()), None, its);
+            let e = est(&op, Some(x_hi.clone()), Some(LOOSE), its);
             op.at_least(&e.x, 1.0)
         })
     })
