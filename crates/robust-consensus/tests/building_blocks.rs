@@ -925,8 +925,7 @@ mod exact_arnoldi {
             }
         };
         let start = vec![1.0; n];
-        let pair = rightmost(&mut apply, &start, 1e-12, 20_000).expect("a Ritz pair");
-        assert!(pair.converged, "not converged");
+        let pair = rightmost(&mut apply, &start, 1e-12, 20_000).expect("converged");
         assert!(
             (pair.theta - want).abs() <= 1e-10 * want,
             "{} vs {want}",
@@ -936,25 +935,5 @@ mod exact_arnoldi {
         // The Perron vector has one sign.
         let sign = pair.x[0].signum();
         assert!(pair.x.iter().all(|v| v * sign > -1e-10), "a Perron vector");
-        // With a budget of three restarts: not converged, but the best real
-        // Ritz pair, of unit norm, nearer the root than the start's
-        // Rayleigh quotient, for the caller to go on from.
-        let short = rightmost(&mut apply, &start, 1e-12, 60).expect("a Ritz pair");
-        assert!(!short.converged);
-        assert!(
-            short.applications >= 60 && short.applications < 120,
-            "{}",
-            short.applications
-        );
-        let unit: f64 = short.x.iter().map(|v| v * v).sum::<f64>().sqrt();
-        assert!((unit - 1.0).abs() < 1e-12, "{unit}");
-        let mut ax = vec![0.0; n];
-        apply(&start, &mut ax);
-        let rayleigh = ax.iter().sum::<f64>() / n as f64;
-        assert!(
-            (short.theta - want).abs() < (rayleigh - want).abs(),
-            "{} vs {want} (start {rayleigh})",
-            short.theta
-        );
     }
 }

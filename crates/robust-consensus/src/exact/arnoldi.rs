@@ -48,10 +48,6 @@ pub struct RitzPair {
     pub x: Vec<f64>,
     /// Applications of the operator spent.
     pub applications: usize,
-    /// Whether the residual reached the tolerance (false: the budget ran
-    /// out, and this is the real Ritz pair of smallest residual among the
-    /// rightmost ones at the last restart: a start for another method).
-    pub converged: bool,
 }
 
 /// Whether the slice passes run in their AVX-512 versions (checked at run
@@ -242,15 +238,8 @@ fn combinations(basis: &[Vec<f64>], ys: &[&[f64]], len: usize) -> Vec<Vec<f64>> 
 }
 
 /// The rightmost eigenpair of `apply` (`y ← A x`) from `start`, to the
-/// relative residual `tol`, within `max_applications`. Where the budget
-/// runs out first, the real Ritz pair of smallest residual among the
-/// [`KEEP`] rightmost (`converged: false`): on the coupled operator of a
-/// 300-agent ring, Arnoldi stalls near a residual of `2·10⁻⁹` at ρ̂ =
-/// 0.999787 while spurious Ritz values of this non-normal operator
-/// (1.0085, 1.0012 ± 0.009i, residuals 1e-5 to 1e-3) come and go as the
-/// rightmost, and the pair is still a far better start than the one given.
-/// `None` when `start` is zero, a product is not finite, or no Ritz value
-/// is real.
+/// relative residual `tol`, within `max_applications`; `None` when it did
+/// not converge (or `start` is zero).
 pub fn rightmost(
     apply: &mut dyn FnMut(&[f64], &mut [f64]),
     start: &[f64],
@@ -326,38 +315,9 @@ pub fn rightmost(
                         theta: theta.re,
                         x,
                         applications,
-                        converged: true,
                     });
                 }
             }
-        }
-        if applications >= max_applications && m >= 2 && !invariant {
-            // The real pair of smallest residual among the rightmost.
-            let residual_of = |k: usize| {
-                let yn = (0..m).map(|i| vecs[(i, k)].norm_sqr()).sum::<f64>().sqrt();
-                beta.abs() * vecs[(m - 1, k)].norm() / (yn * vals[k].re.abs().max(f64::MIN_POSITIVE))
-            };
-            let real = order
-                .iter()
-                .take(KEEP)
-                .copied()
-                .filter(|&k| vals[k].im.abs() <= 1e-12 * vals[k].re.abs())
-                .min_by(|&a, &b| residual_of(a).total_cmp(&residual_of(b)))?;
-            let y: Vec<f64> = (0..m).map(|i| vecs[(i, real)].re).collect();
-            let mut x = combinations(&basis[..m], &[&y], len)
-                .pop()
-                .expect("one combination");
-            let nx = norm(&x);
-            if !(nx > 0.0 && nx.is_finite()) {
-                return None;
-            }
-            x.iter_mut().for_each(|v| *v /= nx);
-            return Some(RitzPair {
-                theta: vals[real].re,
-                x,
-                applications,
-                converged: false,
-            });
         }
         if applications >= max_applications || m < 2 || invariant {
             return None;

@@ -319,9 +319,7 @@ impl Coupled {
         });
         // Thick-restart Arnoldi first ([`super::arnoldi`]); its vector
         // then starts the power method, which confirms it in a few steps
-        // (or, where Arnoldi ran out of its budget, goes on from its best
-        // real Ritz vector: before, from the start again, with the
-        // budget's applications left uncounted).
+        // (or, where Arnoldi did not converge, finds the pair itself).
         let mut work = Work::new(self, true);
         let mut apply = |v: &[f64], out: &mut [f64]| self.apply_packed(v, &mut work, out);
         let mut packed = vec![0.0; self.packed_len()];
