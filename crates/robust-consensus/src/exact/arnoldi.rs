@@ -238,18 +238,18 @@ fn combinations(basis: &[Vec<f64>], ys: &[&[f64]], len: usize) -> Vec<Vec<f64>> 
 }
 
 /// The rightmost eigenpair of `apply` (`y ← A x`) from `start`, to the
-/// relative residual `tol`, within `max_applications`; `None` when it did
-/// not converge (or `start` is zero).
+/// relative residual `tol`, within `max_applications`; otherwise
+/// `Err(applications spent)` (it did not converge, or `start` is zero).
 pub fn rightmost(
     apply: &mut dyn FnMut(&[f64], &mut [f64]),
     start: &[f64],
     tol: f64,
     max_applications: usize,
-) -> Option<RitzPair> {
+) -> Result<RitzPair, usize> {
     let len = start.len();
     let n0 = norm(start);
     if !(n0.is_finite() && n0 > 0.0) {
-        return None;
+        return Err(0);
     }
     let mut basis: Vec<Vec<f64>> = vec![start.iter().map(|v| v / n0).collect()];
     // `h[(i, j)]`: the coefficient of vᵢ in A vⱼ (BASIS + 1 rows).
@@ -265,7 +265,7 @@ pub fn rightmost(
             apply(&basis[j], &mut w);
             applications += 1;
             if !w.iter().all(|v| v.is_finite()) {
-                return None;
+                return Err(applications);
             }
             let (c, beta) = orthogonalise(&basis, &mut w);
             for (i, ci) in c.iter().enumerate() {
@@ -289,7 +289,7 @@ pub fn rightmost(
         let m = j;
         let beta = h[(m, m - 1)];
         let hm = h.as_ref().submatrix(0, 0, m, m).to_owned();
-        let eig = hm.eigen().ok()?;
+        let eig = hm.eigen().map_err(|_| applications)?;
         let (vals, vecs) = (eig.S().column_vector().to_owned(), eig.U().to_owned());
         let mut order: Vec<usize> = (0..m).collect();
         order.sort_by(|&a, &b| vals[b].re.total_cmp(&vals[a].re));
@@ -311,7 +311,7 @@ pub fn rightmost(
                 let mut r = w.clone();
                 axpy(&mut r, -theta.re, &x);
                 if norm(&r) <= 100.0 * tol * theta.re.abs() {
-                    return Some(RitzPair {
+                    return Ok(RitzPair {
                         theta: theta.re,
                         x,
                         applications,
@@ -320,7 +320,7 @@ pub fn rightmost(
             }
         }
         if applications >= max_applications || m < 2 || invariant {
-            return None;
+            return Err(applications);
         }
         // Thick restart: the KEEP rightmost Ritz vectors (both parts of a
         // complex pair), orthonormalised.
@@ -359,7 +359,7 @@ pub fn rightmost(
         }
         let k = q.len();
         if k == 0 || k >= m {
-            return None;
+            return Err(applications);
         }
         // M = Yᵀ H Y, b = β Yᵀ e_m.
         let hy: Vec<Vec<f64>> = q
@@ -376,7 +376,7 @@ pub fn rightmost(
         // W = V Y, then v_{m+1}.
         let qs: Vec<&[f64]> = q.iter().map(|yc| yc.as_slice()).collect();
         let mut new_basis = combinations(&basis[..m], &qs, len);
-        let next = basis.get(m).cloned()?;
+        let next = basis.get(m).cloned().ok_or(applications)?;
         new_basis.push(next);
         basis = new_basis;
         h = new_h;

@@ -326,14 +326,16 @@ impl Coupled {
         self.pack(&start, &mut packed);
         let tol = tol.unwrap_or(1e-13);
         let (start, spent) = match super::arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
-            Some(pair) => {
+            Ok(pair) => {
                 let mut x = self.unpack(&pair.x);
                 if x.iter().map(trace).sum::<f64>() < 0.0 {
                     x.iter_mut().for_each(|m| *m *= faer::Scale(-1.0));
                 }
                 (x, pair.applications)
             }
-            None => (start, 0),
+            // Not converged: the power method from the start, the
+            // applications spent counted (they were not before).
+            Err(spent) => (start, spent),
         };
         let (rho, x, its) = self.power(start, rho_tol, x_tol);
         (rho, x, its + spent)
