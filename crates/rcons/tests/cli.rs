@@ -849,6 +849,16 @@ fn assert_bad_certificate(dir: &Path, file: &serde_json::Value, needle: &str) {
     assert!(!stderr(&o).contains("panicked"));
 }
 
+/// `rcons verify` on the tampered `file` written into `dir` must say it
+/// does not hold (exit 1).
+fn assert_certificate_fails(dir: &Path, file: &serde_json::Value) {
+    let bad = dir.join("tampered.json");
+    std::fs::write(&bad, serde_json::to_string(file).unwrap()).unwrap();
+    let o = rcons(&["verify", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stdout(&o));
+    assert!(stdout(&o).contains("does NOT hold"), "{}", stdout(&o));
+}
+
 /// Every example whose exact analysis runs (all but the 10⁴- and
 /// 9·10⁴-agent ones, skipped for memory, and regular6-1000, whose dense
 /// certificate of dimension 1998 is left to the README's command) writes a
@@ -896,11 +906,7 @@ fn a_tampered_certificate_fails_and_a_malformed_one_is_bad_input() {
     for l in c["operator"]["links"].as_array_mut().unwrap() {
         l["variance"] = serde_json::json!(4.5);
     }
-    let bad = dir.join("tampered.json");
-    std::fs::write(&bad, serde_json::to_string(&c).unwrap()).unwrap();
-    let o = rcons(&["verify", bad.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(1), "{}", stdout(&o));
-    assert!(stdout(&o).contains("does NOT hold"), "{}", stdout(&o));
+    assert_certificate_fails(&dir, &c);
     // X of the wrong size, a negative variance, an unknown kind: exit 2.
     for (edit, needle) in [
         (serde_json::json!({"X": [[1.0]]}), "X: must be 10 × 10"),
@@ -1242,11 +1248,7 @@ fn a_switching_certificate_verifies_and_a_tampered_one_fails() {
     for l in t["modes"][1]["operator"]["links"].as_array_mut().unwrap() {
         l["variance"] = serde_json::json!(9.5);
     }
-    let bad = dir.join("tampered.json");
-    std::fs::write(&bad, serde_json::to_string(&t).unwrap()).unwrap();
-    let o = rcons(&["verify", bad.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(1), "{}", stdout(&o));
-    assert!(stdout(&o).contains("does NOT hold"), "{}", stdout(&o));
+    assert_certificate_fails(&dir, &t);
     // A row that is not stochastic, a tuple of the wrong count, a bad link
     // of mode 2, an unknown kind: exit 2 naming the field.
     let edits: [(&str, serde_json::Value, &str); 4] = [

@@ -170,7 +170,7 @@ pub enum CertificateError {
     },
 }
 
-fn field(f: impl Into<String>, r: impl Into<String>) -> CertificateError {
+pub(super) fn field(f: impl Into<String>, r: impl Into<String>) -> CertificateError {
     CertificateError::Field {
         field: f.into(),
         reason: r.into(),
@@ -201,6 +201,16 @@ pub(super) struct Dense {
     /// that [`Dense::apply_value_into`] adds one outer product per group
     /// (any number of inputs).
     u_groups: Vec<(SparseVec, Vec<usize>)>,
+}
+
+/// A certificate's symmetric `d × d` matrix `name` from its rows (the
+/// lyapunov `X`, a switching tuple's `X[t]`).
+pub(super) fn symmetric(rows: &[Vec<f64>], name: &str, d: usize) -> Result<Matrix, CertificateError> {
+    let x = matrix(rows, name, d, d).map_err(|_| field(name, format!("must be {d} × {d} and finite")))?;
+    if (0..d).any(|i| (0..i).any(|j| x[(i, j)] != x[(j, i)])) {
+        return Err(field(name, "is not symmetric"));
+    }
+    Ok(x)
 }
 
 fn matrix(rows: &[Vec<f64>], name: &str, r: usize, c: usize) -> Result<Matrix, CertificateError> {
@@ -845,11 +855,7 @@ pub fn verify(file: &CertificateFile) -> Result<Verification, CertificateError> 
                 .x
                 .as_ref()
                 .ok_or_else(|| field("X", "missing (a lyapunov certificate states X)"))?;
-            let x =
-                matrix(rows, "X", d, d).map_err(|_| field("X", format!("must be {d} × {d} and finite")))?;
-            if (0..d).any(|i| (0..i).any(|j| x[(i, j)] != x[(j, i)])) {
-                return Err(field("X", "is not symmetric"));
-            }
+            let x = symmetric(rows, "X", d)?;
             let (t, bound) = dense.apply(&x);
             let s = &x - &t;
             // Rounding of T(X) ([`Dense::rounding_depth`]) and of the

@@ -40,7 +40,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::Coupled;
-use crate::exact::certificate::{CertificateError, Dense, Operator, Verification};
+use crate::exact::certificate::{CertificateError, Dense, Operator, Verification, field, symmetric};
 use crate::linalg::Matrix;
 
 /// The format tag of a switching network's certificate file.
@@ -77,13 +77,6 @@ pub struct SwitchingCertificateFile {
     /// `λ_min(D⁻¹SD⁻¹)`, `D² = diag(S)`, over the modes, `S` the
     /// difference of the kind (`X_t − 𝒯(X)_t` or `𝒯(X)_t − X_t`).
     pub margin: f64,
-}
-
-fn field(f: impl Into<String>, r: impl Into<String>) -> CertificateError {
-    CertificateError::Field {
-        field: f.into(),
-        reason: r.into(),
-    }
 }
 
 /// The file of a verdict: the modes' operators, the chain and the tuple
@@ -203,21 +196,12 @@ pub fn verify(file: &SwitchingCertificateFile) -> Result<Verification, Certifica
             format!("has {} matrices for {sn} modes", file.x.len()),
         ));
     }
-    let mut x = Vec::with_capacity(sn);
-    for (t, rows) in file.x.iter().enumerate() {
-        let name = format!("X[{}]", t + 1);
-        if rows.len() != d || rows.iter().any(|r| r.len() != d) {
-            return Err(field(name, format!("must be {d} × {d}")));
-        }
-        if rows.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(field(name, "has an entry that is not finite"));
-        }
-        let m = Matrix::from_fn(d, d, |i, j| rows[i][j]);
-        if (0..d).any(|i| (0..i).any(|j| m[(i, j)] != m[(j, i)])) {
-            return Err(field(name, "is not symmetric"));
-        }
-        x.push(m);
-    }
+    let x = file
+        .x
+        .iter()
+        .enumerate()
+        .map(|(t, rows)| symmetric(rows, &format!("X[{}]", t + 1), d))
+        .collect::<Result<Vec<_>, _>>()?;
     let op = Coupled {
         p: file.transition.clone(),
         modes,
