@@ -936,4 +936,57 @@ mod exact_arnoldi {
         let sign = pair.x[0].signum();
         assert!(pair.x.iter().all(|v| v * sign > -1e-10), "a Perron vector");
     }
+
+    /// A long vector (40 000 entries: many slices of the slice-major
+    /// basis, the last one short, and the passes on all threads): the
+    /// diagonal `a_i = 0.9 − 0.3(i/n)²` plus the positive rank-one
+    /// coupling `c·uuᵀ`, whose eigenvalues solve the secular equation
+    /// `1 = c Σ u_i²/(θ − a_i)`; its largest root (above `max a_i`, found
+    /// by bisection) to 1e-10, and the same bits on one thread and two.
+    #[test]
+    fn the_rightmost_root_of_a_long_operator_on_any_thread_count() {
+        let n = 40_000;
+        let a: Vec<f64> = (0..n)
+            .map(|i| 0.9 - 0.3 * (i as f64 / n as f64).powi(2))
+            .collect();
+        let u: Vec<f64> = (0..n).map(|i| 1.0 + ((i * 7919) % 101) as f64 / 101.0).collect();
+        let c = 0.02 / n as f64;
+        let secular = |t: f64| 1.0 - c * a.iter().zip(&u).map(|(ai, ui)| ui * ui / (t - ai)).sum::<f64>();
+        let (mut lo, mut hi) = (0.9 + 1e-12, 2.0);
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if secular(mid) < 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let want = 0.5 * (lo + hi);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut apply = |x: &[f64], y: &mut [f64]| {
+                    let s: f64 = u.iter().zip(x).map(|(ui, xi)| ui * xi).sum();
+                    for ((yi, xi), (ai, ui)) in y.iter_mut().zip(x).zip(a.iter().zip(&u)) {
+                        *yi = ai * xi + c * s * ui;
+                    }
+                };
+                rightmost(&mut apply, &vec![1.0; n], 1e-12, 5_000).expect("converged")
+            })
+        };
+        let (one, two) = (run(1), run(2));
+        // At least one thick restart (61 applications here).
+        assert!(one.applications > BASIS, "{} applications", one.applications);
+        assert!(
+            (one.theta - want).abs() <= 1e-10 * want,
+            "{} vs {want}",
+            one.theta
+        );
+        assert_eq!(one.theta.to_bits(), two.theta.to_bits());
+        assert_eq!(one.applications, two.applications);
+        assert!(one.x.iter().zip(&two.x).all(|(p, q)| p.to_bits() == q.to_bits()));
+    }
 }

@@ -58,37 +58,45 @@ fn avx512() -> bool {
     std::is_x86_feature_detected!("avx512f")
 }
 
-/// `Vᵀw` over one slice (`lo..lo + ws.len()` of every basis vector) and
-/// `‖ws‖²`.
-fn slice_dots(basis: &[Vec<f64>], lo: usize, ws: &[f64]) -> (Vec<f64>, f64) {
+/// `Vᵀw` over one slice and `‖ws‖²`: `vs` holds the slice of each basis
+/// vector, one after another (`ws.len()` entries each).
+fn slice_dots(vs: &[f64], ws: &[f64]) -> (Vec<f64>, f64) {
     #[cfg(target_arch = "x86_64")]
     if avx512() {
         // SAFETY: the processor has AVX-512F (checked at run time).
-        return unsafe { slice_dots_avx512(basis, lo, ws) };
+        return unsafe { slice_dots_avx512(vs, ws) };
     }
-    slice_dots_inline(basis, lo, ws)
+    slice_dots_inline(vs, ws)
 }
 
-/// `ws ← ws − Σ cᵢ vᵢ` over one slice.
-fn slice_subtract(basis: &[Vec<f64>], c: &[f64], lo: usize, ws: &mut [f64]) {
+/// `ws ← ws − Σ cᵢ vᵢ` over one slice (`vs` as in [`slice_dots`]).
+fn slice_subtract(vs: &[f64], c: &[f64], ws: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     if avx512() {
         // SAFETY: the processor has AVX-512F (checked at run time).
-        return unsafe { slice_subtract_avx512(basis, c, lo, ws) };
+        return unsafe { slice_subtract_avx512(vs, c, ws) };
     }
-    slice_subtract_inline(basis, c, lo, ws);
+    slice_subtract_inline(vs, c, ws);
 }
 
 #[inline(always)]
-fn slice_dots_inline(basis: &[Vec<f64>], lo: usize, ws: &[f64]) -> (Vec<f64>, f64) {
-    let d = basis.iter().map(|v| dot(&v[lo..lo + ws.len()], ws)).collect();
+fn slice_dots_inline(vs: &[f64], ws: &[f64]) -> (Vec<f64>, f64) {
+    // A loop, not `map().collect()`: the closure of an iterator adapter
+    // is not inlined into a `target_feature` function, and ran at SSE2
+    // width. (Four vectors at a time sharing the loads of `ws`, and the
+    // subtraction tiled over `ws` held in registers, both the same bits,
+    // were no faster: the passes wait on the basis's loads.)
+    let mut d = Vec::with_capacity(vs.len() / ws.len().max(1));
+    for v in vs.chunks_exact(ws.len()) {
+        d.push(dot(v, ws));
+    }
     (d, dot(ws, ws))
 }
 
 #[inline(always)]
-fn slice_subtract_inline(basis: &[Vec<f64>], c: &[f64], lo: usize, ws: &mut [f64]) {
-    for (v, &ci) in basis.iter().zip(c) {
-        axpy(ws, -ci, &v[lo..lo + ws.len()]);
+fn slice_subtract_inline(vs: &[f64], c: &[f64], ws: &mut [f64]) {
+    for (v, &ci) in vs.chunks_exact(ws.len()).zip(c) {
+        axpy(ws, -ci, v);
     }
 }
 
@@ -96,15 +104,15 @@ fn slice_subtract_inline(basis: &[Vec<f64>], c: &[f64], lo: usize, ws: &mut [f64
 /// products and sums, the same eight partial sums), so the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn slice_dots_avx512(basis: &[Vec<f64>], lo: usize, ws: &[f64]) -> (Vec<f64>, f64) {
-    slice_dots_inline(basis, lo, ws)
+unsafe fn slice_dots_avx512(vs: &[f64], ws: &[f64]) -> (Vec<f64>, f64) {
+    slice_dots_inline(vs, ws)
 }
 
 /// [`slice_subtract`] compiled for AVX-512F (the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn slice_subtract_avx512(basis: &[Vec<f64>], c: &[f64], lo: usize, ws: &mut [f64]) {
-    slice_subtract_inline(basis, c, lo, ws);
+unsafe fn slice_subtract_avx512(vs: &[f64], c: &[f64], ws: &mut [f64]) {
+    slice_subtract_inline(vs, c, ws);
 }
 
 #[inline(always)]
@@ -138,22 +146,117 @@ fn norm(x: &[f64]) -> f64 {
 /// slice on one: the same bits for any thread count).
 const PARALLEL_LENGTH: usize = 1 << 14;
 
-/// Entries per slice of the slice-wise passes: with the basis's slices
-/// (`BASIS + 1` of them, 1.2 MB) they stay in the L2 cache between the
-/// two halves of a fused pass.
-const SLICE: usize = 4096;
+/// Entries per slice of the slice-wise passes: a slice of the whole basis
+/// (`BASIS + 1` vectors, 300 KB) stays in the L2 cache between the two
+/// halves of a fused pass.
+const SLICE: usize = 1024;
 
-/// Runs `f` on every slice of `w` (the slice's index with it), on all
-/// threads for long vectors, and returns the results in slice order.
-fn by_slices<T: Send>(w: &mut [f64], f: impl Fn(usize, &mut [f64]) -> T + Sync) -> Vec<T> {
-    use rayon::prelude::*;
-    if w.len() >= PARALLEL_LENGTH {
-        w.par_chunks_mut(SLICE)
-            .enumerate()
-            .map(|(k, ws)| f(k, ws))
-            .collect()
-    } else {
-        w.chunks_mut(SLICE).enumerate().map(|(k, ws)| f(k, ws)).collect()
+/// The Krylov basis, stored slice-major: slice `k` of every vector lies
+/// side by side (vector `i`'s at `k·cap·SLICE + i·n_k`, `n_k` the slice's
+/// length), so that a pass over the basis reads memory as one stream,
+/// not one per vector. On a 300-agent switching network (vectors of
+/// 2.9 MB) the passes are most of the analysis's time and are bound by
+/// the memory's bandwidth: with one `Vec` per vector the prefetchers
+/// followed 37 short streams per slice.
+struct Basis {
+    /// The vectors' length.
+    len: usize,
+    /// Vectors the storage holds.
+    cap: usize,
+    /// Vectors stored.
+    count: usize,
+    data: Vec<f64>,
+}
+
+impl Basis {
+    fn new(len: usize, cap: usize) -> Basis {
+        Basis {
+            len,
+            cap,
+            count: 0,
+            data: vec![0.0; len * cap],
+        }
+    }
+
+    /// The length of slice `k`.
+    fn slice_len(&self, k: usize) -> usize {
+        SLICE.min(self.len - k * SLICE)
+    }
+
+    /// The storage of slice `k` (room for `cap` vectors).
+    fn block(&self, k: usize) -> &[f64] {
+        let lo = k * self.cap * SLICE;
+        &self.data[lo..lo + self.cap * self.slice_len(k)]
+    }
+
+    /// Appends `scale·v`.
+    fn push(&mut self, v: &[f64], scale: f64) {
+        debug_assert!(self.count < self.cap && v.len() == self.len);
+        let (cap, i) = (self.cap, self.count);
+        for (k, vs) in v.chunks(SLICE).enumerate() {
+            let n = vs.len();
+            let lo = k * cap * SLICE + i * n;
+            for (o, x) in self.data[lo..lo + n].iter_mut().zip(vs) {
+                *o = scale * x;
+            }
+        }
+        self.count += 1;
+    }
+
+    /// Runs `f` on every slice of `w` with the slices of the first
+    /// `count` basis vectors, on all threads for long vectors, and
+    /// returns the results in slice order.
+    fn by_slices<T: Send>(
+        &self,
+        count: usize,
+        w: &mut [f64],
+        f: impl Fn(&[f64], &mut [f64]) -> T + Sync,
+    ) -> Vec<T> {
+        use rayon::prelude::*;
+        let g = |(k, ws): (usize, &mut [f64])| f(&self.block(k)[..count * ws.len()], ws);
+        if w.len() >= PARALLEL_LENGTH {
+            w.par_chunks_mut(SLICE).enumerate().map(g).collect()
+        } else {
+            w.chunks_mut(SLICE).enumerate().map(g).collect()
+        }
+    }
+
+    /// The combinations `Σ_i y[i] v_i` of the first `y.len()` vectors.
+    fn combination(&self, y: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; self.len];
+        self.by_slices(y.len(), &mut out, |vs, oc| {
+            for (v, &yi) in vs.chunks_exact(oc.len()).zip(y) {
+                axpy(oc, yi, v);
+            }
+        });
+        out
+    }
+
+    /// The thick restart in place: the first `m` vectors become the `q.len()`
+    /// combinations `Σ_i q_c[i] v_i`, followed by vector `m` (the next
+    /// vector of the decomposition), slice by slice.
+    fn restart(&mut self, q: &[Vec<f64>], m: usize) {
+        use rayon::prelude::*;
+        let (len, cap, k) = (self.len, self.cap, q.len());
+        debug_assert!(k < m && m < self.count);
+        let one = |(s, block): (usize, &mut [f64])| {
+            let n = SLICE.min(len - s * SLICE);
+            let block = &mut block[..cap * n];
+            let mut out = vec![0.0; (k + 1) * n];
+            for (oc, qc) in out.chunks_exact_mut(n).zip(q) {
+                for (v, &yi) in block.chunks_exact(n).zip(&qc[..m]) {
+                    axpy(oc, yi, v);
+                }
+            }
+            out[k * n..].copy_from_slice(&block[m * n..(m + 1) * n]);
+            block[..(k + 1) * n].copy_from_slice(&out);
+        };
+        if len >= PARALLEL_LENGTH {
+            self.data.par_chunks_mut(cap * SLICE).enumerate().for_each(one);
+        } else {
+            self.data.chunks_mut(cap * SLICE).enumerate().for_each(one);
+        }
+        self.count = k + 1;
     }
 }
 
@@ -181,13 +284,13 @@ fn total(parts: Vec<(Vec<f64>, f64)>, len: usize) -> (Vec<f64>, f64) {
 /// pass's `Vᵀw` and `‖w‖`; only where the DGKS test asks for it does a
 /// third subtract that correction. (Unfused: four streams of `V` per
 /// vector where the test fires.)
-fn orthogonalise(basis: &[Vec<f64>], w: &mut [f64]) -> (Vec<f64>, f64) {
-    let m = basis.len();
-    let (c, before) = total(by_slices(w, |k, ws| slice_dots(basis, k * SLICE, ws)), m);
+fn orthogonalise(basis: &Basis, w: &mut [f64]) -> (Vec<f64>, f64) {
+    let m = basis.count;
+    let (c, before) = total(basis.by_slices(m, w, |vs, ws| slice_dots(vs, ws)), m);
     let (c2, after) = total(
-        by_slices(w, |k, ws| {
-            slice_subtract(basis, &c, k * SLICE, ws);
-            slice_dots(basis, k * SLICE, ws)
+        basis.by_slices(m, w, |vs, ws| {
+            slice_subtract(vs, &c, ws);
+            slice_dots(vs, ws)
         }),
         m,
     );
@@ -195,8 +298,8 @@ fn orthogonalise(basis: &[Vec<f64>], w: &mut [f64]) -> (Vec<f64>, f64) {
         return (c, after.sqrt());
     }
     let (_, last) = total(
-        by_slices(w, |k, ws| {
-            slice_subtract(basis, &c2, k * SLICE, ws);
+        basis.by_slices(m, w, |vs, ws| {
+            slice_subtract(vs, &c2, ws);
             (Vec::new(), dot(ws, ws))
         }),
         0,
@@ -205,36 +308,16 @@ fn orthogonalise(basis: &[Vec<f64>], w: &mut [f64]) -> (Vec<f64>, f64) {
     (h, last.sqrt())
 }
 
-/// `V Y`: the combinations `Σ_i y[i] v_i`, one for each `y` of `ys`,
-/// slice by slice (each slice of `V` read from memory once for all of
-/// them, instead of once per combination).
-fn combinations(basis: &[Vec<f64>], ys: &[&[f64]], len: usize) -> Vec<Vec<f64>> {
-    use rayon::prelude::*;
-    let slices = len.div_ceil(SLICE);
-    let block = |k: usize| -> Vec<f64> {
-        let lo = k * SLICE;
-        let n = SLICE.min(len - lo);
-        let mut out = vec![0.0; n * ys.len()];
-        for (oc, y) in out.chunks_exact_mut(n).zip(ys) {
-            for (v, &yi) in basis.iter().zip(y.iter()) {
-                axpy(oc, yi, &v[lo..lo + n]);
-            }
-        }
-        out
-    };
-    let blocks: Vec<Vec<f64>> = if len >= PARALLEL_LENGTH {
-        (0..slices).into_par_iter().map(block).collect()
-    } else {
-        (0..slices).map(block).collect()
-    };
-    let mut out: Vec<Vec<f64>> = ys.iter().map(|_| Vec::with_capacity(len)).collect();
-    for b in &blocks {
-        let n = b.len() / ys.len().max(1);
-        for (o, bc) in out.iter_mut().zip(b.chunks_exact(n.max(1))) {
-            o.extend_from_slice(bc);
+/// `v ← v − Q(Qᵀv)`, twice, for the short vectors of the restart (`Q`
+/// orthonormal); returns `‖v‖`.
+fn orthogonalise_short(q: &[Vec<f64>], v: &mut [f64]) -> f64 {
+    for _ in 0..2 {
+        let c: Vec<f64> = q.iter().map(|qi| dot(qi, v)).collect();
+        for (qi, ci) in q.iter().zip(c) {
+            axpy(v, -ci, qi);
         }
     }
-    out
+    norm(v)
 }
 
 /// The rightmost eigenpair of `apply` (`y ← A x`) from `start`, to the
@@ -251,7 +334,10 @@ pub fn rightmost(
     if !(n0.is_finite() && n0 > 0.0) {
         return Err(0);
     }
-    let mut basis: Vec<Vec<f64>> = vec![start.iter().map(|v| v / n0).collect()];
+    let mut basis = Basis::new(len, BASIS + 1);
+    basis.push(start, 1.0 / n0);
+    // The last vector of the basis, contiguous: the next one to apply.
+    let mut current: Vec<f64> = start.iter().map(|v| v / n0).collect();
     // `h[(i, j)]`: the coefficient of vᵢ in A vⱼ (BASIS + 1 rows).
     let mut h = Mat::<f64>::zeros(BASIS + 1, BASIS);
     let mut applications = 0;
@@ -262,7 +348,7 @@ pub fn rightmost(
         // Extend to BASIS columns (or to an invariant subspace).
         let mut invariant = false;
         while j < BASIS {
-            apply(&basis[j], &mut w);
+            apply(&current, &mut w);
             applications += 1;
             if !w.iter().all(|v| v.is_finite()) {
                 return Err(applications);
@@ -284,7 +370,8 @@ pub fn rightmost(
                 invariant = true;
                 break;
             }
-            basis.push(w.iter().map(|v| v / beta).collect());
+            basis.push(&w, 1.0 / beta);
+            current.iter_mut().zip(&w).for_each(|(c, v)| *c = v / beta);
         }
         let m = j;
         let beta = h[(m, m - 1)];
@@ -300,9 +387,7 @@ pub fn rightmost(
         if theta.im.abs() <= 1e-12 * theta.re.abs() && (residual <= tol * theta.re.abs() || invariant) {
             // The real Ritz vector, checked by an explicit residual.
             let y: Vec<f64> = (0..m).map(|i| vecs[(i, best)].re).collect();
-            let mut x = combinations(&basis[..m], &[&y], len)
-                .pop()
-                .expect("one combination");
+            let mut x = basis.combination(&y);
             let nx = norm(&x);
             if nx > 0.0 {
                 x.iter_mut().for_each(|v| *v /= nx);
@@ -351,7 +436,7 @@ pub fn rightmost(
         let mut q: Vec<Vec<f64>> = Vec::new();
         for mut v in y {
             let before = norm(&v);
-            let (_, nv) = orthogonalise(&q, &mut v);
+            let nv = orthogonalise_short(&q, &mut v);
             if nv > 1e-10 * before {
                 v.iter_mut().for_each(|x| *x /= nv);
                 q.push(v);
@@ -373,12 +458,11 @@ pub fn rightmost(
             }
             new_h[(k, c)] = beta * q[c][m - 1];
         }
-        // W = V Y, then v_{m+1}.
-        let qs: Vec<&[f64]> = q.iter().map(|yc| yc.as_slice()).collect();
-        let mut new_basis = combinations(&basis[..m], &qs, len);
-        let next = basis.get(m).cloned().ok_or(applications)?;
-        new_basis.push(next);
-        basis = new_basis;
+        // W = V Y, then v_{m+1} (still `current`).
+        if basis.count <= m {
+            return Err(applications);
+        }
+        basis.restart(&q, m);
         h = new_h;
         j = k;
     }
