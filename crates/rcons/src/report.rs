@@ -314,7 +314,8 @@ fn switching_section(t: &mut Table, a: &Analysis) {
     t.row("ρ bracket (verified)", format!("[{:.10}, {upper}]", e.rho_lower));
     let s_star = match (e.s_star, e.s_star_unbounded) {
         (_, true) => "unbounded (ρ < 1 checked at a scale of 1e6)".to_string(),
-        (Some(v), _) => format!("{v:.6}"),
+        (Some(v), _) if e.s_star_bracket.is_some() => format!("{v:.6}"),
+        (Some(v), _) => format!("≈ {v:.6} (an estimate: no bracket checked)"),
         (None, _) => "not found".to_string(),
     };
     t.row("critical variance scale s*", s_star);

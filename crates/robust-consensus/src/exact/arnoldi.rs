@@ -32,6 +32,13 @@
 //! an explicit residual `‖A x − θ x‖` before it is returned; the caller
 //! verifies its own bounds from it in any case (a wrong pair fails the
 //! cone checks of [`super::switching`]).
+//!
+//! Where the residual stalls short of the tolerance (the jammed ring of
+//! 300 agents: 2e-9 after 2 100 applications, then between 1e-9 and 1e-7
+//! for thousands more), the run stops after [`STALL`] applications without
+//! the best checked pair's residual halving and hands that pair back
+//! ([`Unconverged::best`], explicit residual within [`FALLBACK`]); an
+//! estimate, like any other, for the caller's checks.
 
 use faer::Mat;
 
@@ -41,6 +48,7 @@ pub const BASIS: usize = 36;
 pub const KEEP: usize = 12;
 
 /// A converged rightmost Ritz pair.
+#[derive(Debug)]
 pub struct RitzPair {
     /// The Ritz value `θ` (real).
     pub theta: f64,
@@ -48,7 +56,33 @@ pub struct RitzPair {
     pub x: Vec<f64>,
     /// Applications of the operator spent.
     pub applications: usize,
+    /// Its explicit relative residual `‖A x − θ x‖ / |θ|`.
+    pub residual: f64,
 }
+
+/// A run of [`rightmost`] that did not reach its tolerance.
+#[derive(Debug)]
+pub struct Unconverged {
+    /// Applications of the operator spent.
+    pub applications: usize,
+    /// The most accurate real Ritz pair it checked, where one came within
+    /// [`FALLBACK`] (explicit residual): the iteration stalled there
+    /// (no halving of the residual in [`STALL`] applications) or ran out of
+    /// applications.
+    pub best: Option<RitzPair>,
+}
+
+/// The explicit relative residual below which a stalled run still
+/// returns its best pair ([`Unconverged::best`]).
+pub const FALLBACK: f64 = 1e-8;
+
+/// Applications without the best pair's residual halving after which a
+/// run that holds a pair within [`FALLBACK`] stops. On the jammed ring
+/// of 300 agents the residual reaches 2e-9 after about 2 100
+/// applications, then wanders between 1e-9 and 1e-7 for thousands more
+/// while spurious Ritz values of the non-normal operator (right of ρ,
+/// residuals 1e-5 to 1e-3) come and go as the rightmost.
+pub const STALL: usize = 1000;
 
 /// Whether the slice passes run in their AVX-512 versions (checked at run
 /// time: the build assumes only SSE2, in which the passes over the
@@ -322,18 +356,26 @@ fn orthogonalise_short(q: &[Vec<f64>], v: &mut [f64]) -> f64 {
 
 /// The rightmost eigenpair of `apply` (`y ← A x`) from `start`, to the
 /// relative residual `tol`, within `max_applications`; otherwise
-/// `Err(applications spent)` (it did not converge, or `start` is zero).
+/// [`Unconverged`] (it did not converge, or `start` is zero), with the
+/// best pair it checked.
 pub fn rightmost(
     apply: &mut dyn FnMut(&[f64], &mut [f64]),
     start: &[f64],
     tol: f64,
     max_applications: usize,
-) -> Result<RitzPair, usize> {
+) -> Result<RitzPair, Unconverged> {
     let len = start.len();
     let n0 = norm(start);
     if !(n0.is_finite() && n0 > 0.0) {
-        return Err(0);
+        return Err(Unconverged {
+            applications: 0,
+            best: None,
+        });
     }
+    // The best explicitly checked pair and when it was found.
+    let mut kept: Option<RitzPair> = None;
+    let mut best_at = 0;
+    let fail = |applications: usize, best: Option<RitzPair>| Unconverged { applications, best };
     let mut basis = Basis::new(len, BASIS + 1);
     basis.push(start, 1.0 / n0);
     // The last vector of the basis, contiguous: the next one to apply.
@@ -351,7 +393,7 @@ pub fn rightmost(
             apply(&current, &mut w);
             applications += 1;
             if !w.iter().all(|v| v.is_finite()) {
-                return Err(applications);
+                return Err(fail(applications, kept));
             }
             let (c, beta) = orthogonalise(&basis, &mut w);
             for (i, ci) in c.iter().enumerate() {
@@ -376,36 +418,71 @@ pub fn rightmost(
         let m = j;
         let beta = h[(m, m - 1)];
         let hm = h.as_ref().submatrix(0, 0, m, m).to_owned();
-        let eig = hm.eigen().map_err(|_| applications)?;
+        let Ok(eig) = hm.eigen() else {
+            return Err(fail(applications, kept));
+        };
         let (vals, vecs) = (eig.S().column_vector().to_owned(), eig.U().to_owned());
         let mut order: Vec<usize> = (0..m).collect();
         order.sort_by(|&a, &b| vals[b].re.total_cmp(&vals[a].re));
-        let best = order[0];
-        let theta = vals[best];
-        let y_norm = (0..m).map(|i| vecs[(i, best)].norm_sqr()).sum::<f64>().sqrt();
-        let residual = beta.abs() * vecs[(m - 1, best)].norm() / y_norm;
-        if theta.im.abs() <= 1e-12 * theta.re.abs() && (residual <= tol * theta.re.abs() || invariant) {
-            // The real Ritz vector, checked by an explicit residual.
-            let y: Vec<f64> = (0..m).map(|i| vecs[(i, best)].re).collect();
+        // The estimated relative residual `|β|·|y_m|/‖y‖/|θ|` of Ritz pair `k`.
+        let estimated = |k: usize| {
+            let yn = (0..m).map(|i| vecs[(i, k)].norm_sqr()).sum::<f64>().sqrt();
+            beta.abs() * vecs[(m - 1, k)].norm() / yn / vals[k].norm()
+        };
+        // The real Ritz pair `k`, its vector of unit norm, with its explicit
+        // relative residual (one application).
+        let mut checked = |k: usize, applications: &mut usize| -> Option<RitzPair> {
+            let theta = vals[k].re;
+            let y: Vec<f64> = (0..m).map(|i| vecs[(i, k)].re).collect();
             let mut x = basis.combination(&y);
             let nx = norm(&x);
-            if nx > 0.0 {
-                x.iter_mut().for_each(|v| *v /= nx);
-                apply(&x, &mut w);
-                applications += 1;
-                let mut r = w.clone();
-                axpy(&mut r, -theta.re, &x);
-                if norm(&r) <= 100.0 * tol * theta.re.abs() {
-                    return Ok(RitzPair {
-                        theta: theta.re,
-                        x,
-                        applications,
-                    });
-                }
+            if nx <= 0.0 {
+                return None;
+            }
+            x.iter_mut().for_each(|v| *v /= nx);
+            apply(&x, &mut w);
+            *applications += 1;
+            let mut r = w.clone();
+            axpy(&mut r, -theta, &x);
+            Some(RitzPair {
+                theta,
+                residual: norm(&r) / theta.abs(),
+                x,
+                applications: *applications,
+            })
+        };
+        let best = order[0];
+        let theta = vals[best];
+        if theta.im.abs() <= 1e-12 * theta.re.abs() && (estimated(best) <= tol || invariant) {
+            // The real Ritz vector, checked by an explicit residual.
+            if let Some(pair) = checked(best, &mut applications)
+                && pair.residual <= 100.0 * tol
+            {
+                return Ok(pair);
             }
         }
-        if applications >= max_applications || m < 2 || invariant {
-            return Err(applications);
+        // The best pair so far: the rightmost real Ritz value whose
+        // estimated residual is within FALLBACK, checked explicitly where
+        // it is under a quarter of the best one's.
+        let candidate = order.iter().copied().find(|&k| {
+            let v = vals[k];
+            v.im.abs() <= 1e-12 * v.re.abs() && v.re > 0.0 && estimated(k) <= FALLBACK
+        });
+        if let Some(k) = candidate
+            && kept.as_ref().is_none_or(|b| estimated(k) < 0.25 * b.residual)
+            && let Some(pair) = checked(k, &mut applications)
+            && pair.residual <= FALLBACK
+            && kept.as_ref().is_none_or(|b| pair.residual < 0.5 * b.residual)
+        {
+            best_at = applications;
+            kept = Some(pair);
+        }
+        let stalled = kept.is_some() && applications - best_at >= STALL;
+        if applications >= max_applications || m < 2 || invariant || stalled {
+            if let Some(b) = kept.as_mut() {
+                b.applications = applications;
+            }
+            return Err(fail(applications, kept));
         }
         // Thick restart: the KEEP rightmost Ritz vectors (both parts of a
         // complex pair), orthonormalised.
@@ -444,7 +521,7 @@ pub fn rightmost(
         }
         let k = q.len();
         if k == 0 || k >= m {
-            return Err(applications);
+            return Err(fail(applications, kept));
         }
         // M = Yᵀ H Y, b = β Yᵀ e_m.
         let hy: Vec<Vec<f64>> = q
@@ -460,7 +537,7 @@ pub fn rightmost(
         }
         // W = V Y, then v_{m+1} (still `current`).
         if basis.count <= m {
-            return Err(applications);
+            return Err(fail(applications, kept));
         }
         basis.restart(&q, m);
         h = new_h;

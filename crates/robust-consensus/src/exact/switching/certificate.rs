@@ -206,6 +206,7 @@ pub fn verify(file: &SwitchingCertificateFile) -> Result<Verification, Certifica
         p: file.transition.clone(),
         modes,
         d,
+        amplified_applications: std::cell::Cell::new(0),
     };
     let lyapunov = file.kind == "lyapunov";
     let margins = if lyapunov {

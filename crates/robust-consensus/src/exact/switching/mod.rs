@@ -81,6 +81,7 @@ use serde::Serialize;
 
 pub mod certificate;
 
+use super::arnoldi;
 use super::certificate::{Dense, Operator, Scratch, gamma, operator_from, verified_min_eigenvalue};
 use crate::channel::Channels;
 use crate::graph::Graph;
@@ -163,6 +164,9 @@ pub struct Coupled {
     p: Vec<Vec<f64>>,
     modes: Vec<Dense>,
     d: usize,
+    /// Applications spent on amplified tuples ([`Coupled::amplified`]),
+    /// for the report's count.
+    amplified_applications: std::cell::Cell<usize>,
 }
 
 /// The certificate-checker form of one mode's `T_s`, every variance times
@@ -204,6 +208,7 @@ impl Coupled {
             p: sw.transition.clone(),
             modes,
             d,
+            amplified_applications: std::cell::Cell::new(0),
         })
     }
 
@@ -284,7 +289,12 @@ impl Coupled {
     /// residual `1e-13`, or `1e-12` with `loose`) finds the rightmost Ritz
     /// pair; the power method from its vector then confirms it (a few
     /// steps where it is the Perron pair) or, where Arnoldi did not
-    /// converge or found another pair, finds the pair itself. The power
+    /// converge or found another pair, finds the pair itself — except
+    /// where Arnoldi stalled short of its tolerance with a pair whose
+    /// explicit residual is within [`arnoldi::FALLBACK`]
+    /// ([`arnoldi::Unconverged::best`]): that pair is the estimate (the
+    /// power method from the start would spend its 20 000 applications
+    /// in vain on the cluster below ρ of a large ring). The power
     /// method stops when `ρ̂` and `X` have settled to rounding or after
     /// [`MAX_ITERATIONS`]; with `loose`, at `1e-11` relative change of `ρ̂`
     /// and `1e-8` of `X` (the steps of the s* search, which verify
@@ -325,7 +335,7 @@ impl Coupled {
         let mut packed = vec![0.0; self.packed_len()];
         self.pack(&start, &mut packed);
         let tol = tol.unwrap_or(1e-13);
-        let (start, spent) = match super::arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
+        let (start, spent) = match arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
             Ok(pair) => {
                 let mut x = self.unpack(&pair.x);
                 if x.iter().map(trace).sum::<f64>() < 0.0 {
@@ -333,9 +343,24 @@ impl Coupled {
                 }
                 (x, pair.applications)
             }
+            // Stalled short of `tol` with a pair within
+            // `arnoldi::FALLBACK`, on a long tuple: that pair, as it is. The power method
+            // would not improve it (the cluster below ρ that stalled
+            // Arnoldi holds it back far more), and the checks verify
+            // whatever tuple they are given.
+            Err(arnoldi::Unconverged {
+                applications,
+                best: Some(pair),
+            }) if self.packed_len() >= FALLBACK_LENGTH => {
+                let mut x = self.unpack(&pair.x);
+                if x.iter().map(trace).sum::<f64>() < 0.0 {
+                    x.iter_mut().for_each(|m| *m *= faer::Scale(-1.0));
+                }
+                return (pair.theta, x, applications);
+            }
             // Not converged: the power method from the start, the
-            // applications spent counted (they were not before).
-            Err(spent) => (start, spent),
+            // applications spent counted.
+            Err(arnoldi::Unconverged { applications, .. }) => (start, applications),
         };
         let (rho, x, its) = self.power(start, rho_tol, x_tol);
         (rho, x, its + spent)
@@ -453,6 +478,107 @@ impl Coupled {
         (rho, x, MAX_ITERATIONS)
     }
 
+    /// The amplified sums `Z_X = Σ_{k<K} (𝒯/θ)ᵏ(X)` and `Z_I = Σ_{k<K}
+    /// (𝒯/θ)ᵏ(I)` of an estimate `X`, `K` the number of terms for `(ρ̂/θ)ᴷ`
+    /// to reach 1/2 (or 2, above ρ̂), at most `terms`; None where more
+    /// would be needed or a term is not finite. For `Z = Z_X + εZ_I`,
+    /// `θZ − 𝒯(Z) = θ(X₀ − (𝒯/θ)ᴷ(X₀))` with `X₀ = X + εI`: near the
+    /// Perron tuple `(𝒯/θ)ᴷ(X₀) ≈ (ρ/θ)ᴷX₀`, so the check's margin grows
+    /// from `|1 − ρ/θ|` to about 1/2, and the components of `X` along the
+    /// cluster of eigenvalues just below ρ (which an estimate of a large
+    /// ring keeps, and which make `X − 𝒯(X)/θ` indefinite) are damped
+    /// with it instead of having to be smaller than `|1 − ρ/θ|`; `εI`
+    /// lifts the directions in which the Perron tuple is nearly singular
+    /// (its eigenvalues span 1e-10 of its norm on the jammed ring of 300
+    /// agents), so that the margin stands above the rounding bound.
+    #[allow(clippy::type_complexity)]
+    fn amplified(
+        &self,
+        x: &[Matrix],
+        rho: f64,
+        theta: f64,
+        terms: usize,
+    ) -> Option<(Vec<Matrix>, Vec<Matrix>)> {
+        let q = (rho / theta).ln().abs();
+        if !(q.is_finite() && q > 0.0) {
+            return None;
+        }
+        let k = (std::f64::consts::LN_2 / q).ceil() as usize;
+        if k > terms {
+            return None;
+        }
+        let d = self.d;
+        let sum_of = |x0: &[Matrix]| -> Option<Vec<Matrix>> {
+            let mut work = Work::new(self, true);
+            let mut term = vec![0.0; self.packed_len()];
+            self.pack(x0, &mut term);
+            let mut sum = term.clone();
+            let mut next = vec![0.0; term.len()];
+            for _ in 1..k {
+                self.apply_packed(&term, &mut work, &mut next);
+                self.amplified_applications
+                    .set(self.amplified_applications.get() + 1);
+                for ((t, n), s) in term.iter_mut().zip(&next).zip(sum.iter_mut()) {
+                    *t = n / theta;
+                    *s += *t;
+                }
+                if !term.iter().all(|v| v.is_finite()) {
+                    return None;
+                }
+            }
+            Some(self.unpack(&sum))
+        };
+        let eye: Vec<Matrix> = x.iter().map(|_| Matrix::identity(d, d)).collect();
+        let zx = sum_of(x)?;
+        let zi = sum_of(&eye)?;
+        Some((zx, zi))
+    }
+
+    /// The first `Z = Z_X + ε·max|X|·Z_I` ([`Coupled::amplified`], ε of
+    /// [`AMPLIFIED_SHIFTS`]) that `check` verifies.
+    fn amplified_tuple(
+        &self,
+        x: &[Matrix],
+        rho: f64,
+        theta: f64,
+        check: &dyn Fn(&[Matrix]) -> bool,
+    ) -> Option<Vec<Matrix>> {
+        let (zx, zi) = self.amplified(x, rho, theta, AMPLIFIED_TERMS)?;
+        let big = x
+            .iter()
+            .map(|m| crate::linalg::max_abs(m.as_ref()))
+            .fold(0.0, f64::max);
+        AMPLIFIED_SHIFTS.iter().find_map(|&eps| {
+            let z: Vec<Matrix> = zx
+                .iter()
+                .zip(&zi)
+                .map(|(a, b)| a + b * faer::Scale(eps * big))
+                .collect();
+            check(&z).then_some(z)
+        })
+    }
+
+    /// [`Coupled::below_tuple`], or with an amplified tuple
+    /// ([`Coupled::amplified`]) where that fails and `ρ̂ = rho` is far
+    /// enough below θ (within [`AMPLIFIED_TERMS`]).
+    pub fn below_or_amplified_tuple(&self, x: &[Matrix], rho: f64, theta: f64) -> Option<Vec<Matrix>> {
+        self.below_tuple(x, theta).or_else(|| {
+            (rho < theta)
+                .then(|| self.amplified_tuple(x, rho, theta, &|z| self.margins_below(z, theta).is_some()))
+                .flatten()
+        })
+    }
+
+    /// [`Coupled::at_least_tuple`], or with an amplified tuple where that
+    /// fails and `ρ̂ = rho` is far enough above θ.
+    pub fn at_least_or_amplified_tuple(&self, x: &[Matrix], rho: f64, theta: f64) -> Option<Vec<Matrix>> {
+        self.at_least_tuple(x, theta).or_else(|| {
+            (rho > theta)
+                .then(|| self.amplified_tuple(x, rho, theta, &|z| self.margins_at_least(z, theta).is_some()))
+                .flatten()
+        })
+    }
+
     /// [`Coupled::below`], or, where that fails (a singular `X`: a
     /// noise-free mode, a transient one), with the Lyapunov tuple
     /// `X = Σ_{k<K} 𝒯ᵏ(I)/θᵏ`, for which `θX − 𝒯(X) = θI − 𝒯ᴷ(I)/θᴷ⁻¹`
@@ -470,12 +596,12 @@ impl Coupled {
             return Some(t);
         }
         let settles = rho <= theta * (1.0 - 15.0 / NEUMANN_TERMS as f64);
-        if !settles {
-            return None;
-        }
         let every = vec![true; self.modes.len()];
-        self.lyapunov_sum(&every, theta, NEUMANN_TERMS)
+        settles
+            .then(|| self.lyapunov_sum(&every, theta, NEUMANN_TERMS))
+            .flatten()
             .and_then(|sum| self.below_tuple(&sum, theta))
+            .or_else(|| self.below_or_amplified_tuple(x, rho, theta))
     }
 
     /// Whether `ρ(𝒯) < θ` is verified with `X + εI` (module docs).
@@ -715,6 +841,27 @@ fn normalise(x: &mut [Matrix]) {
 /// The relative residual of a loose estimate ([`Coupled::perron`]).
 pub const LOOSE: f64 = 1e-12;
 
+/// The most terms of an amplified tuple ([`Coupled::amplified`]): its
+/// two sums cost twice as many applications (on the jammed ring of 300
+/// agents the verdict at θ = 1 needs 3 224, 25 s).
+pub const AMPLIFIED_TERMS: usize = 4000;
+
+/// The shifts `ε` tried in an amplified tuple, largest first (relative
+/// to `max|X|`). On the jammed ring of 300 agents 1e-1 to 1e-3 leave
+/// `Z − 𝒯(Z)` indefinite (the identity's share of the Perron direction
+/// is large), 1e-4 gives it the least eigenvalue 8e-7 of a largest 0.39.
+const AMPLIFIED_SHIFTS: [f64; 6] = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 0.0];
+
+/// The packed length from which a stalled Arnoldi run's best pair is the
+/// estimate ([`Coupled::perron_within`]): from there an application takes
+/// a millisecond or more and the power method's [`MAX_ITERATIONS`] many
+/// seconds to minutes. Below it the power method from the start finishes
+/// instead; it is the surer of the two at a defective root (a mode whose
+/// graph splits for good leaves a Jordan block at 1, where the stalled
+/// pair of a 4-agent network was 0.9999933, the power method within 1e-6 of 1:
+/// `tests/markov.rs::a_rarely_visited_disconnected_mode_keeps_consensus`).
+const FALLBACK_LENGTH: usize = 1 << 17;
+
 /// Relative widths tried for the verified brackets, narrowest first (the
 /// 3's: on a ring of 200 agents the s* bracket's checks hold only from a
 /// few percent, where the step from 1e-2 to 1e-1 lost most of it).
@@ -778,10 +925,18 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
     let e = est(&op, None, None, &mut its);
     report.rho = e.rho;
     for w in WIDTHS {
-        if report.rho_upper.is_none() && op.below(&e.x, e.rho * (1.0 + w)) {
+        if report.rho_upper.is_none()
+            && op
+                .below_or_amplified_tuple(&e.x, e.rho, e.rho * (1.0 + w))
+                .is_some()
+        {
             report.rho_upper = Some(e.rho * (1.0 + w));
         }
-        if report.rho_lower == 0.0 && op.at_least(&e.x, e.rho * (1.0 - w)) {
+        if report.rho_lower == 0.0
+            && op
+                .at_least_or_amplified_tuple(&e.x, e.rho, e.rho * (1.0 - w))
+                .is_some()
+        {
             report.rho_lower = e.rho * (1.0 - w);
         }
         if report.rho_upper.is_some() && report.rho_lower > 0.0 {
@@ -795,7 +950,10 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         op.below_or_lyapunov_tuple(&e.x, e.rho, 1.0)
             .map(|x| ("lyapunov", x))
     };
-    let above = |op: &Coupled| op.at_least_tuple(&e.x, 1.0).map(|x| ("unstable", x));
+    let above = |op: &Coupled| {
+        op.at_least_or_amplified_tuple(&e.x, e.rho, 1.0)
+            .map(|x| ("unstable", x))
+    };
     let shown = if e.rho < 1.0 {
         below(&op).or_else(|| above(&op))
     } else {
@@ -824,6 +982,7 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
             report.certificate = Some(v);
         }
     }
+    its += op.amplified_applications.get();
     s_star(&mut report, &at, &est, Estimate { rho: e.rho, x: e.x }, &mut its);
     report.iterations = its;
     report.seconds = start.elapsed().as_secs_f64();
@@ -904,6 +1063,7 @@ fn s_star(
         x_lo = x.clone();
         if hi >= S_STAR_LIMIT {
             report.s_star_unbounded = op.below_or_lyapunov(&x, rho, 1.0);
+            *its += op.amplified_applications.get();
             return;
         }
         hi *= 2.0;
@@ -1016,7 +1176,9 @@ fn s_star(
         let sl = s_hat * (1.0 - w);
         at(sl).is_ok_and(|op| {
             let e = est(&op, Some(x_lo.clone()), Some(LOOSE), its);
-            op.below_or_lyapunov(&e.x, e.rho, 1.0)
+            let holds = op.below_or_lyapunov(&e.x, e.rho, 1.0);
+            *its += op.amplified_applications.get();
+            holds
         })
     })
     .map(|w| s_hat * (1.0 - w));
@@ -1024,7 +1186,9 @@ fn s_star(
         let sh = s_hat * (1.0 + w);
         at(sh).is_ok_and(|op| {
             let e = est(&op, Some(x_hi.clone()), Some(LOOSE), its);
-            op.at_least(&e.x, 1.0)
+            let holds = op.at_least_or_amplified_tuple(&e.x, e.rho, 1.0).is_some();
+            *its += op.amplified_applications.get();
+            holds
         })
     })
     .map(|w| s_hat * (1.0 + w));
