@@ -562,14 +562,14 @@ fn the_critical_entry_probability_of_a_bad_mode_brackets_the_dense_boundary() {
     assert!(switching::critical_transition(&s, design.alpha, &design.k, 1, 1).is_err());
 }
 
-/// The rounding bound of the checks grows with the graph's degree, not its
-/// size ([`Dense::rounding_depth`] in `exact/certificate.rs`): on the
-/// jammed ring of 100 agents (`(N − 1)·n = 198`) the Perron tuple proves
-/// `ρ` within `2·10⁻⁵` of the estimate on both sides. With the first
-/// bound, `γ` of `2d + links + …` (over six times larger here), both
-/// checks failed at that width and the bracket was `10⁻³` wide.
-#[test]
-fn the_checks_of_a_large_ring_prove_a_narrow_bracket() {
+/// `examples/markov/jammed-ring-100.toml`, its design's `α` and `K`, and
+/// its coupled operator.
+fn jammed_ring_100() -> (
+    Scenario,
+    f64,
+    robust_consensus::linalg::Matrix,
+    switching::Coupled,
+) {
     let text = std::fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/markov/jammed-ring-100.toml"),
     )
@@ -580,10 +580,64 @@ fn the_checks_of_a_large_ring_prove_a_narrow_bracket() {
         ..Default::default()
     };
     let design = analyze_with(&s, opts).expect("a design").1;
+    let op = switching::Coupled::of(&s, s.markov.as_ref().unwrap(), design.alpha, &design.k, 1.0).unwrap();
+    (s, design.alpha, design.k, op)
+}
+
+/// The rounding bound of the checks grows with the graph's degree, not its
+/// size ([`Dense::rounding_depth`] in `exact/certificate.rs`): on the
+/// jammed ring of 100 agents (`(N − 1)·n = 198`) the Perron tuple proves
+/// `ρ` within `2·10⁻⁵` of the estimate on both sides. With the first
+/// bound, `γ` of `2d + links + …` (over six times larger here), both
+/// checks failed at that width and the bracket was `10⁻³` wide.
+#[test]
+fn the_checks_of_a_large_ring_prove_a_narrow_bracket() {
+    let (s, _, _, op) = jammed_ring_100();
     let sw = s.markov.as_ref().unwrap();
-    let op = switching::Coupled::of(&s, sw, design.alpha, &design.k, 1.0).unwrap();
     let (rho, x, _) = op.perron(None, &sw.stationary(), false);
     assert!(rho > 0.99 && rho < 1.0, "ρ̂ = {rho}");
     assert!(op.below(&x, rho * (1.0 + 2e-5)), "ρ < ρ̂(1 + 2e-5) not shown");
     assert!(op.at_least(&x, rho * (1.0 - 2e-5)), "ρ ≥ ρ̂(1 − 2e-5) not shown");
+}
+
+/// The amplified tuple (`Coupled::amplified`, the checks' fallback): the
+/// 100-agent ring's Perron estimate spoilt by an indefinite diagonal
+/// `δ·diag(±1)` (`δ = 10⁻⁴·max|X|`, far above `(1 − ρ̂)·λ_min(X)`) no
+/// longer shows `𝒯(X) ≺ X` by itself, but `Z = Σ_{k<K} 𝒯ᵏ(X + εI)` does,
+/// and the certificate file made of `Z` verifies.
+#[test]
+fn an_amplified_tuple_shows_what_a_spoilt_estimate_cannot() {
+    let (s, alpha, k, op) = jammed_ring_100();
+    let sw = s.markov.as_ref().unwrap();
+    let (rho, x, _) = op.perron(None, &sw.stationary(), true);
+    let big = x
+        .iter()
+        .map(|m| (0..m.nrows()).map(|i| m[(i, i)].abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    let spoilt: Vec<_> = x
+        .iter()
+        .map(|m| {
+            let mut m = m.clone();
+            for i in 0..m.nrows() {
+                m[(i, i)] += if i % 2 == 0 { 1e-4 } else { -1e-4 } * big;
+            }
+            m
+        })
+        .collect();
+    assert!(
+        op.below_tuple(&spoilt, 1.0).is_none(),
+        "the spoilt estimate still shows it"
+    );
+    let z = op
+        .below_or_amplified_tuple(&spoilt, rho, 1.0)
+        .expect("the amplified tuple shows ρ < 1");
+    let modes: Vec<String> = sw.modes.iter().map(|m| m.name.clone()).collect();
+    let operators = sw
+        .modes
+        .iter()
+        .map(|m| switching::mode_operator(&s, &m.graph, &m.channels, alpha, &k, 1.0))
+        .collect();
+    let file = switching::certificate::file_of("lyapunov", &modes, operators, &sw.transition, &z);
+    let v = switching::certificate::verify(&file).expect("a well-formed certificate");
+    assert!(v.holds, "{}", v.statement);
 }

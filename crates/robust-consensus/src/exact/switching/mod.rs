@@ -489,7 +489,7 @@ impl Coupled {
     /// ring keeps, and which make `X − 𝒯(X)/θ` indefinite) are damped
     /// with it instead of having to be smaller than `|1 − ρ/θ|`; `εI`
     /// lifts the directions in which the Perron tuple is nearly singular
-    /// (its eigenvalues span 1e-10 of its norm on the jammed ring of 300
+    /// (its eigenvalues span 5e-10 of its norm on the jammed ring of 300
     /// agents), so that the margin stands above the rounding bound.
     #[allow(clippy::type_complexity)]
     fn amplified(
