@@ -10,8 +10,8 @@ from conftest import EXAMPLES, plain
 
 # Scenario files of examples/ whose analysis takes minutes (an 18-entry
 # gain optimised; the exact analysis of 1000 drones) or tens of seconds (the
-# benchmark sizes of the exact analysis: switching networks of 100 agents,
-# a directed chain of 50 double integrators, 1000 agents): compared without
+# benchmark sizes of the exact analysis: switching networks of 100 to 300
+# agents, a directed chain of 50 double integrators, 1000 agents): compared without
 # the exact analysis, or (the optimiser) not at all. The same paths are
 # compared with the exact analysis on the smaller examples
 # (markov/jammed-ring, directed, regular6/drones-200, regular6-200);
@@ -21,6 +21,10 @@ SLOW = {
     "design/drones-20.toml": None,
     "markov/four-modes-100.toml": "--no-exact",
     "markov/jammed-ring-100.toml": "--no-exact",
+    "markov/jammed-ring-200.toml": "--no-exact",
+    "markov/jammed-ring-300.toml": "--no-exact",
+    "markov/random-regular-300.toml": "--no-exact",
+    "markov/random-regular-300-four-modes.toml": "--no-exact",
     "directed-chain/chain-50-double.toml": "--no-exact",
     "regular6/regular6-1000.toml": "--no-exact",
 }
