@@ -223,16 +223,14 @@ impl Basis {
         &self.data[lo..lo + self.cap * self.slice_len(k)]
     }
 
-    /// Appends `scale·v`.
-    fn push(&mut self, v: &[f64], scale: f64) {
+    /// Appends `v`.
+    fn push(&mut self, v: &[f64]) {
         debug_assert!(self.count < self.cap && v.len() == self.len);
         let (cap, i) = (self.cap, self.count);
         for (k, vs) in v.chunks(SLICE).enumerate() {
             let n = vs.len();
             let lo = k * cap * SLICE + i * n;
-            for (o, x) in self.data[lo..lo + n].iter_mut().zip(vs) {
-                *o = scale * x;
-            }
+            self.data[lo..lo + n].copy_from_slice(vs);
         }
         self.count += 1;
     }
@@ -376,10 +374,10 @@ pub fn rightmost(
     let mut kept: Option<RitzPair> = None;
     let mut best_at = 0;
     let fail = |applications: usize, best: Option<RitzPair>| Unconverged { applications, best };
-    let mut basis = Basis::new(len, BASIS + 1);
-    basis.push(start, 1.0 / n0);
     // The last vector of the basis, contiguous: the next one to apply.
     let mut current: Vec<f64> = start.iter().map(|v| v / n0).collect();
+    let mut basis = Basis::new(len, BASIS + 1);
+    basis.push(&current);
     // `h[(i, j)]`: the coefficient of vᵢ in A vⱼ (BASIS + 1 rows).
     let mut h = Mat::<f64>::zeros(BASIS + 1, BASIS);
     let mut applications = 0;
@@ -412,8 +410,8 @@ pub fn rightmost(
                 invariant = true;
                 break;
             }
-            basis.push(&w, 1.0 / beta);
             current.iter_mut().zip(&w).for_each(|(c, v)| *c = v / beta);
+            basis.push(&current);
         }
         let m = j;
         let beta = h[(m, m - 1)];

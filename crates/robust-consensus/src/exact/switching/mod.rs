@@ -335,28 +335,26 @@ impl Coupled {
         let mut packed = vec![0.0; self.packed_len()];
         self.pack(&start, &mut packed);
         let tol = tol.unwrap_or(1e-13);
-        let (start, spent) = match arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
-            Ok(pair) => {
-                let mut x = self.unpack(&pair.x);
-                if x.iter().map(trace).sum::<f64>() < 0.0 {
-                    x.iter_mut().for_each(|m| *m *= faer::Scale(-1.0));
-                }
-                (x, pair.applications)
+        // A Ritz vector as a tuple of positive total trace.
+        let oriented = |v: &[f64]| {
+            let mut x = self.unpack(v);
+            if x.iter().map(trace).sum::<f64>() < 0.0 {
+                x.iter_mut().for_each(|m| *m *= faer::Scale(-1.0));
             }
+            x
+        };
+        let (start, spent) = match arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
+            Ok(pair) => (oriented(&pair.x), pair.applications),
             // Stalled short of `tol` with a pair within
-            // `arnoldi::FALLBACK`, on a long tuple: that pair, as it is. The power method
-            // would not improve it (the cluster below ρ that stalled
+            // `arnoldi::FALLBACK`, on a long tuple: that pair, as it is.
+            // The power method would not improve it (the cluster below ρ that stalled
             // Arnoldi holds it back far more), and the checks verify
             // whatever tuple they are given.
             Err(arnoldi::Unconverged {
                 applications,
                 best: Some(pair),
             }) if self.packed_len() >= FALLBACK_LENGTH => {
-                let mut x = self.unpack(&pair.x);
-                if x.iter().map(trace).sum::<f64>() < 0.0 {
-                    x.iter_mut().for_each(|m| *m *= faer::Scale(-1.0));
-                }
-                return (pair.theta, x, applications);
+                return (pair.theta, oriented(&pair.x), applications);
             }
             // Not converged: the power method from the start, the
             // applications spent counted.
@@ -562,11 +560,16 @@ impl Coupled {
     /// ([`Coupled::amplified`]) where that fails and `ρ̂ = rho` is far
     /// enough below θ (within [`AMPLIFIED_TERMS`]).
     pub fn below_or_amplified_tuple(&self, x: &[Matrix], rho: f64, theta: f64) -> Option<Vec<Matrix>> {
-        self.below_tuple(x, theta).or_else(|| {
-            (rho < theta)
-                .then(|| self.amplified_tuple(x, rho, theta, &|z| self.margins_below(z, theta).is_some()))
-                .flatten()
-        })
+        self.below_tuple(x, theta)
+            .or_else(|| self.amplified_below(x, rho, theta))
+    }
+
+    /// The amplified tuple that shows `ρ(𝒯) < θ`, where `ρ̂ = rho` is
+    /// below θ and one verifies.
+    fn amplified_below(&self, x: &[Matrix], rho: f64, theta: f64) -> Option<Vec<Matrix>> {
+        (rho < theta)
+            .then(|| self.amplified_tuple(x, rho, theta, &|z| self.margins_below(z, theta).is_some()))
+            .flatten()
     }
 
     /// [`Coupled::at_least_tuple`], or with an amplified tuple where that
@@ -601,7 +604,7 @@ impl Coupled {
             .then(|| self.lyapunov_sum(&every, theta, NEUMANN_TERMS))
             .flatten()
             .and_then(|sum| self.below_tuple(&sum, theta))
-            .or_else(|| self.below_or_amplified_tuple(x, rho, theta))
+            .or_else(|| self.amplified_below(x, rho, theta))
     }
 
     /// Whether `ρ(𝒯) < θ` is verified with `X + εI` (module docs).
