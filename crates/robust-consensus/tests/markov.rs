@@ -104,6 +104,10 @@ fn two_modes_with_different_graphs_and_variances_match_the_dense_reference() {
          [[markov.mode]]\nname = \"path\"\n[markov.mode.graph]\nfamily = \"path\"\n[markov.mode.channel]\nvariance = 0.5\n"
     ));
     let r = check_against_reference(&s, "cycle/path");
+    assert_eq!(
+        r.method, "coupled operator",
+        "different graphs: no shared mean loop"
+    );
     assert_eq!(r.modes, ["cycle", "path"]);
     // π = (4/7, 3/7) for this chain.
     assert!((r.stationary[0] - 4.0 / 7.0).abs() < 1e-9);
@@ -162,6 +166,101 @@ fn every_topology_coupling_and_channel_kind_matches_the_dense_reference() {
         ));
         let r = check_against_reference(&s, name);
         assert_eq!(r.mean_square_stable, Some(r.rho < 1.0), "{name}");
+    }
+}
+
+#[test]
+fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_dense_reference() {
+    // Same graph and means in every mode, only the variances differ: the
+    // shared-mean path (`switching::shared`), against the dense reference
+    // of the whole coupled operator, its verdict certified, and its s*
+    // bracket against the dense ρ at both ends.
+    let agent = "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+        [protocol]\nalpha = 0.3\ngain = [[-0.4, -1.1]]\n";
+    let two = "transition = [[0.8, 0.2], [0.3, 0.7]]\n[[markov.mode]]\nname = \"a\"\n[[markov.mode]]\nname = \"b\"\n";
+    // (name, [graph], [channel], [markov] with the later modes' overrides)
+    let cases = [
+        (
+            "a jammer on a cycle",
+            "agents = 6\nfamily = \"cycle\"",
+            "variance = 0.2".to_string(),
+            format!("{two}[markov.mode.channel]\nvariance = 0.9\n"),
+        ),
+        (
+            "reciprocal coupling on a random regular graph",
+            "agents = 8\nfamily = \"random-regular\"\ndegree = 3\nseed = 5",
+            "variance = 0.2\ncoupling = \"reciprocal\"".to_string(),
+            format!("{two}[markov.mode.channel]\nvariance = 0.6\n"),
+        ),
+        (
+            "input channels: input × link terms of order two in s",
+            "agents = 5\nfamily = \"cycle\"",
+            "variance = 0.2\ninput_variance = 0.1".to_string(),
+            format!("{two}[markov.mode.channel]\nvariance = 0.1\ninput_variance = 0.4\n"),
+        ),
+        (
+            "unstable: a loud jammer",
+            "agents = 6\nfamily = \"cycle\"",
+            "variance = 0.2".to_string(),
+            format!("{two}[markov.mode.channel]\nvariance = 9.5\n"),
+        ),
+        (
+            "three modes in a cycle (complex eigenvalues of P)",
+            "agents = 5\nfamily = \"path\"",
+            "variance = 0.1".to_string(),
+            "transition = [[0.1, 0.9, 0.0], [0.0, 0.1, 0.9], [0.9, 0.0, 0.1]]\n\
+             [[markov.mode]]\nname = \"a\"\n\
+             [[markov.mode]]\nname = \"b\"\n[markov.mode.channel]\nvariance = 0.5\n\
+             [[markov.mode]]\nname = \"c\"\n[markov.mode.channel]\nvariance = 1.0\n"
+                .to_string(),
+        ),
+    ];
+    for (name, graph, channel, markov) in cases {
+        let text = |scale: f64| {
+            // Every variance of every mode times `scale`.
+            let sc = |t: &str| {
+                t.split('\n')
+                    .map(|l| match l.split_once(" = ") {
+                        Some((k, v)) if k.ends_with("variance") => {
+                            format!("{k} = {}", scale * v.parse::<f64>().unwrap())
+                        }
+                        _ => l.to_string(),
+                    })
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            };
+            format!(
+                "{agent}[graph]\ntopology = \"undirected\"\n{graph}\n[channel]\n{}\n[markov]\n{}",
+                sc(&channel),
+                sc(&markov)
+            )
+        };
+        let s = scenario(&text(1.0));
+        let r = check_against_reference(&s, name);
+        assert_eq!(r.method, "noise coordinates", "{name}");
+        assert_eq!(r.mean_square_stable, Some(r.rho < 1.0), "{name}");
+        let upper = r.rho_upper.unwrap();
+        assert!(
+            upper - r.rho <= 1e-7 * r.rho,
+            "{name}: upper end {upper} of ρ̂ {}",
+            r.rho
+        );
+        let s_hat = r.s_star.expect("an s*");
+        if let Some([lo, hi]) = r.s_star_bracket {
+            assert!(lo <= s_hat && s_hat <= hi, "{name}");
+            assert!(
+                dense_coupled_rho(&scenario(&text(lo))) < 1.0,
+                "{name}: ρ at s = {lo}"
+            );
+            assert!(
+                dense_coupled_rho(&scenario(&text(hi))) >= 1.0 - 1e-9,
+                "{name}: ρ at s = {hi}"
+            );
+        } else {
+            panic!("{name}: no s* bracket");
+        }
+        let at = dense_coupled_rho(&scenario(&text(s_hat)));
+        assert!((at - 1.0).abs() <= 1e-8, "{name}: dense ρ at ŝ* = {s_hat}: {at}");
     }
 }
 

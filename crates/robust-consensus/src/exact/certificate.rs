@@ -178,7 +178,7 @@ pub(super) fn field(f: impl Into<String>, r: impl Into<String>) -> CertificateEr
 }
 
 /// A sparse vector over agents.
-type SparseVec = Vec<(usize, f64)>;
+pub(crate) type SparseVec = Vec<(usize, f64)>;
 
 /// `T` in `e` as dense matrices, built from an [`Operator`].
 pub(super) struct Dense {
@@ -241,6 +241,66 @@ impl Scratch {
             w: Matrix::zeros(d, d),
         }
     }
+}
+
+/// One noise term `(u, v, w, order)` in full coordinates (module docs of
+/// [`super`]: the table), `order` the power of a common variance scale in
+/// `w` (2 for the input × link terms, 1 for the others).
+pub(crate) type NoiseTerm = (SparseVec, SparseVec, f64, u32);
+
+/// `L_μ` (dense, full coordinates; the leader's row zero) and the noise
+/// terms of `op` with a positive weight, in full coordinates. `op` is
+/// validated ([`Dense::of`]).
+pub(crate) fn full_terms(op: &Operator, reciprocal: bool) -> (Matrix, Vec<NoiseTerm>) {
+    let na = op.agents;
+    let r = op.reference - 1;
+    let listens = |i: usize| !(op.leader && i == r);
+    // L_μ (full, dense).
+    let mut l = Matrix::zeros(na, na);
+    for link in &op.links {
+        let (i, j) = (link.to - 1, link.from - 1);
+        if listens(i) {
+            l[(i, i)] += link.mean;
+            l[(i, j)] -= link.mean;
+        }
+    }
+    // Noise terms in full coordinates: (u, v, w).
+    let a2 = op.alpha * op.alpha;
+    let mut full: Vec<NoiseTerm> = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    for link in &op.links {
+        let (i, j) = (link.to - 1, link.from - 1);
+        let w = a2 * link.mean * link.mean * link.variance;
+        if !listens(i) || w <= 0.0 {
+            continue;
+        }
+        let diff = vec![(i, 1.0), (j, -1.0)];
+        if reciprocal && listens(j) {
+            if seen.insert((i.min(j), i.max(j))) {
+                let e = vec![(i.min(j), 1.0), (i.max(j), -1.0)];
+                full.push((e.clone(), e, w, 1));
+            }
+        } else {
+            full.push((vec![(i, 1.0)], diff.clone(), w, 1));
+        }
+        let vin = op.input_variance[i];
+        if vin > 0.0 {
+            full.push((vec![(i, 1.0)], diff, w * vin, 2));
+        }
+    }
+    for i in 0..na {
+        let vin = op.input_variance[i];
+        if vin > 0.0 && listens(i) {
+            let row: Vec<(usize, f64)> = (0..na)
+                .filter(|&j| l[(i, j)] != 0.0)
+                .map(|j| (j, l[(i, j)]))
+                .collect();
+            if !row.is_empty() {
+                full.push((vec![(i, 1.0)], row, a2 * vin, 1));
+            }
+        }
+    }
+    (l, full)
 }
 
 impl Dense {
@@ -307,7 +367,6 @@ impl Dense {
             }
         }
         let r = op.reference - 1;
-        let listens = |i: usize| !(op.leader && i == r);
         let red = |i: usize| {
             if i == r {
                 None
@@ -317,15 +376,7 @@ impl Dense {
         };
         let d = (na - 1) * n;
         let bk = &b * &k;
-        // L_μ (full, dense).
-        let mut l = Matrix::zeros(na, na);
-        for link in &op.links {
-            let (i, j) = (link.to - 1, link.from - 1);
-            if listens(i) {
-                l[(i, i)] += link.mean;
-                l[(i, j)] -= link.mean;
-            }
-        }
+        let (l, full) = full_terms(op, reciprocal);
         // Â = SĀE: block (i, j) = δ_ij A + α(L_ij − L_rj) BK.
         let mut a_hat = Matrix::zeros(d, d);
         for i in 0..na {
@@ -341,44 +392,8 @@ impl Dense {
                 }
             }
         }
-        // Noise terms in full coordinates: (u, v, w).
-        let a2 = op.alpha * op.alpha;
-        let mut full: Vec<(SparseVec, SparseVec, f64)> = Vec::new();
-        let mut seen = std::collections::HashSet::new();
-        for link in &op.links {
-            let (i, j) = (link.to - 1, link.from - 1);
-            let w = a2 * link.mean * link.mean * link.variance;
-            if !listens(i) || w <= 0.0 {
-                continue;
-            }
-            let diff = vec![(i, 1.0), (j, -1.0)];
-            if reciprocal && listens(j) {
-                if seen.insert((i.min(j), i.max(j))) {
-                    let e = vec![(i.min(j), 1.0), (i.max(j), -1.0)];
-                    full.push((e.clone(), e, w));
-                }
-            } else {
-                full.push((vec![(i, 1.0)], diff.clone(), w));
-            }
-            let vin = op.input_variance[i];
-            if vin > 0.0 {
-                full.push((vec![(i, 1.0)], diff, w * vin));
-            }
-        }
-        for i in 0..na {
-            let vin = op.input_variance[i];
-            if vin > 0.0 && listens(i) {
-                let row: Vec<(usize, f64)> = (0..na)
-                    .filter(|&j| l[(i, j)] != 0.0)
-                    .map(|j| (j, l[(i, j)]))
-                    .collect();
-                if !row.is_empty() {
-                    full.push((vec![(i, 1.0)], row, a2 * vin));
-                }
-            }
-        }
         let mut terms = Vec::new();
-        for (u, v, w) in full {
+        for (u, v, w, _) in full {
             // S u: e_l moves by u_l − u_r.
             let ur = u.iter().filter(|&&(j, _)| j == r).map(|&(_, c)| c).sum::<f64>();
             let mut ue = vec![-ur; na - 1];

@@ -80,6 +80,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 pub mod certificate;
+pub mod shared;
 
 use super::arnoldi;
 use super::certificate::{Dense, Operator, Scratch, gamma, operator_from, verified_min_eigenvalue};
@@ -141,8 +142,13 @@ pub struct SwitchingReport {
     pub s_star_bracket: Option<[f64; 2]>,
     /// Whether `ρ < 1` was checked at [`S_STAR_LIMIT`] (no finite s*).
     pub s_star_unbounded: bool,
-    /// Applications of `𝒯` in all.
+    /// Applications of `𝒯` in all (on the shared-mean path, of `M(θ)`
+    /// too: [`shared`]).
     pub iterations: usize,
+    /// How `ρ̂` and the tuples were found: `"noise coordinates"` (the
+    /// modes share their mean closed loop: [`shared`]) or `"coupled
+    /// operator"` (Arnoldi on the whole tuple).
+    pub method: String,
     /// The check of the verdict's certificate ([`certificate`]: what the
     /// checker found in the file written by `--certificate`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -899,6 +905,7 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         s_star_bracket: None,
         s_star_unbounded: false,
         iterations: 0,
+        method: "coupled operator".into(),
         critical_transition: None,
         seconds: 0.0,
         certificate: None,
@@ -919,6 +926,17 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
             return report;
         }
     };
+    let operators: Vec<Operator> = sw
+        .modes
+        .iter()
+        .map(|m| mode_operator(s, &m.graph, &m.channels, alpha, k, 1.0))
+        .collect();
+    if let Some(sh) = shared::SharedMean::of(&operators, &sw.transition)
+        && analyze_shared(&mut report, s, sw, alpha, k, &sh, &op, &at)
+    {
+        report.seconds = start.elapsed().as_secs_f64();
+        return report;
+    }
     let est = |op: &Coupled, warm: Option<Vec<Matrix>>, tol: Option<f64>, its: &mut usize| {
         let (rho, x, n) = op.perron_within(warm, &pi, tol);
         *its += n;
@@ -962,13 +980,31 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
     } else {
         above(&op).or_else(|| below(&op))
     };
-    report.mean_square_stable = match &shown {
+    certify(&mut report, s, sw, alpha, k, &shown);
+    its += op.amplified_applications.get();
+    s_star(&mut report, &at, &est, Estimate { rho: e.rho, x: e.x }, &mut its);
+    report.iterations = its;
+    report.seconds = start.elapsed().as_secs_f64();
+    report
+}
+
+/// The verdict from the tuple that shows it, its certificate file
+/// checked as `rcons verify` checks it (the file kept when it holds).
+fn certify(
+    report: &mut SwitchingReport,
+    s: &Scenario,
+    sw: &MarkovSwitching,
+    alpha: f64,
+    k: &Matrix,
+    shown: &Option<(&str, Vec<Matrix>)>,
+) {
+    report.mean_square_stable = match shown {
         Some((kind, _)) => Some(*kind == "lyapunov"),
         None if report.rho_upper.is_some_and(|u| u <= 1.0) => Some(true),
         None if report.rho_lower >= 1.0 => Some(false),
         None => None,
     };
-    if let Some((kind, x)) = &shown {
+    if let Some((kind, x)) = shown {
         let operators = sw
             .modes
             .iter()
@@ -985,11 +1021,103 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
             report.certificate = Some(v);
         }
     }
+}
+
+/// The narrowest of [`WIDTHS`] at which `check` holds, by bisection over
+/// them (a check that holds at a width holds, as a rule, at the wider
+/// ones), the first probe at 1e-5, where most networks' checks first hold.
+fn narrowest(check: &mut dyn FnMut(f64) -> bool) -> Option<f64> {
+    let mut pass = None;
+    let (mut a, mut b) = (0usize, WIDTHS.len());
+    let mut first = WIDTHS.iter().position(|&w| w == 1e-5);
+    while a < b {
+        let m = first.take().unwrap_or((a + b) / 2);
+        if check(WIDTHS[m]) {
+            pass = Some(WIDTHS[m]);
+            b = m;
+        } else {
+            a = m + 1;
+        }
+    }
+    pass
+}
+
+/// [`analyze`] where the modes share their mean closed loop
+/// ([`shared`]): the estimates and tuples through the noise coordinates,
+/// every bracket and verdict checked on `op` as on the general path
+/// (upper ends and Lyapunov verdicts from `(θ − 𝒯)⁻¹(I)`, lower ends and
+/// instability from the Perron tuple). False (the report untouched)
+/// where the mean dynamics are not stable or the first estimate fails
+/// (the noise does not reach the slowest mean mode): the general path
+/// then runs.
+#[allow(clippy::too_many_arguments)]
+fn analyze_shared(
+    report: &mut SwitchingReport,
+    s: &Scenario,
+    sw: &MarkovSwitching,
+    alpha: f64,
+    k: &Matrix,
+    sh: &shared::SharedMean,
+    op: &Coupled,
+    at: &dyn Fn(f64) -> Result<Coupled, String>,
+) -> bool {
+    let mut its = 0;
+    if sh.mean_radius >= 1.0 {
+        return false;
+    }
+    let Some((rho, x)) = sh.perron_tuple(1.0, &mut its) else {
+        return false;
+    };
+    report.method = "noise coordinates".into();
+    report.rho = rho;
+    let below_at = |op: &Coupled, theta: f64, scale: f64, its: &mut usize| {
+        let z = sh.lyapunov_tuple(theta, scale, its);
+        z.and_then(|z| op.below_tuple(&z, theta))
+    };
+    let upper = narrowest(&mut |w| below_at(op, rho * (1.0 + w), 1.0, &mut its).is_some());
+    report.rho_upper = upper.map(|w| rho * (1.0 + w));
+    let lower = narrowest(&mut |w| op.at_least_or_amplified_tuple(&x, rho, rho * (1.0 - w)).is_some());
+    report.rho_lower = lower.map_or(0.0, |w| rho * (1.0 - w));
+    let shown = if rho < 1.0 {
+        below_at(op, 1.0, 1.0, &mut its)
+            .or_else(|| op.below_or_lyapunov_tuple(&x, rho, 1.0))
+            .map(|t| ("lyapunov", t))
+    } else {
+        op.at_least_or_amplified_tuple(&x, rho, 1.0)
+            .map(|t| ("unstable", t))
+    };
+    certify(report, s, sw, alpha, k, &shown);
     its += op.amplified_applications.get();
-    s_star(&mut report, &at, &est, Estimate { rho: e.rho, x: e.x }, &mut its);
+    // s*: ρ(M_s(1)) = 1 (the mean dynamics stable); its bracket's ends
+    // checked: below from (I − 𝒯_s)⁻¹(I), above from the Perron tuple.
+    if let Some(s_hat) = sh.s_star(&mut its) {
+        if s_hat > S_STAR_LIMIT {
+            report.s_star_unbounded =
+                at(S_STAR_LIMIT).is_ok_and(|o| below_at(&o, 1.0, S_STAR_LIMIT, &mut its).is_some());
+        } else {
+            report.s_star = Some(s_hat);
+            let low = narrowest(&mut |w| {
+                let sl = s_hat * (1.0 - w);
+                at(sl).is_ok_and(|o| below_at(&o, 1.0, sl, &mut its).is_some())
+            });
+            let high = narrowest(&mut |w| {
+                let shi = s_hat * (1.0 + w);
+                let Some((r, xh)) = sh.perron_tuple(shi, &mut its) else {
+                    return false;
+                };
+                at(shi).is_ok_and(|o| {
+                    let holds = o.at_least_or_amplified_tuple(&xh, r, 1.0).is_some();
+                    its += o.amplified_applications.get();
+                    holds
+                })
+            });
+            if let (Some(a), Some(b)) = (low, high) {
+                report.s_star_bracket = Some([s_hat * (1.0 - a), s_hat * (1.0 + b)]);
+            }
+        }
+    }
     report.iterations = its;
-    report.seconds = start.elapsed().as_secs_f64();
-    report
+    true
 }
 
 /// The tolerance of a steering estimate in the s* search between ends
@@ -1158,23 +1286,6 @@ fn s_star(
     // width of WIDTHS found by bisection over them (a check that holds at
     // a width holds, as a rule, at the wider ones): three or four strict
     // estimates a side instead of up to nine.
-    let narrowest = |check: &mut dyn FnMut(f64) -> bool| -> Option<f64> {
-        let mut pass = None;
-        let (mut a, mut b) = (0usize, WIDTHS.len());
-        // The first probe at 1e-5, where most networks' checks first
-        // hold (the middle of the list before the 3's were added).
-        let mut first = WIDTHS.iter().position(|&w| w == 1e-5);
-        while a < b {
-            let m = first.take().unwrap_or((a + b) / 2);
-            if check(WIDTHS[m]) {
-                pass = Some(WIDTHS[m]);
-                b = m;
-            } else {
-                a = m + 1;
-            }
-        }
-        pass
-    };
     let low = narrowest(&mut |w| {
         let sl = s_hat * (1.0 - w);
         at(sl).is_ok_and(|op| {
