@@ -642,10 +642,18 @@ fn a_transition_probability_is_a_sweep_axis_with_its_row_kept_stochastic() {
 
 #[test]
 fn the_critical_entry_probability_of_a_bad_mode_brackets_the_dense_boundary() {
+    // The bad mode on the same graph (the shared-mean path) and on a path
+    // graph (the general path).
+    for (graph, variance) in [("", 2.5), ("[markov.mode.graph]\nfamily = \"path\"\n", 3.0)] {
+        critical_entry_probability(graph, variance);
+    }
+}
+
+fn critical_entry_probability(bad_graph: &str, variance: f64) {
     let text = |p12: f64| {
         format!(
             "{HEAD}[markov]\ntransition = [[{}, {p12}], [0.4, 0.6]]\n\
-             [[markov.mode]]\nname = \"calm\"\n[[markov.mode]]\nname = \"bad\"\n[markov.mode.channel]\nvariance = 2.5\n",
+             [[markov.mode]]\nname = \"calm\"\n[[markov.mode]]\nname = \"bad\"\n{bad_graph}[markov.mode.channel]\nvariance = {variance}\n",
             1.0 - p12
         )
     };

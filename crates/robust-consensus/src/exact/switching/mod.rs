@@ -1311,6 +1311,78 @@ fn s_star(
     }
 }
 
+/// [`critical_transition`] where the modes share their mean closed loop
+/// at every probability ([`shared`]): the side of 1 from `ρ(M(1))`
+/// (`ρ(𝒯) < 1 ⟺ ρ(M(1)) < 1`), bisected to `1e-10` of the range; the
+/// bracket's ends checked on the dense operator, the stable side from
+/// `(I − 𝒯)⁻¹(I)`, the other from the Perron tuple. None where the path
+/// does not apply (the general one then runs).
+fn critical_transition_shared(
+    operators: &[Operator],
+    from: usize,
+    to: usize,
+    top: f64,
+    transition: &dyn Fn(f64) -> Vec<Vec<f64>>,
+    at: &dyn Fn(f64) -> Result<Coupled, String>,
+) -> Option<CriticalTransition> {
+    let shared_at =
+        |p: f64| shared::SharedMean::of(operators, &transition(p)).filter(|sh| sh.mean_radius < 1.0);
+    let mut its = 0;
+    // ln ρ(M(1)) at p: negative where consensus holds.
+    let side = |p: f64, its: &mut usize| -> Option<f64> {
+        let sh = shared_at(p)?;
+        let ker = sh.kernel(1.0)?;
+        let (mu, _) = sh.perron(&ker, 1.0, None, its)?;
+        Some(mu.max(1e-300).ln())
+    };
+    let (f_lo, f_hi) = (side(0.0, &mut its)?, side(top, &mut its)?);
+    let stable_at = |p: f64, its: &mut usize| -> Option<bool> {
+        let sh = shared_at(p)?;
+        let op = at(p).ok()?;
+        if sh
+            .lyapunov_tuple(1.0, 1.0, its)
+            .and_then(|z| op.below_tuple(&z, 1.0))
+            .is_some()
+        {
+            return Some(true);
+        }
+        let (rho, x) = sh.perron_tuple(1.0, its)?;
+        op.at_least_tuple(&x, 1.0).filter(|_| rho >= 1.0).map(|_| false)
+    };
+    let mut out = CriticalTransition {
+        from,
+        to,
+        range: [0.0, top],
+        value: None,
+        bracket: None,
+        stable_at_ends: [stable_at(0.0, &mut its), stable_at(top, &mut its)],
+    };
+    if (f_lo < 0.0) == (f_hi < 0.0) {
+        return Some(out);
+    }
+    let (mut a, mut b) = (0.0, top);
+    while b - a > 1e-10 * top.max(1e-300) {
+        let mid = 0.5 * (a + b);
+        if (side(mid, &mut its)? < 0.0) == (f_lo < 0.0) {
+            a = mid;
+        } else {
+            b = mid;
+        }
+    }
+    let p_hat = 0.5 * (a + b);
+    out.value = Some(p_hat);
+    let stable_low = f_lo < 0.0;
+    for w in WIDTHS {
+        let (pa, pb) = ((p_hat - w * top).max(0.0), (p_hat + w * top).min(top));
+        let (sa, sb) = (stable_at(pa, &mut its), stable_at(pb, &mut its));
+        if sa == Some(stable_low) && sb == Some(!stable_low) {
+            out.bracket = Some([pa, pb]);
+            break;
+        }
+    }
+    Some(out)
+}
+
 /// The exact `D(k)`, `k = 0..=steps`, of a switching network from the
 /// initial states `x0` (a random start: its covariance) and the scenario's
 /// initial mode distribution: `X_t(0) = P(θ(0) = t)·E[e(0)e(0)ᵀ]`,
@@ -1437,6 +1509,20 @@ pub fn critical_transition(
         m.transition[i][i] = top - p;
         Coupled::of(s, &m, alpha, k, 1.0)
     };
+    let operators: Vec<Operator> = sw
+        .modes
+        .iter()
+        .map(|m| mode_operator(s, &m.graph, &m.channels, alpha, k, 1.0))
+        .collect();
+    let transition = |p: f64| {
+        let mut t = sw.transition.clone();
+        t[i][j] = p;
+        t[i][i] = top - p;
+        t
+    };
+    if let Some(out) = critical_transition_shared(&operators, from, to, top, &transition, &at) {
+        return Ok(out);
+    }
     let pi = sw.stationary();
     let verdict = |op: &Coupled, x: &[Matrix], rho: f64| -> Option<bool> {
         if op.below_or_lyapunov(x, rho, 1.0) {
