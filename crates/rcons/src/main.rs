@@ -584,9 +584,10 @@ fn run(cli: Cli) -> Result<(), Failure> {
             );
             let format = tag.get("format").and_then(|f| f.as_str());
             if format != Some(single) && format != Some(switching) {
+                // Missing, or whatever JSON value it is (`3`, `"v2"`).
+                let given = tag.get("format").map_or("missing".to_string(), |f| f.to_string());
                 return Err(malformed(&format!(
-                    "format: {}: expected \"{single}\" or \"{switching}\"",
-                    format.map_or("missing".to_string(), |f| format!("\"{f}\""))
+                    "format: {given}: expected \"{single}\" or \"{switching}\""
                 )));
             }
             let v = if format == Some(switching) {

@@ -45,6 +45,16 @@ fn opt(x: Option<f64>, none: &str) -> String {
     x.map_or_else(|| none.to_string(), num)
 }
 
+/// A largest tolerated variance: a negative margin (the JSON keeps it)
+/// means even the noise-free condition fails, and no variance is
+/// tolerated.
+fn tolerated(x: Option<f64>, what: &str) -> String {
+    match x {
+        Some(v) if v < 0.0 => format!("none: {what} fails even without noise (margin {})", num(v)),
+        other => opt(other, "-"),
+    }
+}
+
 fn list<T: ToString>(items: &[T]) -> String {
     items
         .iter()
@@ -251,7 +261,7 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
                 t.row("δ interval [√LHS, 1/M(A))", interval);
             }
             t.row("δ certifies K", yes(s.certified.unwrap_or(false)));
-            t.row("max σ²_max, this α", opt(s.max_sigma2_max, "-"));
+            t.row("max σ²_max, this α", tolerated(s.max_sigma2_max, "the condition"));
             t.row(
                 "max σ²_max, best α",
                 opt(s.max_sigma2_max_optimal_alpha, "unbounded (M(A) = 1)"),
@@ -267,7 +277,10 @@ pub fn analysis(a: &Analysis, source: &str) -> String {
                     },
                 ),
             );
-            t.row("certified σ²_max, this K", opt(s.certified_sigma2_max, "-"));
+            t.row(
+                "certified σ²_max, this K",
+                tolerated(s.certified_sigma2_max, "the certificate of this K (δ̆)"),
+            );
             t.row(
                 "optimal α, Remark 2 α",
                 format!("{}, {}", opt(s.optimal_alpha, "-"), opt(s.remark2_alpha, "-")),
@@ -352,10 +365,20 @@ fn switching_section(t: &mut Table, a: &Analysis) {
         };
         t.row(&format!("critical p[{}][{}]", c.from, c.to), what);
     }
+    let how = if e.method == "noise coordinates" {
+        "noise coordinates: the modes share one mean loop; "
+    } else {
+        "dense, "
+    };
+    let what = if e.method == "noise coordinates" {
+        "applications of M(θ) and of the operator"
+    } else {
+        "applications of the operator"
+    };
     t.row(
         "time",
         format!(
-            "{:.3} s (dense, (N − 1)·n = {}, {} applications of the operator)",
+            "{:.3} s ({how}(N − 1)·n = {}, {} {what})",
             e.seconds, e.dimension, e.iterations
         ),
     );

@@ -912,6 +912,7 @@ fn a_tampered_certificate_fails_and_a_malformed_one_is_bad_input() {
         (serde_json::json!({"X": [[1.0]]}), "X: must be 10 × 10"),
         (serde_json::json!({"kind": "magic"}), "kind: \"magic\""),
         (serde_json::json!({"format": "other/1"}), "format"),
+        (serde_json::json!({"format": 3}), "format: 3: expected"),
     ] {
         let mut m = c.clone();
         for (k, v) in edit.as_object().unwrap() {

@@ -171,7 +171,8 @@ fn every_topology_coupling_and_channel_kind_matches_the_dense_reference() {
 
 #[test]
 fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_dense_reference() {
-    // Same graph and means in every mode, only the variances differ: the
+    // Same graph and means in every mode, only the variances differ (on
+    // undirected and leader-follower graphs): the
     // shared-mean path (`switching::shared`), against the dense reference
     // of the whole coupled operator, its verdict certified, and its s*
     // bracket against the dense ρ at both ends.
@@ -182,31 +183,37 @@ fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_den
     let cases = [
         (
             "a jammer on a cycle",
-            "agents = 6\nfamily = \"cycle\"",
+            "topology = \"undirected\"\nagents = 6\nfamily = \"cycle\"",
             "variance = 0.2".to_string(),
             format!("{two}[markov.mode.channel]\nvariance = 0.9\n"),
         ),
         (
             "reciprocal coupling on a random regular graph",
-            "agents = 8\nfamily = \"random-regular\"\ndegree = 3\nseed = 5",
+            "topology = \"undirected\"\nagents = 8\nfamily = \"random-regular\"\ndegree = 3\nseed = 5",
             "variance = 0.2\ncoupling = \"reciprocal\"".to_string(),
             format!("{two}[markov.mode.channel]\nvariance = 0.6\n"),
         ),
         (
             "input channels: input × link terms of order two in s",
-            "agents = 5\nfamily = \"cycle\"",
+            "topology = \"undirected\"\nagents = 5\nfamily = \"cycle\"",
             "variance = 0.2\ninput_variance = 0.1".to_string(),
             format!("{two}[markov.mode.channel]\nvariance = 0.1\ninput_variance = 0.4\n"),
         ),
         (
             "unstable: a loud jammer",
-            "agents = 6\nfamily = \"cycle\"",
+            "topology = \"undirected\"\nagents = 6\nfamily = \"cycle\"",
             "variance = 0.2".to_string(),
             format!("{two}[markov.mode.channel]\nvariance = 9.5\n"),
         ),
         (
+            "leader-follower, a jammer, input channels",
+            "topology = \"leader-follower\"\nagents = 6\nfamily = \"path\"\npinned = [2, 5]",
+            "variance = 0.2\ninput_variance = 0.05".to_string(),
+            format!("{two}[markov.mode.channel]\nvariance = 0.7\n"),
+        ),
+        (
             "three modes in a cycle (complex eigenvalues of P)",
-            "agents = 5\nfamily = \"path\"",
+            "topology = \"undirected\"\nagents = 5\nfamily = \"path\"",
             "variance = 0.1".to_string(),
             "transition = [[0.1, 0.9, 0.0], [0.0, 0.1, 0.9], [0.9, 0.0, 0.1]]\n\
              [[markov.mode]]\nname = \"a\"\n\
@@ -230,7 +237,7 @@ fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_den
                     .join("\n")
             };
             format!(
-                "{agent}[graph]\ntopology = \"undirected\"\n{graph}\n[channel]\n{}\n[markov]\n{}",
+                "{agent}[graph]\n{graph}\n[channel]\n{}\n[markov]\n{}",
                 sc(&channel),
                 sc(&markov)
             )

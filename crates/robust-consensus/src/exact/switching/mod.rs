@@ -64,17 +64,34 @@
 //! within a thousand times that of `ρ̂ = 1`. None of them enters a bracket:
 //! the bracket's ends are strict estimates, checked.
 //!
+//! # Modes that share their mean closed loop
+//!
+//! Where every mode has the same graph and means and only the variances
+//! differ (a jammer, interference regimes: [`shared`] says exactly when),
+//! `𝒯 = 𝒯₀ + ℰ𝒞` with one mean part, and everything above is found through
+//! the noise coordinates instead of Arnoldi on the whole tuple: `ρ̂` as the
+//! root of `ρ(M(θ)) = 1`, the Perron tuple `(ρ̂ − 𝒯₀)⁻¹ℰγ`, `ŝ*` from
+//! `ρ(M_s(1)) = 1` (`1/ρ(M(1))` without input × link terms), and for the
+//! checks below θ the tuple `(θ − 𝒯)⁻¹(I)`, whose margin `θZ − 𝒯(Z) = I`
+//! does not shrink with `θ − ρ`. The checks themselves are the same, on the
+//! same dense operators; the report says which path ran
+//! ([`SwitchingReport::method`]). So does the critical transition
+//! probability ([`critical_transition`]: the side of 1 from `ρ(M(1))`).
+//!
 //! # How far it scales
 //!
 //! An application of `𝒯` costs `O(d²·nnz)` per mode (`nnz` the entries
 //! of a row of `Â`: the Laplacian's pattern times `n`), the Arnoldi basis
 //! `36·S·d(d+1)/2` numbers, streamed from memory two or three times per
-//! application. Measured (README, performance): double integrators on a
-//! ring of 100 agents (`d = 198`), two modes, 6–8 s; four modes with
-//! different graphs 22 s; with 300 agents (`d = 598`) the first strict
-//! estimate alone takes over ten minutes. Where the modes' slow dynamics
-//! nearly tie, thousands of applications are needed.
-
+//! application. Where the modes' slow dynamics nearly tie, thousands of
+//! applications are needed. Measured (README, performance, on a Zen 5
+//! machine): double integrators on a ring of 100 agents (`d = 198`), two
+//! modes, 2.5 s; four modes with different graphs 13 s; 300 agents on a
+//! random 6-regular graph (`d = 598`), two modes with different graphs,
+//! 80–120 s. On the shared-mean path an application of `M(θ)` costs four
+//! products of side `N − 1` and a kernel `(N − 1)²/2` systems of side
+//! `S·n²`: the jammed ring of 300 agents in 33 s (375 s by Arnoldi).
+//!
 use std::time::Instant;
 
 use serde::Serialize;

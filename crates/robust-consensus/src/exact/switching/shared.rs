@@ -5,7 +5,8 @@
 //! # When it applies
 //!
 //! Every mode has the same agents, gain, graph and mean gains `μ_ij`, with
-//! `L_μ` symmetric (undirected links of equal means both ways, no leader),
+//! `L_μ` symmetric (undirected links of equal means both ways; for a
+//! leader-follower network, the followers' block `L₁`, pinning included),
 //! single-input agents (`m = 1`), and at least one noise term: the modes
 //! differ only in their variances — a jammer, an interference regime, the
 //! network-wide bursty channel. (Dropout modes of different delivery
@@ -49,7 +50,11 @@
 //! products of side `N − 1` per mode and a few entries of `U Q_t Uᵀ` per
 //! term. A tuple in `η` is taken to the reference coordinates
 //! `e_i = x_i − x_r` of the checks by `e = (R ⊗ I)η`, `R = S_e U` (row
-//! `i ≠ r`: `U[i, ·] − U[r, ·]`).
+//! `i ≠ r`: `U[i, ·] − U[r, ·]`). Leader-follower networks are already in
+//! the followers' coordinates `e = x_followers − 1 ⊗ x_leader`: there `U`
+//! is the eigenbasis of `L₁` (no lift, no consensus mode), `R = U`, and the
+//! terms' `u` and `v` are taken to those coordinates as the checker takes
+//! them (`Su`, `v` without the leader).
 //!
 //! # Lyapunov tuples
 //!
@@ -140,7 +145,7 @@ impl SharedMean {
     pub fn of(ops: &[Operator], p: &[Vec<f64>]) -> Option<SharedMean> {
         let o = ops.first()?;
         let n = o.a.len();
-        if o.leader || o.b.first().map_or(0, Vec::len) != 1 || n == 0 {
+        if o.b.first().map_or(0, Vec::len) != 1 || n == 0 {
             return None;
         }
         let same = |q: &Operator| {
@@ -159,6 +164,30 @@ impl SharedMean {
         let na = o.agents;
         let reciprocal = o.coupling == "reciprocal";
         let sn = ops.len();
+        let r = o.reference - 1;
+        // The space the modes live in: all agents (undirected: the
+        // quotient by 𝟙 via U ⊥ 𝟙), or the followers (leader-follower:
+        // `e = x_followers − 1 ⊗ x_leader` itself, `L₁` their block of L).
+        let leader = o.leader;
+        let red = |i: usize| if i < r { i } else { i - 1 };
+        let space = |u: &SparseVec, injected: bool| -> SparseVec {
+            if !leader {
+                return u.clone();
+            }
+            // Injection: `S u` (`u_l − u_r`); readout: `v` without r.
+            let ur: f64 = u.iter().filter(|&&(j, _)| j == r).map(|&(_, c)| c).sum();
+            if injected && ur != 0.0 {
+                let mut dense = vec![-ur; na - 1];
+                for &(j, c) in u.iter().filter(|&&(j, _)| j != r) {
+                    dense[red(j)] += c;
+                }
+                return dense.into_iter().enumerate().filter(|&(_, c)| c != 0.0).collect();
+            }
+            u.iter()
+                .filter(|&&(j, _)| j != r)
+                .map(|&(j, c)| (red(j), c))
+                .collect()
+        };
         let mut lap: Option<Matrix> = None;
         let mut index = std::collections::HashMap::new();
         let mut group_index = std::collections::HashMap::new();
@@ -176,6 +205,7 @@ impl SharedMean {
                 }
             }
             for (u, v, w, order) in full {
+                let (u, v) = (space(&u, true), space(&v, false));
                 let g = *group_index.entry(bits(&u)).or_insert_with(|| {
                     groups.push(u.clone());
                     groups.len() - 1
@@ -192,23 +222,33 @@ impl SharedMean {
                 terms[c].w[s] += w;
             }
         }
-        let mut l = lap?;
-        if terms.is_empty() || (0..na).any(|i| (0..i).any(|j| l[(i, j)] != l[(j, i)])) {
+        let full_l = lap?;
+        let mut l = if leader {
+            Matrix::from_fn(na - 1, na - 1, |i, j| {
+                full_l[(if i < r { i } else { i + 1 }, if j < r { j } else { j + 1 })]
+            })
+        } else {
+            full_l
+        };
+        let side = l.nrows();
+        if terms.is_empty() || (0..side).any(|i| (0..i).any(|j| l[(i, j)] != l[(j, i)])) {
             return None;
         }
-        // Lift the consensus mode above the others (Gershgorin), so the
-        // first N − 1 eigenvectors span 𝟙^⊥.
-        let bound = (0..na)
-            .map(|i| (0..na).map(|j| l[(i, j)].abs()).sum::<f64>())
-            .fold(0.0, f64::max);
-        let c = (2.0 * bound + 1.0) / na as f64;
-        for j in 0..na {
-            for i in 0..na {
-                l[(i, j)] += c;
+        let nm = na - 1;
+        if !leader {
+            // Lift the consensus mode above the others (Gershgorin), so
+            // the first N − 1 eigenvectors span 𝟙^⊥.
+            let bound = (0..na)
+                .map(|i| (0..na).map(|j| l[(i, j)].abs()).sum::<f64>())
+                .fold(0.0, f64::max);
+            let c = (2.0 * bound + 1.0) / na as f64;
+            for j in 0..na {
+                for i in 0..na {
+                    l[(i, j)] += c;
+                }
             }
         }
         let e = l.self_adjoint_eigen(faer::Side::Lower).ok()?;
-        let nm = na - 1;
         let lambda: Vec<f64> = (0..nm).map(|k| e.S().column_vector()[k]).collect();
         let u = e.U().subcols(0, nm).to_owned();
         let a = crate::linalg::from_rows(&o.a);
@@ -222,13 +262,18 @@ impl SharedMean {
             .iter()
             .map(|fk| crate::linalg::spectral_radius(fk.as_ref()).powi(2))
             .fold(0.0, f64::max);
-        let r = o.reference - 1;
+        // `e = (R ⊗ I)η`: `R = S_e U` (row i ≠ r: `U[i, ·] − U[r, ·]`), or
+        // `U` itself for the followers.
         let d = nm * n;
         let mut to_reference = Matrix::zeros(d, d);
         for i in (0..na).filter(|&i| i != r) {
-            let ii = if i < r { i } else { i - 1 };
+            let ii = red(i);
             for kk in 0..nm {
-                let v = u[(i, kk)] - u[(r, kk)];
+                let v = if leader {
+                    u[(ii, kk)]
+                } else {
+                    u[(i, kk)] - u[(r, kk)]
+                };
                 for a in 0..n {
                     to_reference[(ii * n + a, kk * n + a)] = v;
                 }
@@ -373,7 +418,7 @@ impl SharedMean {
 
     /// `ĝ^s = Uᵀ(Σ_g γ_{s,g} u_g u_gᵀ)U` of every mode.
     fn injected(&self, gamma: &[f64]) -> Vec<Matrix> {
-        let (na, nm, gl) = (self.agents, self.agents - 1, self.groups.len());
+        let (na, nm, gl) = (self.u.nrows(), self.agents - 1, self.groups.len());
         (0..self.modes())
             .map(|s| {
                 let mut gu = Matrix::zeros(na, nm);
