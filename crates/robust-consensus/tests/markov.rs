@@ -615,13 +615,11 @@ fn the_switching_monte_carlo_of_two_input_agents_runs_in_the_lanes_and_follows_t
     monte_carlo_follows_the_exact_mean_square(&s, NoiseSampling::Aggregated, "dropout on each lane's mode");
 }
 
-#[test]
-fn a_transition_probability_is_a_sweep_axis_with_its_row_kept_stochastic() {
-    use robust_consensus::sweep::Sweep;
-    let markov = "[markov]\ntransition = [[0.9, 0.1], [0.4, 0.6]]\n\
-        [[markov.mode]]\nname = \"calm\"\n[[markov.mode]]\nname = \"noisy\"\n[markov.mode.channel]\nvariance = 1.2\n";
-    let sweep = Sweep::from_toml(
-        &format!("{HEAD}{markov}[sweep]\n\"markov.transition[1][2]\" = [0.05, 0.3, 0.6]\n"),
+/// The sweep `[markov]` + `[sweep] axis = values` on [`HEAD`] and its ρ
+/// column at every point.
+fn swept_rho(markov: &str, axis: &str, values: &[f64]) -> Vec<f64> {
+    let sweep = robust_consensus::sweep::Sweep::from_toml(
+        &format!("{HEAD}{markov}[sweep]\n\"{axis}\" = {values:?}\n"),
         Path::new("."),
     )
     .expect("a sweep");
@@ -630,10 +628,21 @@ fn a_transition_probability_is_a_sweep_axis_with_its_row_kept_stochastic() {
         .iter()
         .position(|h| h == "spectral_radius")
         .expect("a ρ column");
+    (0..values.len())
+        .map(|p| {
+            let row = sweep.evaluate(p);
+            row.split(',').nth(col).unwrap().parse().expect("ρ at the point")
+        })
+        .collect()
+}
+
+#[test]
+fn a_transition_probability_is_a_sweep_axis_with_its_row_kept_stochastic() {
+    let markov = "[markov]\ntransition = [[0.9, 0.1], [0.4, 0.6]]\n\
+        [[markov.mode]]\nname = \"calm\"\n[[markov.mode]]\nname = \"noisy\"\n[markov.mode.channel]\nvariance = 1.2\n";
+    let rhos = swept_rho(markov, "markov.transition[1][2]", &[0.05, 0.3, 0.6]);
     let mut last = 0.0;
-    for (p, enter) in [0.05, 0.3, 0.6].into_iter().enumerate() {
-        let row = sweep.evaluate(p);
-        let rho: f64 = row.split(',').nth(col).unwrap().parse().expect("ρ at the point");
+    for (p, (enter, rho)) in [0.05, 0.3, 0.6].into_iter().zip(rhos).enumerate() {
         // The same point written by hand: p_11 = 1 − p_12.
         let direct = scenario(&format!(
             "{HEAD}[markov]\ntransition = [[{}, {enter}], [0.4, 0.6]]\n\
@@ -644,6 +653,48 @@ fn a_transition_probability_is_a_sweep_axis_with_its_row_kept_stochastic() {
         assert!((rho - want).abs() <= 1e-8 * want, "point {p}: {rho} vs {want}");
         assert!(rho > last, "ρ grows with the entry probability of the noisy mode");
         last = rho;
+    }
+}
+
+#[test]
+fn a_modes_own_variance_is_a_sweep_axis() {
+    use robust_consensus::sweep::Sweep;
+    // The noisy mode's own variance (overridden) and the calm mode's
+    // (which does not override it before the axis sets it).
+    let markov = "[markov]\ntransition = [[0.9, 0.1], [0.4, 0.6]]\n\
+        [[markov.mode]]\nname = \"calm\"\n[[markov.mode]]\nname = \"noisy\"\n[markov.mode.channel]\nvariance = 1.2\n";
+    for (mode, values) in [(2, [0.5, 1.5, 3.0]), (1, [0.1, 0.3, 0.6])] {
+        let rhos = swept_rho(markov, &format!("markov.mode[{mode}].channel.variance"), &values);
+        let mut last = 0.0;
+        for (p, (v, rho)) in values.into_iter().zip(rhos).enumerate() {
+            // The same point written by hand.
+            let (v1, v2) = if mode == 2 { (0.2, v) } else { (v, 1.2) };
+            let direct = scenario(&format!(
+                "{HEAD}[markov]\ntransition = [[0.9, 0.1], [0.4, 0.6]]\n\
+                 [[markov.mode]]\nname = \"calm\"\n[markov.mode.channel]\nvariance = {v1}\n\
+                 [[markov.mode]]\nname = \"noisy\"\n[markov.mode.channel]\nvariance = {v2}\n"
+            ));
+            let want = dense_coupled_rho(&direct);
+            assert!(
+                (rho - want).abs() <= 1e-8 * want,
+                "mode {mode} point {p}: {rho} vs {want}"
+            );
+            assert!(rho > last, "ρ grows with the mode's variance");
+            last = rho;
+        }
+    }
+    // A mode that does not exist, a key no [channel] has: named.
+    for (axis, needle) in [
+        ("markov.mode[3].channel.variance", "out of range"),
+        ("markov.mode[1].channel.colour", "not a numeric field"),
+    ] {
+        let e = Sweep::from_toml(
+            &format!("{HEAD}{markov}[sweep]\n\"{axis}\" = [0.5]\n"),
+            Path::new("."),
+        )
+        .map(|sw| sw.evaluate(0))
+        .unwrap_or_else(|e| e.to_string());
+        assert!(e.contains(axis) && e.contains(needle), "{axis}: {e}");
     }
 }
 

@@ -8,7 +8,14 @@
 //! "graph.agents" = [10, 20, 50]                               # integer field
 //! "channel.input_variance" = { from = 1e-3, to = 10, steps = 9, log = true }
 //! "agent.A[1][2]" = [0.5, 1.0]                                # a matrix entry (1-based)
+//! "markov.mode[2].channel.variance" = [0.5, 1.0, 2.0]         # a mode's own value
 //! ```
+//!
+//! `markov.mode[i].graph.<key>` and `markov.mode[i].channel.<key>` take
+//! the keys `graph.<key>` and `channel.<key>` take (per-link and
+//! per-input entries too), written into the `i`-th `[[markov.mode]]`
+//! (1-based) as its override of that key: set there even where the mode
+//! did not override it before.
 //!
 //! A linear range has the values `from + (to − from)·i/(steps − 1)`,
 //! `i = 0..steps` (the last one exactly `to`; `steps = 1` gives `from`);
@@ -84,7 +91,8 @@ use crate::scenario::MODEL_PARAMETERS;
 pub const NUMERIC_FIELDS: &str = "agent.A[i][j], agent.B[i][j], graph.{agents, seed, rows, cols, neighbors, degree, p, rewire, radius}, \
 channel.{variance, delivery, half_width, k_factor, omega, p_good_to_bad, p_bad_to_good, loss_good, loss_bad, input_variance}, \
 channel.link[k].<model parameter>, channel.input[k].variance, protocol.{alpha, delta, Q}, protocol.Q[i][j], \
-simulation.{runs, steps, seed, x0_scale}, simulation.x0[i][j], markov.transition[i][j]; and protocol.gain = [\"mare\", \"exact-optimal\"]";
+simulation.{runs, steps, seed, x0_scale}, simulation.x0[i][j], markov.transition[i][j], \
+markov.mode[i].graph.<graph key>, markov.mode[i].channel.<channel key> (a mode's own value); and protocol.gain = [\"mare\", \"exact-optimal\"]";
 
 fn parse_path(name: &str) -> Option<Vec<Segment>> {
     let mut out = Vec::new();
@@ -120,6 +128,13 @@ fn parse_path(name: &str) -> Option<Vec<Segment>> {
 /// The kind of the field `name`, or why it cannot be an axis.
 fn field_kind(name: &str, path: &[Segment]) -> Result<FieldKind, AxisError> {
     let shape: Vec<(&str, usize)> = path.iter().map(|s| (s.key.as_str(), s.indices.len())).collect();
+    // A mode's own `[graph]` and `[channel]` keys: the same fields under
+    // `markov.mode[i].` (the mode then overrides that key).
+    if let [("markov", 0), ("mode", 1), rest @ ..] = shape.as_slice()
+        && matches!(rest.first(), Some(("graph" | "channel", 0)))
+    {
+        return field_kind(name, &path[2..]);
+    }
     let kind = match shape.as_slice() {
         [("agent", 0), ("A" | "B", 2)] => Some(FLOAT),
         [("graph", 0), (k, 0)] => match *k {

@@ -30,8 +30,10 @@
 //! other entries. The metrics `spectral_radius`, `mean_square_stable` and
 //! `critical_scale` are then those of the coupled analysis
 //! ([`crate::exact::switching`]); `critical_sigma2_max` and the theorem's
-//! columns are empty (the theorems do not cover switching). A map over
-//! (the bad mode's entry probability, a variance) draws the exact boundary.
+//! columns are empty (the theorems do not cover switching). A mode's own
+//! keys are axes too (`"markov.mode[2].channel.variance"`: [`axis`]), so a
+//! map over (the bad mode's entry probability, the bad mode's variance)
+//! draws the exact boundary (`examples/sweeps/markov-jammer-map.toml`).
 //!
 //! # Points
 //!
