@@ -171,7 +171,7 @@ fn every_topology_coupling_and_channel_kind_matches_the_dense_reference() {
 
 #[test]
 fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_dense_reference() {
-    // Same graph and means in every mode, only the variances differ (on
+    // Same graph in every mode, the variances and deliveries differ (on
     // undirected and leader-follower graphs): the
     // shared-mean path (`switching::shared`), against the dense reference
     // of the whole coupled operator, its verdict certified, and its s*
@@ -204,6 +204,18 @@ fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_den
             "topology = \"undirected\"\nagents = 6\nfamily = \"cycle\"",
             "variance = 0.2".to_string(),
             format!("{two}[markov.mode.channel]\nvariance = 9.5\n"),
+        ),
+        (
+            "a bursty loss: dropout, a delivery per mode",
+            "topology = \"undirected\"\nagents = 6\nfamily = \"ring-lattice\"\nneighbors = 1",
+            "model = \"dropout\"\ndelivery = 0.9".to_string(),
+            format!("{two}[markov.mode.channel]\ndelivery = 0.4\n"),
+        ),
+        (
+            "a gaussian mode and a dropout mode, leader-follower",
+            "topology = \"leader-follower\"\nagents = 5\nfamily = \"cycle\"\npinned = [2, 3]",
+            "variance = 0.25".to_string(),
+            format!("{two}[markov.mode.channel]\nmodel = \"dropout\"\ndelivery = 0.6\n"),
         ),
         (
             "leader-follower, a jammer, input channels",
@@ -253,8 +265,25 @@ fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_den
             r.rho
         );
         let s_hat = r.s_star.expect("an s*");
-        if let Some([lo, hi]) = r.s_star_bracket {
-            assert!(lo <= s_hat && s_hat <= hi, "{name}");
+        // The general path (Arnoldi on the whole tuple) on the same network.
+        let (_, design) = analyze_with(&s, Default::default()).unwrap();
+        let g = switching::analyze_coupled(&s, design.alpha, &design.k);
+        assert_eq!(g.method, "coupled operator", "{name}");
+        assert!(
+            (g.rho - r.rho).abs() <= 1e-9 * r.rho,
+            "{name}: ρ̂ {} vs {}",
+            r.rho,
+            g.rho
+        );
+        let gs = g.s_star.expect("the general path's s*");
+        assert!((gs - s_hat).abs() <= 1e-7 * s_hat, "{name}: ŝ* {s_hat} vs {gs}");
+        let [lo, hi] = r
+            .s_star_bracket
+            .unwrap_or_else(|| panic!("{name}: no s* bracket"));
+        assert!(lo <= s_hat && s_hat <= hi, "{name}");
+        // A dropout channel's variance `(1 − p)/p` is not a key the text
+        // can scale: the dense checks of s* on the Gaussian cases only.
+        if !text(1.0).contains("dropout") {
             assert!(
                 dense_coupled_rho(&scenario(&text(lo))) < 1.0,
                 "{name}: ρ at s = {lo}"
@@ -263,11 +292,9 @@ fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_den
                 dense_coupled_rho(&scenario(&text(hi))) >= 1.0 - 1e-9,
                 "{name}: ρ at s = {hi}"
             );
-        } else {
-            panic!("{name}: no s* bracket");
+            let at = dense_coupled_rho(&scenario(&text(s_hat)));
+            assert!((at - 1.0).abs() <= 1e-8, "{name}: dense ρ at ŝ* = {s_hat}: {at}");
         }
-        let at = dense_coupled_rho(&scenario(&text(s_hat)));
-        assert!((at - 1.0).abs() <= 1e-8, "{name}: dense ρ at ŝ* = {s_hat}: {at}");
     }
 }
 

@@ -905,6 +905,17 @@ struct Estimate {
 /// The exact analysis of the scenario's switching network with the gain
 /// `αK` (module docs).
 pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
+    analyze_on(s, alpha, k, true)
+}
+
+/// [`analyze`] on the general path only (Arnoldi on the coupled operator)
+/// even where the modes share their graph: the second algorithm the
+/// shared-mean path is compared with.
+pub fn analyze_coupled(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
+    analyze_on(s, alpha, k, false)
+}
+
+fn analyze_on(s: &Scenario, alpha: f64, k: &Matrix, shared_path: bool) -> SwitchingReport {
     let start = Instant::now();
     let sw = s.markov.as_ref().expect("a switching scenario");
     let d = (s.graph.agents() - 1) * s.agent.states();
@@ -948,7 +959,8 @@ pub fn analyze(s: &Scenario, alpha: f64, k: &Matrix) -> SwitchingReport {
         .iter()
         .map(|m| mode_operator(s, &m.graph, &m.channels, alpha, k, 1.0))
         .collect();
-    if let Some(sh) = shared::SharedMean::of(&operators, &sw.transition)
+    if shared_path
+        && let Some(sh) = shared::SharedMean::of(&operators, &sw.transition)
         && analyze_shared(&mut report, s, sw, alpha, k, &sh, &op, &at)
     {
         report.seconds = start.elapsed().as_secs_f64();

@@ -4,25 +4,26 @@
 //!
 //! # When it applies
 //!
-//! Every mode has the same agents, gain, graph and mean gains `μ_ij`, with
-//! `L_μ` symmetric (undirected links of equal means both ways; for a
-//! leader-follower network, the followers' block `L₁`, pinning included),
-//! single-input agents (`m = 1`), and at least one noise term: the modes
-//! differ only in their variances — a jammer, an interference regime, the
-//! network-wide bursty channel. (Dropout modes of different delivery
-//! change the means, and different graphs the Laplacian: those take the
-//! general path of [`super`].) Then every mode has the mean closed loop
-//! `Ā = I ⊗ A + α L_μ ⊗ bkᵀ`, and
+//! Every mode has the same agents, gain and graph, with mean gains `μ_ij`
+//! that are one multiple `c_s` of the first mode's (the same means, or one
+//! delivery per mode: a network-wide bursty loss), `L_μ` symmetric
+//! (undirected links of equal means both ways; for a leader-follower
+//! network, the followers' block `L₁`, pinning included), single-input
+//! agents (`m = 1`), and at least one noise term. The modes then differ in
+//! their variances and deliveries only — a jammer, an interference regime,
+//! a bursty loss of every link at once — and their mean closed loops
+//! `Ā_s = I ⊗ A + αc_s L_μ ⊗ bkᵀ` share the eigenvectors of `L_μ`.
+//! (Different graphs, or per-link deliveries that differ between modes,
+//! take the general path of [`super`].) Then
 //!
 //! ```text
-//! 𝒯 = 𝒯₀ + ℰ𝒞,   𝒯₀(X)_t = Σ_s p_st Ā X_s Āᵀ,
+//! 𝒯 = 𝒯₀ + ℰ𝒞,   𝒯₀(X)_t = Σ_s p_st Ā_s X_s Ā_sᵀ,
 //! 𝒞(X)_{s,g} = Σ_{c ∈ g} w_c^s (v_c ⊗ k)ᵀ X_s (v_c ⊗ k),
 //! ℰ(γ)_t = Σ_s p_st Σ_g γ_{s,g} Π(u_g u_gᵀ ⊗ bbᵀ)Π,
 //! ```
 //!
 //! `w_c^s` the weight of noise term `c` in mode `s` and `g` the groups of
-//! terms with one `u` (the table of [`crate::exact`]). `P` is stochastic,
-//! so `ρ(𝒯₀) = max_k ρ(F_k)²`. For `θ > ρ(𝒯₀)`, as for one network
+//! terms with one `u` (the table of [`crate::exact`]). For `θ > ρ(𝒯₀)`, as for one network
 //! ([`crate::exact`], "Reduction to the noise coordinates"), the reduction
 //! `M(θ) = 𝒞(θ − 𝒯₀)⁻¹ℰ`, a nonnegative matrix of side `S·G`, has
 //! `ρ(𝒯) > θ ⟺ ρ(M(θ)) > 1`, and its Perron vector `γ` where
@@ -37,10 +38,10 @@
 //!
 //! With `L_μ = UΛUᵀ` on `𝟙^⊥` (`U` of side `N × (N − 1)`, from the
 //! Laplacian lifted by a multiple of `𝟙𝟙ᵀ` as in the single network's
-//! modal path) and `η = (Uᵀ ⊗ I)ξ`, `Ā` is block diagonal with
-//! `F_k = A + αλ_k bkᵀ`, and `(θ − 𝒯₀)Z = R` splits into one coupled Stein
-//! system per pair of modes `(k, l)`:
-//! `θZ_t − Σ_s p_st F_k Z_s F_lᵀ = R_t`, `S·n²` unknowns, solved by LU
+//! modal path) and `η = (Uᵀ ⊗ I)ξ`, `Ā_s` is block diagonal with
+//! `F^s_k = A + αc_sλ_k bkᵀ`, and `(θ − 𝒯₀)Z = R` splits into one coupled
+//! Stein system per pair of modes `(k, l)`:
+//! `θZ_t − Σ_s p_st F^s_k Z_s F^s_lᵀ = R_t`, `S·n²` unknowns, solved by LU
 //! with partial pivoting (`Z^{lk} = (Z^{kl})ᵀ`, so half the pairs). For
 //! `R = ℰ(γ)`, `R^{kl}_t = Σ_s p_st ĝ^s_{kl} bbᵀ` with
 //! `ĝ^s = Uᵀ(Σ_g γ_{s,g} u_g u_gᵀ)U`, so `Z^{kl}_t = Σ_s ĝ^s_{kl} Z^{kl}_{t←s}`,
@@ -113,8 +114,8 @@ pub struct SharedMean {
     n: usize,
     agents: usize,
     p: Vec<Vec<f64>>,
-    /// `F_k = A + αλ_k bkᵀ`, `k < N − 1`.
-    f: Vec<Matrix>,
+    /// `F^s_k = A + αc_sλ_k bkᵀ` at `[s][k]`, `k < N − 1`.
+    f: Vec<Vec<Matrix>>,
     b: Vec<f64>,
     k: Vec<f64>,
     /// `U`, `N × (N − 1)`.
@@ -189,6 +190,8 @@ impl SharedMean {
                 .collect()
         };
         let mut lap: Option<Matrix> = None;
+        // Each mode's `L_μ` as a multiple `c_s` of the first mode's.
+        let mut ratio = vec![1.0; sn];
         let mut index = std::collections::HashMap::new();
         let mut group_index = std::collections::HashMap::new();
         let mut groups: Vec<SparseVec> = Vec::new();
@@ -198,11 +201,7 @@ impl SharedMean {
             let (l, full) = full_terms(op, reciprocal);
             match &lap {
                 None => lap = Some(l),
-                Some(l0) => {
-                    if (0..na).any(|i| (0..na).any(|j| l0[(i, j)] != l[(i, j)])) {
-                        return None;
-                    }
-                }
+                Some(l0) => ratio[s] = proportion(l0, &l)?,
             }
             for (u, v, w, order) in full {
                 let (u, v) = (space(&u, true), space(&v, false));
@@ -254,14 +253,16 @@ impl SharedMean {
         let a = crate::linalg::from_rows(&o.a);
         let b: Vec<f64> = o.b.iter().map(|r| r[0]).collect();
         let k: Vec<f64> = o.k[0].clone();
-        let f: Vec<Matrix> = lambda
+        let f: Vec<Vec<Matrix>> = ratio
             .iter()
-            .map(|&lk| Matrix::from_fn(n, n, |i, j| a[(i, j)] + o.alpha * lk * b[i] * k[j]))
+            .map(|&c| {
+                lambda
+                    .iter()
+                    .map(|&lk| Matrix::from_fn(n, n, |i, j| a[(i, j)] + o.alpha * c * lk * b[i] * k[j]))
+                    .collect()
+            })
             .collect();
-        let mean_radius = f
-            .iter()
-            .map(|fk| crate::linalg::spectral_radius(fk.as_ref()).powi(2))
-            .fold(0.0, f64::max);
+        let mean_radius = mean_radius(p, &f);
         // `e = (R ⊗ I)η`: `R = S_e U` (row i ≠ r: `U[i, ·] − U[r, ·]`), or
         // `U` itself for the followers.
         let d = nm * n;
@@ -325,7 +326,6 @@ impl SharedMean {
                 let mut resp = vec![0.0; (nm - k) * sn * sn * nn];
                 let mut r0 = vec![0.0; sn * nn];
                 for l in k..nm {
-                    let (fk, fl) = (&self.f[k], &self.f[l]);
                     let mut mm = Matrix::zeros(q, q);
                     for t in 0..sn {
                         for s in 0..sn {
@@ -333,6 +333,7 @@ impl SharedMean {
                             if pst == 0.0 {
                                 continue;
                             }
+                            let (fk, fl) = (&self.f[s][k], &self.f[s][l]);
                             for bi in 0..n {
                                 for di in 0..n {
                                     let fld = pst * fl[(bi, di)];
@@ -712,6 +713,49 @@ impl SharedMean {
         }
         None
     }
+}
+
+/// `c` with `l = c·l0` (to rounding, `c > 0`), None where the Laplacians
+/// are not proportional.
+fn proportion(l0: &Matrix, l: &Matrix) -> Option<f64> {
+    let n = l0.nrows();
+    let (mut num, mut den) = (0.0, 0.0);
+    for j in 0..n {
+        for i in 0..n {
+            num += l0[(i, j)] * l[(i, j)];
+            den += l0[(i, j)] * l0[(i, j)];
+        }
+    }
+    let c = num / den;
+    let close = (0..n).all(|j| {
+        (0..n).all(|i| {
+            (l[(i, j)] - c * l0[(i, j)]).abs()
+                <= 8.0 * f64::EPSILON * l[(i, j)].abs().max(c * l0[(i, j)].abs())
+        })
+    });
+    (den > 0.0 && c > 0.0 && close).then_some(c)
+}
+
+/// `ρ(𝒯₀)`: the largest spectral radius of the mean parts of the mode
+/// pairs `(k, k)` (`Z ↦ (Σ_s p_st F^s_k Z_s F^s_kᵀ)_t`, side `S·n²`). A pair
+/// `(k, l)` has no larger one: `𝒯₀` on the modes `{k, l}` is a positive
+/// map, whose radius has a positive semidefinite eigen-tuple, and the
+/// diagonal blocks of that tuple are eigen-tuples of the pairs `(k, k)`
+/// and `(l, l)` (not both zero, or the tuple would be). With one mean loop
+/// for all modes this is `max_k ρ(F_k)²`.
+fn mean_radius(p: &[Vec<f64>], f: &[Vec<Matrix>]) -> f64 {
+    let (sn, n) = (p.len(), f[0][0].nrows());
+    let nn = n * n;
+    (0..f[0].len())
+        .map(|k| {
+            let m = Matrix::from_fn(sn * nn, sn * nn, |r, c| {
+                let (t, s) = (r / nn, c / nn);
+                let (ai, bi, ci, di) = (r % nn % n, r % nn / n, c % nn % n, c % nn / n);
+                p[s][t] * f[s][k][(ai, ci)] * f[s][k][(bi, di)]
+            });
+            crate::linalg::spectral_radius(m.as_ref())
+        })
+        .fold(0.0, f64::max)
 }
 
 /// A Perron vector with nonnegative sum.
