@@ -85,12 +85,13 @@
 //! `36·S·d(d+1)/2` numbers, streamed from memory two or three times per
 //! application. Where the modes' slow dynamics nearly tie, thousands of
 //! applications are needed. Measured (README, performance, on a Zen 5
-//! machine): double integrators on a ring of 100 agents (`d = 198`), two
-//! modes, 2.5 s; four modes with different graphs 13 s; 300 agents on a
-//! random 6-regular graph (`d = 598`), two modes with different graphs,
-//! 80–120 s. On the shared-mean path an application of `M(θ)` costs four
-//! products of side `N − 1` and a kernel `(N − 1)²/2` systems of side
-//! `S·n²`: the jammed ring of 300 agents in 33 s (375 s by Arnoldi).
+//! machine): double integrators, four modes with different graphs, 100
+//! agents (`d = 198`) 13–21 s; 300 agents on random regular graphs
+//! (`d = 598`) 77–103 s. On the shared-graph path an application of
+//! `M(θ)` costs four products of side `N − 1` and a kernel `(N − 1)²/2`
+//! systems of side `S·n²`: the jammed ring of 300 agents in 23–33 s (375 s
+//! by Arnoldi), the jammer on a random 6-regular graph of 300 in 20 s
+//! (80–120 s by Arnoldi).
 //!
 use std::time::Instant;
 
