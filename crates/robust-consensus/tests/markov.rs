@@ -299,6 +299,91 @@ fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_den
 }
 
 #[test]
+fn random_networks_on_one_graph_match_the_dense_reference_on_both_paths() {
+    // Random small networks whose modes share their graph (so the
+    // shared-graph path runs): agents of one or two states, undirected or
+    // leader-follower, independent or reciprocal links, Gaussian or
+    // dropout modes, two or three modes with a random chain; ρ̂ of both
+    // paths against the dense reference, the verdict's certificate checked.
+    let mut state: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut shared = 0;
+    for case in 0..60 {
+        let leader = next() < 0.3;
+        // (A leader-follower graph's family is over the followers.)
+        let agents = 3 + usize::from(leader) + (next() * 5.0) as usize;
+        let family = ["cycle", "path", "complete"][(next() * 3.0) as usize];
+        let (agent, protocol) = if next() < 0.3 {
+            ("A = [[1.0]]\nB = [[1.0]]", "alpha = 0.3\ngain = [[-0.6]]")
+        } else {
+            (
+                "A = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]",
+                "alpha = 0.3\ngain = [[-0.4, -1.1]]",
+            )
+        };
+        let topology = if leader {
+            "topology = \"leader-follower\"\npinned = [2]".to_string()
+        } else {
+            "topology = \"undirected\"".to_string()
+        };
+        let dropout = next() < 0.4;
+        let coupling = if !leader && !dropout && next() < 0.4 {
+            "\ncoupling = \"reciprocal\""
+        } else {
+            ""
+        };
+        let channel = |x: f64| {
+            if dropout {
+                format!("model = \"dropout\"\ndelivery = {:.3}", 0.5 + 0.5 * x)
+            } else {
+                format!("variance = {:.3}{coupling}", 0.05 + 0.6 * x)
+            }
+        };
+        let modes = 2 + usize::from(next() < 0.4);
+        let mut markov = String::from("[markov]\ntransition = [");
+        for i in 0..modes {
+            let w: Vec<f64> = (0..modes).map(|_| 0.05 + next()).collect();
+            let sum: f64 = w.iter().sum();
+            let row: Vec<String> = w.iter().map(|v| format!("{}", v / sum)).collect();
+            markov += &format!("{}[{}]", if i > 0 { ", " } else { "" }, row.join(", "));
+        }
+        markov += "]\n";
+        for m in 0..modes {
+            markov += &format!("[[markov.mode]]\nname = \"m{m}\"\n");
+            if m > 0 {
+                markov += &format!("[markov.mode.channel]\n{}\n", channel(next()));
+            }
+        }
+        let text = format!(
+            "[agent]\n{agent}\n[graph]\n{topology}\nagents = {agents}\nfamily = \"{family}\"\n\
+             [channel]\n{}\n[protocol]\n{protocol}\n{markov}",
+            channel(next())
+        );
+        let s = scenario(&text);
+        let want = dense_coupled_rho(&s);
+        if (want - 1.0).abs() < 1e-4 {
+            continue;
+        }
+        let name = format!("case {case}:\n{text}");
+        let r = check_against_reference(&s, &name);
+        shared += usize::from(r.method == "noise coordinates");
+        let (_, design) = analyze_with(&s, Default::default()).unwrap();
+        let g = switching::analyze_coupled(&s, design.alpha, &design.k);
+        assert!(
+            (g.rho - want).abs() <= 1e-8 * want,
+            "{name}: general ρ̂ {} vs {want}",
+            g.rho
+        );
+    }
+    assert!(shared >= 40, "the shared-graph path ran on {shared} cases only");
+}
+
+#[test]
 fn three_modes_one_of_them_a_complete_graph_match_the_dense_reference() {
     let s = scenario(&format!(
         "{HEAD}[markov]\ntransition = [[0.5, 0.25, 0.25], [0.1, 0.8, 0.1], [0.3, 0.3, 0.4]]\ninitial = [1.0, 0.0, 0.0]\n\
