@@ -74,9 +74,12 @@
 //! checked by [`super::Coupled`]'s checks on the dense operator of the
 //! reference coordinates, with the rounding bounded, exactly as on the
 //! general path: a tuple from here that fails a check only leaves the
-//! bracket wider. Cost at `N = 300`, `n = 2`, two modes: a kernel
-//! (45 000 systems of side 8) 0.1 s, an application of `M(θ)` about
-//! 10 ms, a tuple taken to the reference coordinates 0.1 s.
+//! bracket wider. Measured at `N = 300`, `n = 2`, two modes (the jammed
+//! ring, Zen 5): a kernel (45 000 systems of side 8) 0.056 s, an
+//! application of `M(θ)` 6.9 ms, a tuple taken to the reference
+//! coordinates 0.022 s; of the 23 s of the whole analysis, 13 s are the
+//! 1 913 applications of `M(θ)` (48 kernels), most of the rest the dense
+//! checks.
 //!
 //! The numerics are by hand (LU from faer per pair, GMRES here): no
 //! crate solves coupled Stein systems over mode pairs, and faer's
@@ -715,8 +718,10 @@ impl SharedMean {
     }
 }
 
-/// `c` with `l = c·l0` (to rounding, `c > 0`), None where the Laplacians
-/// are not proportional.
+/// `c` with `l = c·l0` (to 1e-12 of each entry, `c > 0`: the sums of a
+/// dense graph's degrees round differently in each mode; a mismatch that
+/// small only moves the estimates, which the checks verify), None where
+/// the Laplacians are not proportional.
 fn proportion(l0: &Matrix, l: &Matrix) -> Option<f64> {
     let n = l0.nrows();
     let (mut num, mut den) = (0.0, 0.0);
@@ -728,10 +733,8 @@ fn proportion(l0: &Matrix, l: &Matrix) -> Option<f64> {
     }
     let c = num / den;
     let close = (0..n).all(|j| {
-        (0..n).all(|i| {
-            (l[(i, j)] - c * l0[(i, j)]).abs()
-                <= 8.0 * f64::EPSILON * l[(i, j)].abs().max(c * l0[(i, j)].abs())
-        })
+        (0..n)
+            .all(|i| (l[(i, j)] - c * l0[(i, j)]).abs() <= 1e-12 * l[(i, j)].abs().max(c * l0[(i, j)].abs()))
     });
     (den > 0.0 && c > 0.0 && close).then_some(c)
 }
@@ -770,7 +773,7 @@ fn oriented(mut x: Vec<f64>) -> Vec<f64> {
 /// for `A x = b` from 0, until the relative residual is within `tol`, a
 /// restart cycle no longer halves it, or `max` applications are spent:
 /// `(x, relative residual of x, applications)`, None where it broke down.
-pub fn gmres(
+pub(crate) fn gmres(
     apply: &mut dyn FnMut(&[f64], &mut [f64]),
     b: &[f64],
     tol: f64,
