@@ -366,7 +366,7 @@ fn switching_section(t: &mut Table, a: &Analysis) {
         t.row(&format!("critical p[{}][{}]", c.from, c.to), what);
     }
     let how = if e.method == "noise coordinates" {
-        "noise coordinates, the modes on one graph; "
+        "noise coordinates, the modes' Laplacians commute; "
     } else {
         "dense, "
     };

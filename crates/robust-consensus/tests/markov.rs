@@ -206,6 +206,12 @@ fn modes_that_share_their_mean_loop_take_the_noise_coordinates_and_match_the_den
             format!("{two}[markov.mode.channel]\nvariance = 9.5\n"),
         ),
         (
+            "ring lattices of different reach (circulant: their Laplacians commute)",
+            "topology = \"undirected\"\nagents = 10\nfamily = \"ring-lattice\"\nneighbors = 2",
+            "variance = 0.2".to_string(),
+            format!("{two}[markov.mode.graph]\nneighbors = 1\n[markov.mode.channel]\nvariance = 0.6\n"),
+        ),
+        (
             "a bursty loss: dropout, a delivery per mode",
             "topology = \"undirected\"\nagents = 6\nfamily = \"ring-lattice\"\nneighbors = 1",
             "model = \"dropout\"\ndelivery = 0.9".to_string(),

@@ -64,19 +64,22 @@
 //! within a thousand times that of `ρ̂ = 1`. None of them enters a bracket:
 //! the bracket's ends are strict estimates, checked.
 //!
-//! # Modes that share their mean closed loop
+//! # Modes whose Laplacians commute
 //!
-//! Where every mode has the same graph and means and only the variances
-//! differ (a jammer, interference regimes: [`shared`] says exactly when),
-//! `𝒯 = 𝒯₀ + ℰ𝒞` with one mean part, and everything above is found through
-//! the noise coordinates instead of Arnoldi on the whole tuple: `ρ̂` as the
-//! root of `ρ(M(θ)) = 1`, the Perron tuple `(ρ̂ − 𝒯₀)⁻¹ℰγ`, `ŝ*` from
-//! `ρ(M_s(1)) = 1` (`1/ρ(M(1))` without input × link terms), and for the
-//! checks below θ the tuple `(θ − 𝒯)⁻¹(I)`, whose margin `θZ − 𝒯(Z) = I`
-//! does not shrink with `θ − ρ`. The checks themselves are the same, on the
-//! same dense operators; the report says which path ran
-//! ([`SwitchingReport::method`]). So does the critical transition
-//! probability ([`critical_transition`]: the side of 1 from `ρ(M(1))`).
+//! Where the modes' Laplacians share one orthonormal eigenbasis (one graph
+//! whose variances and deliveries change by mode: a jammer, interference
+//! regimes, a bursty loss; or circulant graphs of different reach:
+//! [`shared`] says exactly when), `𝒯 = 𝒯₀ + ℰ𝒞` with a mean part that
+//! splits over pairs of Laplacian modes, and everything above is found
+//! through the noise coordinates instead of Arnoldi on the whole tuple:
+//! `ρ̂` as the root of `ρ(M(θ)) = 1`, the Perron tuple `(ρ̂ − 𝒯₀)⁻¹ℰγ`,
+//! `ŝ*` from `ρ(M_s(1)) = 1` (`1/ρ(M(1))` without input × link terms), and
+//! for the checks below θ the tuple `(θ − 𝒯)⁻¹(I)`, whose margin
+//! `θZ − 𝒯(Z) = I` does not shrink with `θ − ρ`. The checks themselves
+//! are the same, on the same dense operators; the report says which path
+//! ran ([`SwitchingReport::method`]; [`analyze_coupled`] forces the
+//! general one). So does the critical transition probability
+//! ([`critical_transition`]: the side of 1 from `ρ(M(1))`).
 //!
 //! # How far it scales
 //!

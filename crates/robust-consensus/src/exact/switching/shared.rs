@@ -4,17 +4,22 @@
 //!
 //! # When it applies
 //!
-//! Every mode has the same agents, gain and graph, with mean gains `μ_ij`
-//! that are one multiple `c_s` of the first mode's (the same means, or one
-//! delivery per mode: a network-wide bursty loss), `L_μ` symmetric
-//! (undirected links of equal means both ways; for a leader-follower
-//! network, the followers' block `L₁`, pinning included), single-input
-//! agents (`m = 1`), and at least one noise term. The modes then differ in
-//! their variances and deliveries only — a jammer, an interference regime,
-//! a bursty loss of every link at once — and their mean closed loops
-//! `Ā_s = I ⊗ A + αc_s L_μ ⊗ bkᵀ` share the eigenvectors of `L_μ`.
-//! (Different graphs, or per-link deliveries that differ between modes,
-//! take the general path of [`super`].) Then
+//! Every mode has the same agents and gain, single-input agents (`m = 1`),
+//! at least one noise term, and Laplacians `L_μ^s` (of the mean gains:
+//! `L_μ` for undirected links of equal means both ways; for a
+//! leader-follower network the followers' block `L₁`, pinning included)
+//! that are symmetric and commute: one orthonormal eigenbasis `U` holds
+//! them all. So it is for modes on one graph that differ in their
+//! variances and in one delivery per mode (a jammer, an interference
+//! regime, a bursty loss of every link at once), and for circulant graphs
+//! of different reach (a ring lattice losing its longer links). Then every
+//! mode's mean closed loop `Ā_s = I ⊗ A + α L_μ^s ⊗ bkᵀ` is block diagonal
+//! in `U`. (Graphs that do not commute, such as a ring with every third
+//! edge removed beside the ring, or per-link deliveries that differ
+//! between modes, take the general path of [`super`].) `U` is the
+//! eigenbasis of `Σ_s w_s L_μ^s` with unequal weights (which splits the
+//! eigenvalues the modes do not share); the modes commute when every
+//! `UᵀL_μ^sU` is diagonal to [`COMMUTE_TOL`]. Then
 //!
 //! ```text
 //! 𝒯 = 𝒯₀ + ℰ𝒞,   𝒯₀(X)_t = Σ_s p_st Ā_s X_s Ā_sᵀ,
@@ -39,7 +44,7 @@
 //! With `L_μ = UΛUᵀ` on `𝟙^⊥` (`U` of side `N × (N − 1)`, from the
 //! Laplacian lifted by a multiple of `𝟙𝟙ᵀ` as in the single network's
 //! modal path) and `η = (Uᵀ ⊗ I)ξ`, `Ā_s` is block diagonal with
-//! `F^s_k = A + αc_sλ_k bkᵀ`, and `(θ − 𝒯₀)Z = R` splits into one coupled
+//! `F^s_k = A + αλ^s_k bkᵀ` (`λ^s_k = (UᵀL_μ^sU)_kk`), and `(θ − 𝒯₀)Z = R` splits into one coupled
 //! Stein system per pair of modes `(k, l)`:
 //! `θZ_t − Σ_s p_st F^s_k Z_s F^s_lᵀ = R_t`, `S·n²` unknowns, solved by LU
 //! with partial pivoting (`Z^{lk} = (Z^{kl})ᵀ`, so half the pairs). For
@@ -98,6 +103,11 @@ const PERRON_TOL: f64 = 1e-13;
 const PERRON_APPLICATIONS: usize = 3000;
 /// Steps of the root search in θ (or in the variance scale) at most.
 const ROOT_STEPS: usize = 80;
+/// The largest off-diagonal entry, relative to the largest of the
+/// Laplacian, of a mode's Laplacian in the common eigenbasis for the modes
+/// to count as commuting (a mismatch that small only moves the estimates,
+/// which the checks verify).
+const COMMUTE_TOL: f64 = 1e-10;
 
 /// One noise term in the noise coordinates of every mode.
 struct Term {
@@ -117,7 +127,7 @@ pub struct SharedMean {
     n: usize,
     agents: usize,
     p: Vec<Vec<f64>>,
-    /// `F^s_k = A + αc_sλ_k bkᵀ` at `[s][k]`, `k < N − 1`.
+    /// `F^s_k = A + αλ^s_k bkᵀ` at `[s][k]`, `k < N − 1`.
     f: Vec<Vec<Matrix>>,
     b: Vec<f64>,
     k: Vec<f64>,
@@ -192,9 +202,8 @@ impl SharedMean {
                 .map(|&(j, c)| (red(j), c))
                 .collect()
         };
-        let mut lap: Option<Matrix> = None;
-        // Each mode's `L_μ` as a multiple `c_s` of the first mode's.
-        let mut ratio = vec![1.0; sn];
+        // Each mode's `L_μ` (full coordinates).
+        let mut laps: Vec<Matrix> = Vec::with_capacity(sn);
         let mut index = std::collections::HashMap::new();
         let mut group_index = std::collections::HashMap::new();
         let mut groups: Vec<SparseVec> = Vec::new();
@@ -202,10 +211,7 @@ impl SharedMean {
         let bits = |v: &SparseVec| v.iter().map(|&(i, c)| (i, c.to_bits())).collect::<Vec<_>>();
         for (s, op) in ops.iter().enumerate() {
             let (l, full) = full_terms(op, reciprocal);
-            match &lap {
-                None => lap = Some(l),
-                Some(l0) => ratio[s] = proportion(l0, &l)?,
-            }
+            laps.push(l);
             for (u, v, w, order) in full {
                 let (u, v) = (space(&u, true), space(&v, false));
                 let g = *group_index.entry(bits(&u)).or_insert_with(|| {
@@ -224,44 +230,85 @@ impl SharedMean {
                 terms[c].w[s] += w;
             }
         }
-        let full_l = lap?;
-        let mut l = if leader {
-            Matrix::from_fn(na - 1, na - 1, |i, j| {
-                full_l[(if i < r { i } else { i + 1 }, if j < r { j } else { j + 1 })]
+        // In the space: the followers' block for a leader-follower network.
+        let laps: Vec<Matrix> = laps
+            .into_iter()
+            .map(|full_l| {
+                if leader {
+                    Matrix::from_fn(na - 1, na - 1, |i, j| {
+                        full_l[(if i < r { i } else { i + 1 }, if j < r { j } else { j + 1 })]
+                    })
+                } else {
+                    full_l
+                }
             })
-        } else {
-            full_l
-        };
-        let side = l.nrows();
-        if terms.is_empty() || (0..side).any(|i| (0..i).any(|j| l[(i, j)] != l[(j, i)])) {
+            .collect();
+        let side = laps[0].nrows();
+        let symmetric = |l: &Matrix| (0..side).all(|i| (0..i).all(|j| l[(i, j)] == l[(j, i)]));
+        if terms.is_empty() || !laps.iter().all(symmetric) {
             return None;
         }
         let nm = na - 1;
-        if !leader {
-            // Lift the consensus mode above the others (Gershgorin), so
-            // the first N − 1 eigenvectors span 𝟙^⊥.
-            let bound = (0..na)
-                .map(|i| (0..na).map(|j| l[(i, j)].abs()).sum::<f64>())
-                .fold(0.0, f64::max);
-            let c = (2.0 * bound + 1.0) / na as f64;
-            for j in 0..na {
-                for i in 0..na {
-                    l[(i, j)] += c;
+        // A common eigenbasis: that of a combination with unequal weights
+        // (which splits the eigenvalues the modes do not share), lifted
+        // for an undirected network so that the first N − 1 eigenvectors
+        // span 𝟙^⊥ (Gershgorin bound); each mode's eigenvalues the
+        // diagonal of its Laplacian in that basis, where the basis
+        // diagonalises every mode's (the modes' Laplacians commute). A
+        // combination can tie eigenvalues of different joint eigenspaces
+        // by accident (weights 1 and 1.618 do on a ring lattice of 20
+        // agents, the golden ratio meeting the pentagon's angles): a few
+        // weights are tried.
+        let basis = |weight: f64| -> Option<(Matrix, Vec<Vec<f64>>)> {
+            let mut l = Matrix::zeros(side, side);
+            for (s_, ls) in laps.iter().enumerate() {
+                l += ls * faer::Scale(1.0 + weight * s_ as f64);
+            }
+            if !leader {
+                let bound = (0..na)
+                    .map(|i| (0..na).map(|j| l[(i, j)].abs()).sum::<f64>())
+                    .fold(0.0, f64::max);
+                let c = (2.0 * bound + 1.0) / na as f64;
+                for j in 0..na {
+                    for i in 0..na {
+                        l[(i, j)] += c;
+                    }
                 }
             }
-        }
-        let e = l.self_adjoint_eigen(faer::Side::Lower).ok()?;
-        let lambda: Vec<f64> = (0..nm).map(|k| e.S().column_vector()[k]).collect();
-        let u = e.U().subcols(0, nm).to_owned();
+            let e = l.self_adjoint_eigen(faer::Side::Lower).ok()?;
+            let u = e.U().subcols(0, nm).to_owned();
+            let mut lambdas: Vec<Vec<f64>> = Vec::with_capacity(sn);
+            for ls in &laps {
+                let d = u.transpose() * (ls * &u);
+                let scale = crate::linalg::max_abs(ls.as_ref()).max(f64::MIN_POSITIVE);
+                let off = (0..nm)
+                    .flat_map(|j| (0..nm).filter(move |&i| i != j).map(move |i| (i, j)))
+                    .map(|(i, j)| d[(i, j)].abs())
+                    .fold(0.0, f64::max);
+                if off > COMMUTE_TOL * scale {
+                    return None;
+                }
+                lambdas.push((0..nm).map(|k| d[(k, k)]).collect());
+            }
+            Some((u, lambdas))
+        };
+        let (u, lambdas) = [
+            0.577_215_664_901_532_9,
+            std::f64::consts::FRAC_1_PI,
+            0.909_090_909_090_909_1,
+        ]
+        .into_iter()
+        .take(if sn > 1 { 3 } else { 1 })
+        .find_map(basis)?;
         let a = crate::linalg::from_rows(&o.a);
         let b: Vec<f64> = o.b.iter().map(|r| r[0]).collect();
         let k: Vec<f64> = o.k[0].clone();
-        let f: Vec<Vec<Matrix>> = ratio
+        let f: Vec<Vec<Matrix>> = lambdas
             .iter()
-            .map(|&c| {
+            .map(|lambda| {
                 lambda
                     .iter()
-                    .map(|&lk| Matrix::from_fn(n, n, |i, j| a[(i, j)] + o.alpha * c * lk * b[i] * k[j]))
+                    .map(|&lk| Matrix::from_fn(n, n, |i, j| a[(i, j)] + o.alpha * lk * b[i] * k[j]))
                     .collect()
             })
             .collect();
@@ -716,27 +763,6 @@ impl SharedMean {
         }
         None
     }
-}
-
-/// `c` with `l = c·l0` (to 1e-12 of each entry, `c > 0`: the sums of a
-/// dense graph's degrees round differently in each mode; a mismatch that
-/// small only moves the estimates, which the checks verify), None where
-/// the Laplacians are not proportional.
-fn proportion(l0: &Matrix, l: &Matrix) -> Option<f64> {
-    let n = l0.nrows();
-    let (mut num, mut den) = (0.0, 0.0);
-    for j in 0..n {
-        for i in 0..n {
-            num += l0[(i, j)] * l[(i, j)];
-            den += l0[(i, j)] * l0[(i, j)];
-        }
-    }
-    let c = num / den;
-    let close = (0..n).all(|j| {
-        (0..n)
-            .all(|i| (l[(i, j)] - c * l0[(i, j)]).abs() <= 1e-12 * l[(i, j)].abs().max(c * l0[(i, j)].abs()))
-    });
-    (den > 0.0 && c > 0.0 && close).then_some(c)
 }
 
 /// `ρ(𝒯₀)`: the largest spectral radius of the mean parts of the mode
