@@ -188,7 +188,7 @@ pub(super) struct Dense {
     /// `Â`.
     a_hat: Matrix,
     /// `Â`'s nonzero entries by rows (`(column, value)`), for
-    /// [`Dense::apply_value_into`].
+    /// `Dense::apply_value_into`.
     a_rows: Vec<SparseVec>,
     /// `B` and `K`.
     b: Matrix,
@@ -198,7 +198,7 @@ pub(super) struct Dense {
     pub(super) terms: Vec<(SparseVec, SparseVec, f64)>,
     /// The terms grouped by equal `u_c` (the links into one agent share
     /// it): each group's distinct `u` once, with its terms' indices, so
-    /// that [`Dense::apply_value_into`] adds one outer product per group
+    /// that `Dense::apply_value_into` adds one outer product per group
     /// (any number of inputs).
     u_groups: Vec<(SparseVec, Vec<usize>)>,
 }
@@ -226,7 +226,7 @@ fn matrix(rows: &[Vec<f64>], name: &str, r: usize, c: usize) -> Result<Matrix, C
     Ok(Matrix::from_fn(r, c, |i, j| rows[i][j]))
 }
 
-/// The buffers of [`Dense::apply_value_into`] (`Z = XÂᵀ` and `Zᵀ`),
+/// The buffers of `Dense::apply_value_into` (`Z = XÂᵀ` and `Zᵀ`),
 /// kept between applications.
 pub struct Scratch {
     z: Matrix,
@@ -521,14 +521,14 @@ impl Dense {
         self.apply_value_inline(x, scratch, t, full);
     }
 
-    /// [`Dense::apply_value_into`] compiled for AVX-512F.
+    /// `Dense::apply_value_into` compiled for AVX-512F.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     unsafe fn apply_value_avx512(&self, x: &Matrix, scratch: &mut Scratch, t: &mut Matrix, full: bool) {
         self.apply_value_inline(x, scratch, t, full);
     }
 
-    /// The body of [`Dense::apply_value_into`].
+    /// The body of `Dense::apply_value_into`.
     #[inline(always)]
     fn apply_value_inline(&self, x: &Matrix, scratch: &mut Scratch, t: &mut Matrix, full: bool) {
         let d = self.d;

@@ -24,7 +24,7 @@ pub struct RawScenario {
     pub simulation: RawSimulation,
     /// `[sweep]`: read by [`crate::sweep`]; the scenario itself ignores it.
     pub sweep: Option<toml::Value>,
-    /// `[markov]`: a switching network ([`super::markov`]).
+    /// `[markov]`: a switching network (`super::markov`).
     pub markov: Option<RawMarkov>,
 }
 
@@ -42,7 +42,7 @@ pub struct RawMarkov {
 }
 
 /// `[[markov.mode]]`: a name and overrides of `[graph]` and `[channel]`
-/// keys (checked when merged, [`super::markov`]).
+/// keys (checked when merged, `super::markov`).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawMode {

@@ -314,7 +314,7 @@ impl Axis {
     }
 
     /// Writes the `i`-th value into a scenario table (a transition
-    /// probability: its row kept stochastic, [`keep_stochastic`]).
+    /// probability: its row kept stochastic, `keep_stochastic`).
     pub fn set(&self, table: &mut toml::Table, i: usize) -> Result<(), AxisError> {
         self.put(table, i)?;
         if let [markov, transition] = self.path.as_slice()

@@ -120,7 +120,7 @@ pub const MAX_ITERATIONS: usize = 20_000;
 pub const NEUMANN_TERMS: usize = 3000;
 
 /// The most terms of the transient modes' Lyapunov sum
-/// ([`Coupled::lyapunov_sum`]) in [`Coupled::below`] (it is tried at every width of a bracket: a mode
+/// (`Coupled::lyapunov_sum`) in [`Coupled::below`] (it is tried at every width of a bracket: a mode
 /// that decays too slowly for this many terms only leaves the check
 /// failing, at the cost of this many applications).
 pub const RESTRICTED_TERMS: usize = 300;
@@ -191,7 +191,7 @@ pub struct Coupled {
     p: Vec<Vec<f64>>,
     modes: Vec<Dense>,
     d: usize,
-    /// Applications spent on amplified tuples ([`Coupled::amplified`]),
+    /// Applications spent on amplified tuples (`Coupled::amplified`),
     /// for the report's count.
     amplified_applications: std::cell::Cell<usize>,
 }
@@ -559,7 +559,7 @@ impl Coupled {
         Some((zx, zi))
     }
 
-    /// The first `Z = Z_X + ε·max|X|·Z_I` ([`Coupled::amplified`], ε of
+    /// The first `Z = Z_X + ε·max|X|·Z_I` (`Coupled::amplified`, ε of
     /// [`AMPLIFIED_SHIFTS`]) that `check` verifies.
     fn amplified_tuple(
         &self,
@@ -584,7 +584,7 @@ impl Coupled {
     }
 
     /// [`Coupled::below_tuple`], or with an amplified tuple
-    /// ([`Coupled::amplified`]) where that fails and `ρ̂ = rho` is far
+    /// (`Coupled::amplified`) where that fails and `ρ̂ = rho` is far
     /// enough below θ (within [`AMPLIFIED_TERMS`]).
     pub fn below_or_amplified_tuple(&self, x: &[Matrix], rho: f64, theta: f64) -> Option<Vec<Matrix>> {
         self.below_tuple(x, theta)
@@ -640,7 +640,7 @@ impl Coupled {
     /// total trace: transient modes, which the Perron vector leaves, with
     /// rounding-level parts of either sign), those parts are also replaced
     /// by small multiples of `Σ_k (𝒯_N/θ)ᵏ(I)`, `𝒯_N` the flows among
-    /// those modes alone ([`Coupled::lyapunov_sum`]), which satisfy
+    /// those modes alone (`Coupled::lyapunov_sum`), which satisfy
     /// their own inequality whenever those modes decay faster than θ.
     pub fn below(&self, x: &[Matrix], theta: f64) -> bool {
         self.below_tuple(x, theta).is_some()
@@ -871,7 +871,7 @@ fn normalise(x: &mut [Matrix]) {
 /// The relative residual of a loose estimate ([`Coupled::perron`]).
 pub const LOOSE: f64 = 1e-12;
 
-/// The most terms of an amplified tuple ([`Coupled::amplified`]): its
+/// The most terms of an amplified tuple (`Coupled::amplified`): its
 /// two sums cost twice as many applications (on the jammed ring of 300
 /// agents the verdict at θ = 1 needs 3 224, 25 s).
 pub const AMPLIFIED_TERMS: usize = 4000;

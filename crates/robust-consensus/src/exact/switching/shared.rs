@@ -19,7 +19,7 @@
 //! between modes, take the general path of [`super`].) `U` is the
 //! eigenbasis of `Σ_s w_s L_μ^s` with unequal weights (which splits the
 //! eigenvalues the modes do not share); the modes commute when every
-//! `UᵀL_μ^sU` is diagonal to [`COMMUTE_TOL`]. Then
+//! `UᵀL_μ^sU` is diagonal to `COMMUTE_TOL`. Then
 //!
 //! ```text
 //! 𝒯 = 𝒯₀ + ℰ𝒞,   𝒯₀(X)_t = Σ_s p_st Ā_s X_s Ā_sᵀ,
@@ -70,7 +70,7 @@
 //! `(θ − ρ)λ_min(X)`, below rounding. Through the noise coordinates
 //! (Woodbury): `Z = R₀ + (θ − 𝒯₀)⁻¹ℰγ` with `R₀ = (θ − 𝒯₀)⁻¹(I)` (its
 //! pairs `(k, k)` only) and `(I − M(θ))γ = 𝒞R₀`, solved by GMRES
-//! ([`gmres`]). The identity of `η` is `(R ⊗ I)(R ⊗ I)ᵀ ≻ 0` in the
+//! (`gmres`). The identity of `η` is `(R ⊗ I)(R ⊗ I)ᵀ ≻ 0` in the
 //! reference coordinates.
 //!
 //! # What the analysis takes from here
