@@ -1358,8 +1358,10 @@ fn critical_transition_shared(
     transition: &dyn Fn(f64) -> Vec<Vec<f64>>,
     at: &dyn Fn(f64) -> Result<Coupled, String>,
 ) -> Option<CriticalTransition> {
-    let shared_at =
-        |p: f64| shared::SharedMean::of(operators, &transition(p)).filter(|sh| sh.mean_radius < 1.0);
+    // The eigenbasis and the terms once; each probability only changes
+    // the chain.
+    let base = shared::SharedMean::of(operators, &transition(0.0))?;
+    let shared_at = |p: f64| Some(base.with_transition(&transition(p))).filter(|sh| sh.mean_radius < 1.0);
     let mut its = 0;
     // ln ρ(M(1)) at p: negative where consensus holds.
     let side = |p: f64, its: &mut usize| -> Option<f64> {

@@ -110,6 +110,7 @@ const ROOT_STEPS: usize = 80;
 const COMMUTE_TOL: f64 = 1e-10;
 
 /// One noise term in the noise coordinates of every mode.
+#[derive(Clone)]
 struct Term {
     /// Index into [`SharedMean::groups`].
     group: usize,
@@ -123,6 +124,7 @@ struct Term {
 
 /// The modes' common mean closed loop, their noise terms, and the modal
 /// coordinates (module docs).
+#[derive(Clone)]
 pub struct SharedMean {
     n: usize,
     agents: usize,
@@ -343,6 +345,16 @@ impl SharedMean {
             terms,
             mean_radius,
         })
+    }
+
+    /// The same modes under the chain `p` (the basis, the loops and the
+    /// terms do not depend on it: only `ρ(𝒯₀)` is recomputed).
+    pub fn with_transition(&self, p: &[Vec<f64>]) -> SharedMean {
+        SharedMean {
+            p: p.to_vec(),
+            mean_radius: mean_radius(p, &self.f),
+            ..self.clone()
+        }
     }
 
     fn modes(&self) -> usize {
