@@ -43,9 +43,21 @@
 use faer::Mat;
 
 /// The largest basis.
-pub const BASIS: usize = 36;
+///
+/// Each application's passes stream the basis (on average
+/// `(KEEP + BASIS)/2` vectors) twice, and on the general switching path
+/// those passes are over half the time (perf on
+/// `examples/markov/four-modes-100.toml`: 55 % against 16 % in the
+/// operator). Measured with the basis and the kept vectors as run-time
+/// settings, alternated in one sitting: 24 and 8 against the earlier 36
+/// and 12 took four-modes-100 from 24.0 s to 16.6 s (median of 3; 5 955
+/// applications instead of 5 591), random-regular-300-four-modes from
+/// 136 s to 117 s (466 to 387 MB), and the noise-coordinate path's jammed
+/// rings of 100 and 300 agents to fewer applications (1 532 instead of
+/// 2 049; 2 831 instead of 3 334); 16 and 6 was no faster than 24 and 8.
+pub const BASIS: usize = 24;
 /// Ritz vectors kept at a restart.
-pub const KEEP: usize = 12;
+pub const KEEP: usize = 8;
 
 /// A converged rightmost Ritz pair.
 #[derive(Debug)]
@@ -181,7 +193,7 @@ fn norm(x: &[f64]) -> f64 {
 const PARALLEL_LENGTH: usize = 1 << 14;
 
 /// Entries per slice of the slice-wise passes: a slice of the whole basis
-/// (`BASIS + 1` vectors, 300 KB) stays in the L2 cache between the two
+/// (`BASIS + 1` vectors, 200 KB) stays in the L2 cache between the two
 /// halves of a fused pass.
 const SLICE: usize = 1024;
 
@@ -191,7 +203,7 @@ const SLICE: usize = 1024;
 /// not one per vector. On a 300-agent switching network (vectors of
 /// 2.9 MB) the passes are most of the analysis's time and are bound by
 /// the memory's bandwidth: with one `Vec` per vector the prefetchers
-/// followed 37 short streams per slice.
+/// followed one short stream per vector and slice.
 struct Basis {
     /// The vectors' length.
     len: usize,
