@@ -1056,23 +1056,27 @@ fn certify(
     }
 }
 
-/// The narrowest of [`WIDTHS`] at which `check` holds, by bisection over
-/// them (a check that holds at a width holds, as a rule, at the wider
-/// ones), the first probe at 1e-5, where most networks' checks first hold.
+/// The narrowest of [`WIDTHS`] at which `check` holds (a check that
+/// holds at a width holds, as a rule, at the wider ones), searched
+/// outwards from 1e-5, where most networks' checks first hold: narrower
+/// one width at a time while they hold, or wider while they fail. Two
+/// probes where 1e-5 holds and 1e-7 does not (the common case: the s*
+/// bracket's ends of `examples/markov/four-modes-100.toml`), where a
+/// bisection over the widths took three.
 fn narrowest(check: &mut dyn FnMut(f64) -> bool) -> Option<f64> {
-    let mut pass = None;
-    let (mut a, mut b) = (0usize, WIDTHS.len());
-    let mut first = WIDTHS.iter().position(|&w| w == 1e-5);
-    while a < b {
-        let m = first.take().unwrap_or((a + b) / 2);
-        if check(WIDTHS[m]) {
-            pass = Some(WIDTHS[m]);
-            b = m;
-        } else {
-            a = m + 1;
+    let first = WIDTHS.iter().position(|&w| w == 1e-5).expect("1e-5 is a width");
+    if check(WIDTHS[first]) {
+        let mut pass = WIDTHS[first];
+        for &w in WIDTHS[..first].iter().rev() {
+            if !check(w) {
+                break;
+            }
+            pass = w;
         }
+        Some(pass)
+    } else {
+        WIDTHS[first + 1..].iter().copied().find(|&w| check(w))
     }
-    pass
 }
 
 /// [`analyze`] where the modes share their mean closed loop
@@ -1161,7 +1165,8 @@ fn rough(f_lo: f64, f_hi: f64) -> f64 {
 }
 
 /// Fills `ŝ*` and its verified bracket: `ρ̂(s)` is increasing in `s`;
-/// bracketed by doubling, then Brent's method on `ln ρ̂`, each estimate
+/// bracketed by doubling, then Brent's method on `ln ρ̂` (Möbius in place
+/// of its quadratic interpolation), each estimate
 /// started from the last `X`.
 fn s_star(
     report: &mut SwitchingReport,
@@ -1237,7 +1242,11 @@ fn s_star(
     // increasing and smooth but strongly convex across a wide first
     // bracket (ρ̂ grows fast past s*): regula falsi with the Illinois
     // halving, used before, took twelve steps on
-    // examples/markov/four-modes-100.toml where this takes ten.
+    // examples/markov/four-modes-100.toml where this takes ten. Where three
+    // points are at hand, the inverse interpolation is Möbius, not
+    // quadratic ([`inverse_mobius`], under the same safeguards): 5 164
+    // applications on four-modes-100 instead of 5 447 (two steps fewer),
+    // and within ±1 % on three smaller variants.
     // Each estimate starts from the last point's tuple.
     let (mut a, mut fa, mut xa) = (lo, f_lo, x_lo);
     let (mut b, mut fb, mut xb) = (hi, f_hi, x);
@@ -1260,7 +1269,20 @@ fn s_star(
         if xm.abs() <= tol1 || fb == 0.0 {
             break;
         }
-        if e.abs() >= tol1 && fa.abs() > fb.abs() {
+        let mobius = (a != c)
+            .then(|| inverse_mobius([(fa, a), (fb, b), (fc, c)]))
+            .flatten()
+            .map(|s| s - b)
+            .filter(|step| {
+                step.abs() >= tol1
+                    && (*step > 0.0) == (xm > 0.0)
+                    && step.abs() < 1.5 * xm.abs()
+                    && step.abs() < 0.5 * e.abs()
+            });
+        if let Some(step) = mobius {
+            e = d;
+            d = step;
+        } else if e.abs() >= tol1 && fa.abs() > fb.abs() {
             let r1 = fb / fa;
             let (mut p, mut q) = if a == c {
                 (2.0 * xm * r1, 1.0 - r1)
@@ -1311,18 +1333,21 @@ fn s_star(
     };
     let s_hat = 0.5 * (lo + hi);
     report.s_star = Some(s_hat);
-    // Verified ends: ρ < 1 below, ρ ≥ 1 above, each from a loose
-    // estimate (the checks verify the tuple, whatever its accuracy: on
-    // the jammed rings of 100 and 200 agents and four-modes-100 the same
-    // brackets as from strict ones, in 3 317 applications instead of
-    // 3 745, 8 902 instead of 11 107, 5 560 instead of 5 864), at the narrowest
-    // width of WIDTHS found by bisection over them (a check that holds at
-    // a width holds, as a rule, at the wider ones): three or four strict
-    // estimates a side instead of up to nine.
+    // Verified ends: ρ < 1 below, ρ ≥ 1 above, each from an estimate to
+    // the relative residual `end_tol(w)` (the checks verify the tuple,
+    // whatever its accuracy: on the jammed rings of 100 and 200 agents
+    // and four-modes-100 strict estimates gave the same brackets as
+    // loose ones in 3 745, 11 107 and 5 864 applications against 3 317,
+    // 8 902 and 5 560; `10⁻⁵·w` instead of `LOOSE` at width w the same
+    // brackets again on four-modes-100 and three smaller variants, 5 447
+    // applications instead of 5 789; `10⁻³·w` widened four-modes-100's
+    // bracket from 1e-5 to 1e-3), at the narrowest width of WIDTHS
+    // ([`narrowest`]).
+    let end_tol = |w: f64| (1e-5 * w).clamp(LOOSE, 1e-8);
     let low = narrowest(&mut |w| {
         let sl = s_hat * (1.0 - w);
         at(sl).is_ok_and(|op| {
-            let e = est(&op, Some(x_lo.clone()), Some(LOOSE), its);
+            let e = est(&op, Some(x_lo.clone()), Some(end_tol(w)), its);
             let holds = op.below_or_lyapunov(&e.x, e.rho, 1.0);
             *its += op.amplified_applications.get();
             holds
@@ -1332,7 +1357,7 @@ fn s_star(
     let high = narrowest(&mut |w| {
         let sh = s_hat * (1.0 + w);
         at(sh).is_ok_and(|op| {
-            let e = est(&op, Some(x_hi.clone()), Some(LOOSE), its);
+            let e = est(&op, Some(x_hi.clone()), Some(end_tol(w)), its);
             let holds = op.at_least_or_amplified_tuple(&e.x, e.rho, 1.0).is_some();
             *its += op.amplified_applications.get();
             holds
@@ -1342,6 +1367,36 @@ fn s_star(
     if let (Some(a), Some(b)) = (low, high) {
         report.s_star_bracket = Some([a, b]);
     }
+}
+
+/// The value at `f = 0` of the Möbius function `s(f) = (g₀ + g₁f)/(1 + hf)`
+/// through three points `(f, s)`: `g₀`, from `g₀ + g₁fᵢ − h·fᵢsᵢ = sᵢ`
+/// (Cramer's rule). None where the points do not determine it (to
+/// rounding).
+///
+/// Why a Möbius function: `ρ(𝒯₀ + s𝒩) = θ` (θ above the mean part's
+/// radius ρ₀) exactly where `s·μ(θ) = 1`, `μ(θ) = ρ(𝒩(θ − 𝒯₀)⁻¹)`, which
+/// has a pole at ρ₀: `μ(θ) ≈ a/(θ − ρ₀) + b`, so `s ≈ (θ − ρ₀)/(a + b(θ − ρ₀))`,
+/// a Möbius function of θ (and, near θ = 1, of `f = ln θ`). A quadratic
+/// in f (Brent's inverse interpolation) fits that pole badly.
+fn inverse_mobius(points: [(f64, f64); 3]) -> Option<f64> {
+    let rows = points.map(|(f, s)| [1.0, f, -f * s]);
+    let det = |m: [[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(rows);
+    let mut m0 = rows;
+    for (row, (_, s)) in m0.iter_mut().zip(points) {
+        row[0] = s;
+    }
+    let g0 = det(m0) / d;
+    // Points that (nearly) repeat leave the system singular to rounding.
+    let scale: f64 = rows
+        .iter()
+        .map(|r| r.iter().map(|v| v.abs()).sum::<f64>())
+        .product();
+    (d.abs() > 1e-12 * scale && g0.is_finite()).then_some(g0)
 }
 
 /// [`critical_transition`] where the modes share their mean closed loop
@@ -1619,4 +1674,36 @@ pub fn critical_transition(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{WIDTHS, inverse_mobius, narrowest};
+
+    /// Three points of `s(f) = (2 + 3f)/(1 + f/2)` give its value at 0,
+    /// 2, and a point where the three are not determined gives none.
+    #[test]
+    fn the_inverse_mobius_step_is_exact_on_a_mobius_function() {
+        let s = |f: f64| (2.0 + 3.0 * f) / (1.0 + 0.5 * f);
+        let pts = [-0.3, 0.1, 0.7].map(|f| (f, s(f)));
+        let g0 = inverse_mobius(pts).expect("determined");
+        assert!((g0 - 2.0).abs() < 1e-12, "{g0}");
+        assert!(inverse_mobius([(0.1, 1.0), (0.1, 1.0), (0.2, 3.0)]).is_none());
+    }
+
+    /// The search finds the narrowest passing width on either side of
+    /// 1e-5 and none where no width passes.
+    #[test]
+    fn the_narrowest_width_is_found_outwards_from_1e_5() {
+        for edge in WIDTHS {
+            let mut probes = 0;
+            let found = narrowest(&mut |w| {
+                probes += 1;
+                w >= edge
+            });
+            assert_eq!(found, Some(edge));
+            assert!(probes <= 6, "{probes} probes for {edge}");
+        }
+        assert_eq!(narrowest(&mut |_| false), None);
+    }
 }
