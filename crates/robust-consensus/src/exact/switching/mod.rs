@@ -1213,6 +1213,8 @@ fn s_star(
         }
         (0.0, 1.0, f_of(e0.rho), e0.x, Some(at_one))
     };
+    // Every (s, ln ρ̂(s)) estimated, in order: the interpolation's points.
+    let mut points = vec![(lo, f_lo)];
     let mut x;
     let f_hi;
     loop {
@@ -1223,6 +1225,7 @@ fn s_star(
         };
         x = e.x;
         let rho = e.rho;
+        points.push((hi, f_of(rho)));
         if rho >= 1.0 {
             f_hi = f_of(rho);
             break;
@@ -1237,100 +1240,84 @@ fn s_star(
         }
         hi *= 2.0;
     }
-    // Brent's method (zeroin: inverse quadratic interpolation and secant
-    // steps, safeguarded by bisection) on ln ρ̂(s) over [lo, hi]. ln ρ̂ is
-    // increasing and smooth but strongly convex across a wide first
-    // bracket (ρ̂ grows fast past s*): regula falsi with the Illinois
-    // halving, used before, took twelve steps on
-    // examples/markov/four-modes-100.toml where this takes ten. Where three
-    // points are at hand, the inverse interpolation is Möbius, not
-    // quadratic ([`inverse_mobius`], under the same safeguards): 5 164
-    // applications on four-modes-100 instead of 5 447 (two steps fewer),
-    // and within ±1 % on three smaller variants.
+    // The root of ln ρ̂(s) in [lo, hi] by inverse Möbius interpolation
+    // through the last three estimated points ([`inverse_mobius`]: the
+    // doubling's too, so the first step already has three), kept inside
+    // the bracket, a bisection where two steps in a row have not halved
+    // |ln ρ̂|, and a least step of `tol1` (so that the bracket closes from
+    // both sides).
+    // The doubling's last step multiplies |ln ρ̂| (across the flat stretch
+    // where the mean dynamics hold ρ̂ near ρ₀, then steeply past s*), so
+    // the first step is as a rule a bisection. Brent's method (zeroin,
+    // with the same Möbius interpolation in place of its quadratic), used
+    // before, took nine steps on examples/markov/four-modes-100.toml
+    // where this takes seven (4 651 applications in all instead of
+    // 5 164; 3 052 instead of 3 471 and 3 546 instead of 4 070 on two
+    // smaller variants, 1 227 instead of 1 193 on a 30-agent one): its
+    // first step had only the bracket's ends, a secant across the flat
+    // stretch.
     // Each estimate starts from the last point's tuple.
-    let (mut a, mut fa, mut xa) = (lo, f_lo, x_lo);
-    let (mut b, mut fb, mut xb) = (hi, f_hi, x);
-    let (mut c, mut fc, mut xc) = (a, fa, xa.clone());
-    let (mut d, mut e) = (b - a, b - a);
+    let mut x_hi = x;
+    let mut x_last = x_hi.clone();
+    let mut f_hi = f_hi;
     for _ in 0..100 {
-        if (fb >= 0.0) == (fc >= 0.0) {
-            (c, fc, xc) = (a, fa, xa.clone());
-            d = b - a;
-            e = d;
-        }
-        if fc.abs() < fb.abs() {
-            (a, fa, xa) = (b, fb, xb.clone());
-            (b, fb, xb) = (c, fc, xc.clone());
-            (c, fc, xc) = (a, fa, xa.clone());
-        }
         // ρ̂ is known to a few 1e-12: closer than 1e-9 in s is noise.
-        let tol1 = 0.5e-9 * b.abs();
-        let xm = 0.5 * (c - b);
-        if xm.abs() <= tol1 || fb == 0.0 {
+        let tol1 = 0.5e-9 * hi;
+        let width = hi - lo;
+        if width <= 2.0 * tol1 {
             break;
         }
-        let mobius = (a != c)
-            .then(|| inverse_mobius([(fa, a), (fb, b), (fc, c)]))
-            .flatten()
-            .map(|s| s - b)
-            .filter(|step| {
-                step.abs() >= tol1
-                    && (*step > 0.0) == (xm > 0.0)
-                    && step.abs() < 1.5 * xm.abs()
-                    && step.abs() < 0.5 * e.abs()
-            });
-        if let Some(step) = mobius {
-            e = d;
-            d = step;
-        } else if e.abs() >= tol1 && fa.abs() > fb.abs() {
-            let r1 = fb / fa;
-            let (mut p, mut q) = if a == c {
-                (2.0 * xm * r1, 1.0 - r1)
-            } else {
-                let (q0, r2) = (fa / fc, fb / fc);
-                (
-                    r1 * (2.0 * xm * q0 * (q0 - r2) - (b - a) * (r2 - 1.0)),
-                    (q0 - 1.0) * (r2 - 1.0) * (r1 - 1.0),
-                )
-            };
-            if p > 0.0 {
-                q = -q;
-            }
-            p = p.abs();
-            if 2.0 * p < (3.0 * xm * q - (tol1 * q).abs()).min((e * q).abs()) {
-                e = d;
-                d = p / q;
-            } else {
-                d = xm;
-                e = d;
-            }
+        let inside = |m: f64| m > lo && m < hi;
+        let secant = lo - f_lo * width / (f_hi - f_lo);
+        // Two steps in a row that did not halve |ln ρ̂|: bisect.
+        let stuck = points.len() >= 3 && {
+            let n = points.len();
+            let a = |k: usize| points[k].1.abs();
+            a(n - 1) > 0.5 * a(n - 2) && a(n - 2) > 0.5 * a(n - 3)
+        };
+        let mut m = if stuck {
+            0.5 * (lo + hi)
         } else {
-            d = xm;
-            e = d;
+            match points.len() {
+                n if n >= 3 => inverse_mobius([
+                    (points[n - 3].1, points[n - 3].0),
+                    (points[n - 2].1, points[n - 2].0),
+                    (points[n - 1].1, points[n - 1].0),
+                ]),
+                _ => None,
+            }
+            .filter(|&m| inside(m))
+            .unwrap_or(if inside(secant) { secant } else { 0.5 * (lo + hi) })
+        };
+        // A least step from the last point, toward the far end.
+        let last = points.last().map_or(m, |p| p.0);
+        if (m - last).abs() < tol1 {
+            m = if (last - lo) < (hi - last) {
+                last + tol1
+            } else {
+                last - tol1
+            };
         }
-        (a, fa, xa) = (b, fb, xb.clone());
-        b += if d.abs() > tol1 { d } else { tol1.copysign(xm) };
-        let Ok(op) = at(b) else { return };
-        let est_b = steer(&op, xa.clone(), rough(fa, fc), its);
-        fb = f_of(est_b.rho);
-        xb = est_b.x;
+        m = m.clamp(lo + 0.5 * tol1, hi - 0.5 * tol1);
+        let Ok(op) = at(m) else { return };
+        let e = steer(&op, x_last, rough(f_lo, f_hi), its);
+        let f = f_of(e.rho);
+        points.push((m, f));
+        x_last = e.x.clone();
         // The loose estimates carry errors up to about 1e-11 (Ritz values
         // of a non-normal operator): closer than that to ρ̂ = 1, the sign
         // of ln ρ̂ means nothing.
-        if fb.abs() <= 1e-11 {
-            (c, xc) = (b, xb.clone());
-            fc = fb;
+        if f.abs() <= 1e-11 {
+            (lo, hi) = (m, m);
+            (x_lo, x_hi) = (e.x.clone(), e.x);
             break;
         }
+        if f < 0.0 {
+            (lo, f_lo, x_lo) = (m, f, e.x);
+        } else {
+            (hi, f_hi, x_hi) = (m, f, e.x);
+        }
     }
-    // The bracket's ends, the side below 1 first.
-    let ((lo, x_lo), (hi, x_hi)) = if fb < 0.0 && fc >= 0.0 {
-        ((b, xb), (c, xc))
-    } else if fb >= 0.0 && fc < 0.0 {
-        ((c, xc), (b, xb))
-    } else {
-        ((b, xb.clone()), (b, xb))
-    };
     let s_hat = 0.5 * (lo + hi);
     report.s_star = Some(s_hat);
     // Verified ends: ρ < 1 below, ρ ≥ 1 above, each from an estimate to
