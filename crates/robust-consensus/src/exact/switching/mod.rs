@@ -58,11 +58,13 @@
 //! variances too; the cross terms of link and input noise by `s²`) and is
 //! bracketed the same way: below, a checked `ρ < 1`; above, a checked
 //! `ρ ≥ 1`. `ŝ*` itself is the root of `ln ρ̂(s)`, bracketed by doubling
-//! and found by Brent's method; the estimates that only steer the search
+//! and found by inverse Möbius interpolation, safeguarded by the bracket
+//! (ρ̂(s) has a pole-like rise past the flat stretch where the mean
+//! dynamics hold it, so `s(ρ̂)` is nearly a Möbius function); the estimates that only steer the search
 //! (far from the root) are rough (relative residual `10⁻⁵·|ln ρ̂|` of the
 //! bracket's ends, at most `1e-7`), redone loose where they come out
 //! within a thousand times that of `ρ̂ = 1`. None of them enters a bracket:
-//! the bracket's ends are strict estimates, checked.
+//! the bracket's ends are estimates to `10⁻⁵` of their width, checked.
 //!
 //! # Modes whose Laplacians commute
 //!
@@ -1165,8 +1167,8 @@ fn rough(f_lo: f64, f_hi: f64) -> f64 {
 }
 
 /// Fills `ŝ*` and its verified bracket: `ρ̂(s)` is increasing in `s`;
-/// bracketed by doubling, then Brent's method on `ln ρ̂` (Möbius in place
-/// of its quadratic interpolation), each estimate
+/// bracketed by doubling, then inverse Möbius interpolation on `ln ρ̂`
+/// inside the bracket, each estimate
 /// started from the last `X`.
 fn s_star(
     report: &mut SwitchingReport,
