@@ -1059,12 +1059,16 @@ fn certify(
 }
 
 /// The narrowest of [`WIDTHS`] at which `check` holds (a check that
-/// holds at a width holds, as a rule, at the wider ones), searched
-/// outwards from 1e-5, where most networks' checks first hold: narrower
-/// one width at a time while they hold, or wider while they fail. Two
-/// probes where 1e-5 holds and 1e-7 does not (the common case: the s*
-/// bracket's ends of `examples/markov/four-modes-100.toml`), where a
-/// bisection over the widths took three.
+/// holds at a width holds, as a rule, at the wider ones), the first probe
+/// at 1e-5, where most networks' checks first hold: where it holds,
+/// narrower one width at a time while they hold (two probes where 1e-7
+/// fails, the common case: the s* bracket's ends of
+/// `examples/markov/four-modes-100.toml`, where a bisection over the
+/// narrower widths took three); where it fails, by bisection over the
+/// wider ones (a failing check can be dear: the amplified sums of
+/// [`Coupled::amplified`]; one at a time outwards took
+/// `examples/markov/bursty-loss-300.toml`, whose ρ and s* brackets are
+/// 1e-2 and 1e-1 wide, from 1 954 applications to 3 648).
 fn narrowest(check: &mut dyn FnMut(f64) -> bool) -> Option<f64> {
     let first = WIDTHS.iter().position(|&w| w == 1e-5).expect("1e-5 is a width");
     if check(WIDTHS[first]) {
@@ -1075,10 +1079,20 @@ fn narrowest(check: &mut dyn FnMut(f64) -> bool) -> Option<f64> {
             }
             pass = w;
         }
-        Some(pass)
-    } else {
-        WIDTHS[first + 1..].iter().copied().find(|&w| check(w))
+        return Some(pass);
     }
+    let mut pass = None;
+    let (mut a, mut b) = (first + 1, WIDTHS.len());
+    while a < b {
+        let m = (a + b) / 2;
+        if check(WIDTHS[m]) {
+            pass = Some(WIDTHS[m]);
+            b = m;
+        } else {
+            a = m + 1;
+        }
+    }
+    pass
 }
 
 /// [`analyze`] where the modes share their mean closed loop
