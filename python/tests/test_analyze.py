@@ -25,6 +25,7 @@ SLOW = {
     "markov/jammed-ring-300.toml": "--no-exact",
     "markov/bursty-loss-300.toml": "--no-exact",
     "markov/thinned-ring-300.toml": "--no-exact",
+    "markov/ring-rewired-300.toml": "--no-exact",
     "markov/random-regular-300.toml": "--no-exact",
     "markov/random-regular-300-four-modes.toml": "--no-exact",
     "directed-chain/chain-50-double.toml": "--no-exact",
