@@ -891,6 +891,37 @@ mod exact_cone {
     }
 }
 
+mod exact_switching_search {
+    use robust_consensus::exact::switching::testing::{WIDTHS, inverse_mobius, narrowest};
+
+    /// Three points of `s(f) = (2 + 3f)/(1 + f/2)` give its value at 0,
+    /// 2, and points that repeat give none.
+    #[test]
+    fn the_inverse_mobius_step_is_exact_on_a_mobius_function() {
+        let s = |f: f64| (2.0 + 3.0 * f) / (1.0 + 0.5 * f);
+        let pts = [-0.3, 0.1, 0.7].map(|f| (f, s(f)));
+        let g0 = inverse_mobius(pts).expect("determined");
+        assert!((g0 - 2.0).abs() < 1e-12, "{g0}");
+        assert!(inverse_mobius([(0.1, 1.0), (0.1, 1.0), (0.2, 3.0)]).is_none());
+    }
+
+    /// The search finds the narrowest passing width on either side of
+    /// 1e-5, in few probes, and none where no width passes.
+    #[test]
+    fn the_narrowest_width_is_found_from_1e_5() {
+        for edge in WIDTHS {
+            let mut probes = 0;
+            let found = narrowest(&mut |w| {
+                probes += 1;
+                w >= edge
+            });
+            assert_eq!(found, Some(edge));
+            assert!(probes <= 5, "{probes} probes for {edge}");
+        }
+        assert_eq!(narrowest(&mut |_| false), None);
+    }
+}
+
 mod exact_arnoldi {
     use faer::Mat;
     use robust_consensus::exact::arnoldi::*;

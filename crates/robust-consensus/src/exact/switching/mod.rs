@@ -1679,34 +1679,20 @@ pub fn critical_transition(
     Ok(out)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::{WIDTHS, inverse_mobius, narrowest};
+/// Hooks of the s* search's tests (tests/building_blocks.rs): not part of
+/// the API.
+#[doc(hidden)]
+pub mod testing {
+    /// The widths `narrowest` chooses from.
+    pub const WIDTHS: [f64; 9] = super::WIDTHS;
 
-    /// Three points of `s(f) = (2 + 3f)/(1 + f/2)` give its value at 0,
-    /// 2, and a point where the three are not determined gives none.
-    #[test]
-    fn the_inverse_mobius_step_is_exact_on_a_mobius_function() {
-        let s = |f: f64| (2.0 + 3.0 * f) / (1.0 + 0.5 * f);
-        let pts = [-0.3, 0.1, 0.7].map(|f| (f, s(f)));
-        let g0 = inverse_mobius(pts).expect("determined");
-        assert!((g0 - 2.0).abs() < 1e-12, "{g0}");
-        assert!(inverse_mobius([(0.1, 1.0), (0.1, 1.0), (0.2, 3.0)]).is_none());
+    /// The s* search's inverse Möbius step (`inverse_mobius`).
+    pub fn inverse_mobius(points: [(f64, f64); 3]) -> Option<f64> {
+        super::inverse_mobius(points)
     }
 
-    /// The search finds the narrowest passing width on either side of
-    /// 1e-5 and none where no width passes.
-    #[test]
-    fn the_narrowest_width_is_found_outwards_from_1e_5() {
-        for edge in WIDTHS {
-            let mut probes = 0;
-            let found = narrowest(&mut |w| {
-                probes += 1;
-                w >= edge
-            });
-            assert_eq!(found, Some(edge));
-            assert!(probes <= 6, "{probes} probes for {edge}");
-        }
-        assert_eq!(narrowest(&mut |_| false), None);
+    /// The narrowest width at which a check holds (`narrowest`).
+    pub fn narrowest(check: &mut dyn FnMut(f64) -> bool) -> Option<f64> {
+        super::narrowest(check)
     }
 }
