@@ -60,8 +60,8 @@
 //! `ρ ≥ 1`. `ŝ*` itself is the root of `ln ρ̂(s)`, bracketed by doubling
 //! and found by inverse Möbius interpolation, safeguarded by the bracket
 //! (ρ̂(s) has a pole-like rise past the flat stretch where the mean
-//! dynamics hold it, so `s(ρ̂)` is nearly a Möbius function); the estimates that only steer the search
-//! (far from the root) are rough (relative residual `10⁻⁵·|ln ρ̂|` of the
+//! dynamics hold it, so `s(ρ̂)` is nearly a Möbius function); the
+//! estimates that only steer the search (far from the root) are rough (relative residual `10⁻⁵·|ln ρ̂|` of the
 //! bracket's ends, at most `1e-7`), redone loose where they come out
 //! within a thousand times that of `ρ̂ = 1`. None of them enters a bracket:
 //! the bracket's ends are estimates to `10⁻⁵` of their width, checked.
@@ -87,12 +87,13 @@
 //!
 //! An application of `𝒯` costs `O(d²·nnz)` per mode (`nnz` the entries
 //! of a row of `Â`: the Laplacian's pattern times `n`), the Arnoldi basis
-//! `36·S·d(d+1)/2` numbers, streamed from memory two or three times per
-//! application. Where the modes' slow dynamics nearly tie, thousands of
-//! applications are needed. Measured (README, performance, on a Zen 5
-//! machine): double integrators, four modes with different graphs, 100
-//! agents (`d = 198`) 13–21 s; 300 agents on random regular graphs
-//! (`d = 598`) 77–103 s. On the shared-graph path an application of
+//! `(arnoldi::BASIS + 1)·S·d(d+1)/2` numbers, streamed from memory two or
+//! three times per application. Where the modes' slow dynamics nearly
+//! tie, thousands of applications are needed. Measured (README,
+//! performance, on a Zen 5 machine): double integrators, four modes with
+//! different graphs, 100 agents (`d = 198`) 8–11 s; 300 agents, four
+//! modes on random regular graphs (`d = 598`) 96–117 s, two modes on a
+//! ring and its rewiring 78 s. On the shared-graph path an application of
 //! `M(θ)` costs four products of side `N − 1` and a kernel `(N − 1)²/2`
 //! systems of side `S·n²`: the jammed ring of 300 agents in 23–33 s (375 s
 //! by Arnoldi), the jammer on a random 6-regular graph of 300 in 20 s
@@ -1232,7 +1233,7 @@ fn s_star(
     // Every (s, ln ρ̂(s)) estimated, in order: the interpolation's points.
     let mut points = vec![(lo, f_lo)];
     let mut x;
-    let f_hi;
+    let mut f_hi;
     loop {
         let Ok(op) = at(hi) else { return };
         let e = match known.take() {
@@ -1274,8 +1275,6 @@ fn s_star(
     // stretch.
     // Each estimate starts from the last point's tuple.
     let mut x_hi = x;
-    let mut x_last = x_hi.clone();
-    let mut f_hi = f_hi;
     for _ in 0..100 {
         // ρ̂ is known to a few 1e-12: closer than 1e-9 in s is noise.
         let tol1 = 0.5e-9 * hi;
@@ -1316,10 +1315,11 @@ fn s_star(
         }
         m = m.clamp(lo + 0.5 * tol1, hi - 0.5 * tol1);
         let Ok(op) = at(m) else { return };
-        let e = steer(&op, x_last, rough(f_lo, f_hi), its);
+        // The last point is the end that moved last.
+        let start = if last == lo { x_lo.clone() } else { x_hi.clone() };
+        let e = steer(&op, start, rough(f_lo, f_hi), its);
         let f = f_of(e.rho);
         points.push((m, f));
-        x_last = e.x.clone();
         // The loose estimates carry errors up to about 1e-11 (Ritz values
         // of a non-normal operator): closer than that to ρ̂ = 1, the sign
         // of ln ρ̂ means nothing.
