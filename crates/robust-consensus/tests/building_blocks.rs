@@ -892,7 +892,8 @@ mod exact_cone {
 }
 
 mod exact_switching_search {
-    use robust_consensus::exact::switching::testing::{WIDTHS, inverse_mobius, narrowest};
+    use robust_consensus::exact::switching::testing::{WIDTHS, inverse_mobius, narrowest, warm_start};
+    use robust_consensus::linalg::Matrix;
 
     /// Three points of `s(f) = (2 + 3f)/(1 + f/2)` give its value at 0,
     /// 2, and points that repeat give none.
@@ -919,6 +920,51 @@ mod exact_switching_search {
             assert!(probes <= 5, "{probes} probes for {edge}");
         }
         assert_eq!(narrowest(&mut |_| false), None);
+    }
+
+    /// A tuple quadratic in the parameter, `X(p) = C₀ + pC₁ + p²C₂`:
+    /// the warm start through three well-spaced points is `X(p)` itself
+    /// (to rounding), inside and outside them; with two points, or where
+    /// the others crowd the nearest one, the line or the nearest tuple.
+    #[test]
+    fn warm_starts_extrapolate_a_quadratic_tuple() {
+        let x = |p: f64| {
+            vec![
+                Matrix::from_fn(3, 3, |i, j| {
+                    1.0 + (i + j) as f64 + p * (i * j) as f64 + p * p * (i as f64 - j as f64).abs()
+                }),
+                Matrix::from_fn(3, 3, |i, j| if i == j { 2.0 - p + 0.5 * p * p } else { 0.1 * p }),
+            ]
+        };
+        let gap = |a: &[Matrix], b: &[Matrix]| {
+            a.iter()
+                .zip(b)
+                .map(|(u, v)| {
+                    (0..3)
+                        .flat_map(|i| (0..3).map(move |j| (i, j)))
+                        .map(|(i, j)| (u[(i, j)] - v[(i, j)]).abs())
+                        .fold(0.0, f64::max)
+                })
+                .fold(0.0, f64::max)
+        };
+        let at = |ps: &[f64]| ps.iter().map(|&p| (p, x(p))).collect::<Vec<_>>();
+        for p in [1.5, 2.2, 3.7, 0.3] {
+            let g = gap(&warm_start(&at(&[1.0, 2.0, 3.0]), p), &x(p));
+            assert!(g < 1e-12, "at {p}: {g}");
+        }
+        // Two points: the line through them (exact on the linear part
+        // only, so off by the quadratic term).
+        let line = warm_start(&at(&[1.0, 2.0]), 3.0);
+        let want: Vec<Matrix> = x(1.0)
+            .iter()
+            .zip(x(2.0))
+            .map(|(a, b)| a * faer::Scale(-1.0) + b * faer::Scale(2.0))
+            .collect();
+        assert!(gap(&line, &want) < 1e-12);
+        // Points a hair from the nearest one are passed over: the nearest
+        // tuple itself.
+        let crowded = warm_start(&at(&[1.0, 1.0 + 1e-9]), 2.0);
+        assert!(gap(&crowded, &x(1.0 + 1e-9)) < 1e-15);
     }
 }
 

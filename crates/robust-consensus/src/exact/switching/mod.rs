@@ -61,10 +61,15 @@
 //! and found by inverse Möbius interpolation, safeguarded by the bracket
 //! (ρ̂(s) has a pole-like rise past the flat stretch where the mean
 //! dynamics hold it, so `s(ρ̂)` is nearly a Möbius function); the
-//! estimates that only steer the search (far from the root) are rough (relative residual `10⁻⁵·|ln ρ̂|` of the
-//! bracket's ends, at most `1e-7`), redone loose where they come out
-//! within a thousand times that of `ρ̂ = 1`. None of them enters a bracket:
-//! the bracket's ends are estimates to `10⁻⁵` of their width, checked.
+//! estimates that only steer the search (far from the root) are rough
+//! (relative residual `10⁻⁴·|ln ρ̂|` of the bracket's ends, at most
+//! `1e-6`), redone loose where they come out within a thousand times that
+//! of `ρ̂ = 1`. None of them enters a bracket: the bracket's ends are
+//! estimates to `10⁻⁵` of their width, checked. Every estimate of the
+//! search (and of the critical transition's bisection) starts Arnoldi from
+//! the parabola through the Perron tuples of the nearest points found
+//! (`WarmStarts`), not from the nearest tuple: an end check near `ŝ*`
+//! then takes one basis of applications instead of seven.
 //!
 //! # Modes whose Laplacians commute
 //!
@@ -91,7 +96,7 @@
 //! three times per application. Where the modes' slow dynamics nearly
 //! tie, thousands of applications are needed. Measured (README,
 //! performance, on a Zen 5 machine): double integrators, four modes with
-//! different graphs, 100 agents (`d = 198`) 8–11 s; 300 agents, four
+//! different graphs, 100 agents (`d = 198`) 6–9 s; 300 agents, four
 //! modes on random regular graphs (`d = 598`) 96–117 s, two modes on a
 //! ring and its rewiring 78 s. On the shared-graph path an application of
 //! `M(θ)` costs four products of side `N − 1` and a kernel `(N − 1)²/2`
@@ -373,8 +378,9 @@ impl Coupled {
             }
             x
         };
-        let (start, spent) = match arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2) {
-            Ok(pair) => (oriented(&pair.x), pair.applications),
+        let (start, spent, converged) = match arnoldi::rightmost(&mut apply, &packed, tol, MAX_ITERATIONS / 2)
+        {
+            Ok(pair) => (oriented(&pair.x), pair.applications, true),
             // Stalled short of `tol` with a pair within
             // `arnoldi::FALLBACK`, on a long tuple: that pair, as it is.
             // The power method would not improve it (the cluster below ρ that stalled
@@ -388,9 +394,11 @@ impl Coupled {
             }
             // Not converged: the power method from the start, the
             // applications spent counted.
-            Err(arnoldi::Unconverged { applications, .. }) => (start, applications),
+            Err(arnoldi::Unconverged { applications, .. }) => (start, applications, false),
         };
-        let (rho, x, its) = self.power(start, rho_tol, x_tol);
+        // From a converged pair two steps confirm it (it settles in the
+        // second); from anything else at least ten.
+        let (rho, x, its) = self.power(start, rho_tol, x_tol, if converged { 2 } else { 10 });
         (rho, x, its + spent)
     }
 
@@ -465,7 +473,7 @@ impl Coupled {
     }
 
     /// The power method of [`Coupled::perron`] from `start`.
-    fn power(&self, start: Vec<Matrix>, rho_tol: f64, x_tol: f64) -> (f64, Vec<Matrix>, usize) {
+    fn power(&self, start: Vec<Matrix>, rho_tol: f64, x_tol: f64, least: usize) -> (f64, Vec<Matrix>, usize) {
         // Measured on the jammed ring: 0.5 needs 29 416 applications in all,
         // 1.0 33 000, no shift 49 000.
         let shift = 0.5;
@@ -499,7 +507,7 @@ impl Coupled {
             let settled = (r - rho).abs() <= rho_tol * r && change <= x_tol * size;
             rho = r;
             x = y;
-            if it >= 10 && settled {
+            if it >= least && settled {
                 return (rho, x, it);
             }
         }
@@ -1175,16 +1183,80 @@ fn analyze_shared(
 }
 
 /// The tolerance of a steering estimate in the s* search between ends
-/// with `ln ρ̂ = f_lo, f_hi`: `10⁻⁵·min(|f_lo|, |f_hi|)`, within
-/// `[LOOSE, 1e-7]`.
+/// with `ln ρ̂ = f_lo, f_hi`: `10⁻⁴·min(|f_lo|, |f_hi|)`, within
+/// `[LOOSE, 1e-6]`. With the extrapolated warm starts ([`WarmStarts`])
+/// this took `examples/markov/four-modes-100.toml` from 3 506
+/// applications to 3 208, variants of 60 and 80 agents from 2 363 to
+/// 2 030 and 2 820 to 2 679, the same brackets (`10⁻⁵`, at most 1e-7,
+/// before; `10⁻³`, at most 1e-6: 3 355, 2 198, 2 798).
 fn rough(f_lo: f64, f_hi: f64) -> f64 {
-    (1e-5 * f_lo.abs().min(f_hi.abs())).clamp(LOOSE, 1e-7)
+    (1e-4 * f_lo.abs().min(f_hi.abs())).clamp(LOOSE, 1e-6)
+}
+
+/// The Perron tuples of the last few points of a one-parameter search (s*,
+/// a critical transition probability), for warm starts extrapolated in
+/// the parameter: away from a crossing of eigenvalues the Perron tuple is
+/// a smooth function of it, so the parabola through the tuples of three
+/// nearby points (Lagrange), or the line through two, starts Arnoldi
+/// nearer the new Perron tuple than the nearest point's own tuple does.
+/// On `examples/markov/four-modes-100.toml` the s* bracket's end checks
+/// took 25 to 42 applications each instead of 176 to 209 (each from the
+/// tuple of the nearest end before), the search 3 536 in all instead of
+/// 4 651, the same brackets. Points closer to the nearest one than a
+/// quarter of the distance to the new point are passed over: their
+/// difference, divided by that spacing, would magnify the estimates'
+/// errors.
+struct WarmStarts(Vec<(f64, Vec<Matrix>)>);
+
+impl WarmStarts {
+    /// Points kept (each a tuple of `S` matrices `d × d`).
+    const KEPT: usize = 4;
+
+    fn new(p: f64, x: &[Matrix]) -> WarmStarts {
+        WarmStarts(vec![(p, x.to_vec())])
+    }
+
+    fn push(&mut self, p: f64, x: &[Matrix]) {
+        if self.0.len() >= Self::KEPT {
+            self.0.remove(0);
+        }
+        self.0.push((p, x.to_vec()));
+    }
+
+    /// The start at `p`.
+    fn at(&self, p: f64) -> Vec<Matrix> {
+        let mut by: Vec<&(f64, Vec<Matrix>)> = self.0.iter().collect();
+        by.sort_by(|a, b| (a.0 - p).abs().total_cmp(&(b.0 - p).abs()));
+        let (pa, xa) = (by[0].0, &by[0].1);
+        let far = 0.25 * (p - pa).abs();
+        let spaced = |q: f64, from: &[f64]| from.iter().all(|&r| (q - r).abs() >= far && q != r);
+        let Some(&&(pb, ref xb)) = by[1..].iter().find(|e| spaced(e.0, &[pa])) else {
+            return xa.clone();
+        };
+        let combine = |w: &[(f64, &Vec<Matrix>)]| -> Vec<Matrix> {
+            (0..xa.len())
+                .map(|t| {
+                    let mut m = w[0].1[t].clone() * faer::Scale(w[0].0);
+                    for (wi, xi) in &w[1..] {
+                        m += xi[t].clone() * faer::Scale(*wi);
+                    }
+                    m
+                })
+                .collect()
+        };
+        if let Some(&&(pc, ref xc)) = by[1..].iter().find(|e| spaced(e.0, &[pa, pb])) {
+            let l = |u: f64, v: f64, w: f64| (p - v) * (p - w) / ((u - v) * (u - w));
+            return combine(&[(l(pa, pb, pc), xa), (l(pb, pa, pc), xb), (l(pc, pa, pb), xc)]);
+        }
+        let t = (p - pa) / (pb - pa);
+        combine(&[(1.0 - t, xa), (t, xb)])
+    }
 }
 
 /// Fills `ŝ*` and its verified bracket: `ρ̂(s)` is increasing in `s`;
 /// bracketed by doubling, then inverse Möbius interpolation on `ln ρ̂`
-/// inside the bracket, each estimate
-/// started from the last `X`.
+/// inside the bracket, each estimate started from the tuples of the
+/// points nearby ([`WarmStarts`]).
 fn s_star(
     report: &mut SwitchingReport,
     at: &dyn Fn(f64) -> Result<Coupled, String>,
@@ -1209,7 +1281,7 @@ fn s_star(
     // from s = 1 (whose strict estimate is at hand). s = 0 is estimated
     // only where ρ̂(1) ≥ 1: otherwise ρ(0) ≤ ρ(1) < 1 (the noise terms are
     // positive), and s = 1 is the first end.
-    let (mut lo, mut hi, mut f_lo, mut x_lo, mut known) = if at_one.rho < 1.0 {
+    let (mut lo, mut hi, mut f_lo, x_lo, mut known) = if at_one.rho < 1.0 {
         (1.0f64, 2.0f64, f_of(at_one.rho), at_one.x, None)
     } else {
         let Ok(zero) = at(0.0) else { return };
@@ -1232,16 +1304,17 @@ fn s_star(
     };
     // Every (s, ln ρ̂(s)) estimated, in order: the interpolation's points.
     let mut points = vec![(lo, f_lo)];
-    let mut x;
+    // Every estimate starts from the tuples of the points nearby.
+    let mut starts = WarmStarts::new(lo, &x_lo);
     let mut f_hi;
     loop {
         let Ok(op) = at(hi) else { return };
         let e = match known.take() {
             Some(e) => e,
-            None => steer(&op, x_lo.clone(), rough(f_lo, f_lo), its),
+            None => steer(&op, starts.at(hi), rough(f_lo, f_lo), its),
         };
-        x = e.x;
         let rho = e.rho;
+        starts.push(hi, &e.x);
         points.push((hi, f_of(rho)));
         if rho >= 1.0 {
             f_hi = f_of(rho);
@@ -1249,9 +1322,8 @@ fn s_star(
         }
         lo = hi;
         f_lo = f_of(rho);
-        x_lo = x.clone();
         if hi >= S_STAR_LIMIT {
-            report.s_star_unbounded = op.below_or_lyapunov(&x, rho, 1.0);
+            report.s_star_unbounded = op.below_or_lyapunov(&e.x, rho, 1.0);
             *its += op.amplified_applications.get();
             return;
         }
@@ -1273,8 +1345,6 @@ fn s_star(
     // smaller variants, 1 227 instead of 1 193 on a 30-agent one): its
     // first step had only the bracket's ends, a secant across the flat
     // stretch.
-    // Each estimate starts from the last point's tuple.
-    let mut x_hi = x;
     for _ in 0..100 {
         // ρ̂ is known to a few 1e-12: closer than 1e-9 in s is noise.
         let tol1 = 0.5e-9 * hi;
@@ -1315,23 +1385,21 @@ fn s_star(
         }
         m = m.clamp(lo + 0.5 * tol1, hi - 0.5 * tol1);
         let Ok(op) = at(m) else { return };
-        // The last point is the end that moved last.
-        let start = if last == lo { x_lo.clone() } else { x_hi.clone() };
-        let e = steer(&op, start, rough(f_lo, f_hi), its);
+        let e = steer(&op, starts.at(m), rough(f_lo, f_hi), its);
         let f = f_of(e.rho);
+        starts.push(m, &e.x);
         points.push((m, f));
         // The loose estimates carry errors up to about 1e-11 (Ritz values
         // of a non-normal operator): closer than that to ρ̂ = 1, the sign
         // of ln ρ̂ means nothing.
         if f.abs() <= 1e-11 {
             (lo, hi) = (m, m);
-            (x_lo, x_hi) = (e.x.clone(), e.x);
             break;
         }
         if f < 0.0 {
-            (lo, f_lo, x_lo) = (m, f, e.x);
+            (lo, f_lo) = (m, f);
         } else {
-            (hi, f_hi, x_hi) = (m, f, e.x);
+            (hi, f_hi) = (m, f);
         }
     }
     let s_hat = 0.5 * (lo + hi);
@@ -1350,7 +1418,7 @@ fn s_star(
     let low = narrowest(&mut |w| {
         let sl = s_hat * (1.0 - w);
         at(sl).is_ok_and(|op| {
-            let e = est(&op, Some(x_lo.clone()), Some(end_tol(w)), its);
+            let e = est(&op, Some(starts.at(sl)), Some(end_tol(w)), its);
             let holds = op.below_or_lyapunov(&e.x, e.rho, 1.0);
             *its += op.amplified_applications.get();
             holds
@@ -1360,7 +1428,7 @@ fn s_star(
     let high = narrowest(&mut |w| {
         let sh = s_hat * (1.0 + w);
         at(sh).is_ok_and(|op| {
-            let e = est(&op, Some(x_hi.clone()), Some(end_tol(w)), its);
+            let e = est(&op, Some(starts.at(sh)), Some(end_tol(w)), its);
             let holds = op.at_least_or_amplified_tuple(&e.x, e.rho, 1.0).is_some();
             *its += op.amplified_applications.get();
             holds
@@ -1641,41 +1709,44 @@ pub fn critical_transition(
     if (r_lo < 1.0) == (r_hi < 1.0) {
         return Ok(out);
     }
-    let rising = r_lo < r_hi;
     let (mut a, mut b) = (0.0, top);
-    let (mut xa, mut xb) = (x_lo, x_hi);
+    // Every estimate starts from the tuples of the points nearby.
+    let mut starts = WarmStarts::new(0.0, &x_lo);
+    starts.push(top, &x_hi);
     while b - a > 1e-10 * top.max(1e-300) {
         let mid = 0.5 * (a + b);
         let op = at(mid)?;
-        let (r, x, _) = op.perron(Some(if rising { xa.clone() } else { xb.clone() }), &pi, true);
+        let (r, x, _) = op.perron(Some(starts.at(mid)), &pi, true);
+        starts.push(mid, &x);
         // Move the end on the same side of 1 as the midpoint.
         if (r < 1.0) == (r_lo < 1.0) {
             a = mid;
-            xa = x;
         } else {
             b = mid;
-            xb = x;
         }
     }
     let p_hat = 0.5 * (a + b);
     out.value = Some(p_hat);
     // Verified ends around p̂: the stable side and the unstable side.
     let stable_low = r_lo < 1.0;
-    for w in WIDTHS {
-        let (pa, pb) = ((p_hat - w * top).max(0.0), (p_hat + w * top).min(top));
-        let (Ok(oa), Ok(ob)) = (at(pa), at(pb)) else { break };
-        let (ra, ya, _) = oa.perron(Some(xa.clone()), &pi, false);
-        let (rb, yb, _) = ob.perron(Some(xb.clone()), &pi, false);
-        let ok = if stable_low {
+    let ends = |w: f64| ((p_hat - w * top).max(0.0), (p_hat + w * top).min(top));
+    let width = narrowest(&mut |w| {
+        let (pa, pb) = ends(w);
+        let (Ok(oa), Ok(ob)) = (at(pa), at(pb)) else {
+            return false;
+        };
+        let (ra, ya, _) = oa.perron(Some(starts.at(pa)), &pi, false);
+        let (rb, yb, _) = ob.perron(Some(starts.at(pb)), &pi, false);
+        if stable_low {
             oa.below_or_lyapunov(&ya, ra, 1.0) && ob.at_least(&yb, 1.0)
         } else {
             oa.at_least(&ya, 1.0) && ob.below_or_lyapunov(&yb, rb, 1.0)
-        };
-        if ok {
-            out.bracket = Some([pa, pb]);
-            break;
         }
-    }
+    });
+    out.bracket = width.map(|w| {
+        let (pa, pb) = ends(w);
+        [pa, pb]
+    });
     Ok(out)
 }
 
@@ -1694,5 +1765,15 @@ pub mod testing {
     /// The narrowest width at which a check holds (`narrowest`).
     pub fn narrowest(check: &mut dyn FnMut(f64) -> bool) -> Option<f64> {
         super::narrowest(check)
+    }
+
+    /// The warm start at `p` from the tuples at `points`, pushed in
+    /// order (`WarmStarts`).
+    pub fn warm_start(points: &[(f64, Vec<crate::linalg::Matrix>)], p: f64) -> Vec<crate::linalg::Matrix> {
+        let mut w = super::WarmStarts::new(points[0].0, &points[0].1);
+        for (q, x) in &points[1..] {
+            w.push(*q, x);
+        }
+        w.at(p)
     }
 }
