@@ -97,8 +97,8 @@
 //! tie, thousands of applications are needed. Measured (README,
 //! performance, on a Zen 5 machine): double integrators, four modes with
 //! different graphs, 100 agents (`d = 198`) 6–9 s; 300 agents, four
-//! modes on random regular graphs (`d = 598`) 96–117 s, two modes on a
-//! ring and its rewiring 78 s. On the shared-graph path an application of
+//! modes on random regular graphs (`d = 598`) 70 s, two modes on a
+//! ring and its rewiring 41 s. On the shared-graph path an application of
 //! `M(θ)` costs four products of side `N − 1` and a kernel `(N − 1)²/2`
 //! systems of side `S·n²`: the jammed ring of 300 agents in 23–33 s (375 s
 //! by Arnoldi), the jammer on a random 6-regular graph of 300 in 20 s
