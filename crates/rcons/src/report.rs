@@ -328,6 +328,7 @@ fn switching_section(t: &mut Table, a: &Analysis) {
     let s_star = match (e.s_star, e.s_star_unbounded) {
         (_, true) => "unbounded (ρ < 1 checked at a scale of 1e6)".to_string(),
         (Some(v), _) if e.s_star_bracket.is_some() => format!("{v:.6}"),
+        (Some(0.0), _) => "≈ 0 (an estimate: even without channel noise ρ̂ ≥ 1, not checked)".to_string(),
         (Some(v), _) => format!("≈ {v:.6} (an estimate: no bracket checked)"),
         (None, _) => "not found".to_string(),
     };

@@ -531,6 +531,30 @@ fn the_critical_scale_brackets_the_dense_boundary() {
     assert!(hi - lo <= 1e-6 * hi, "[{lo}, {hi}]");
 }
 
+/// Where even the noise-free switching network has `ρ ≥ 1` (a gain too
+/// strong for the double integrators on two paths), `ŝ* = 0`: by the dense
+/// reference at a variance scale of zero (the channel's variance 0) the
+/// radius is above 1 too; a bracket, where one is given, is `[0, 0]`.
+#[test]
+fn a_network_unstable_without_noise_has_a_critical_scale_of_zero() {
+    let text = |variance: f64| {
+        format!(
+            "[agent]\nA = [[1.0, 1.0], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 4\nedges = [[1, 2], [2, 3], [3, 4]]\n\
+             [channel]\nvariance = {variance}\n[protocol]\nalpha = 0.7\ndelta = 0.9\nQ = 3.0\n\
+             [markov]\ntransition = [[0.5, 0.5], [0.5, 0.5]]\n[[markov.mode]]\nname = \"a\"\n\
+             [[markov.mode]]\nname = \"b\"\n[markov.mode.graph]\nedges = [[2, 4], [4, 1], [1, 3]]\n"
+        )
+    };
+    let r = check_against_reference(&scenario(&text(0.01)), "unstable without noise");
+    assert_eq!(r.mean_square_stable, Some(false));
+    assert!(dense_coupled_rho(&scenario(&text(0.0))) > 1.0);
+    assert_eq!(r.s_star, Some(0.0));
+    if let Some(b) = r.s_star_bracket {
+        assert_eq!(b, [0.0, 0.0]);
+    }
+}
+
 fn error(text: &str) -> String {
     Scenario::from_toml(text, Path::new("."))
         .expect_err("invalid")

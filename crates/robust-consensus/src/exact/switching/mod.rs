@@ -163,8 +163,9 @@ pub struct SwitchingReport {
     /// Mean-square consensus: `Some(true)` when `ρ < 1` is verified,
     /// `Some(false)` when `ρ ≥ 1` is, `None` undecided.
     pub mean_square_stable: Option<bool>,
-    /// `ŝ*`: the variance scale at which `ρ̂ = 1` (None: not found below
-    /// [`S_STAR_LIMIT`], or the mean dynamics are not stable).
+    /// `ŝ*`: the variance scale at which `ρ̂ = 1`; 0 where even the
+    /// noise-free switching network has `ρ̂ ≥ 1` (with the bracket `[0, 0]`
+    /// where that is checked). None: not found below [`S_STAR_LIMIT`].
     pub s_star: Option<f64>,
     /// A verified bracket of `s*`: at the first scale `ρ < 1` is checked,
     /// at the second `ρ ≥ 1`.
@@ -1293,11 +1294,17 @@ fn s_star(
             its,
         );
         if e0.rho >= 1.0 {
-            // Even the noise-free switching network does not reach consensus.
-            if zero.at_least(&e0.x, 1.0) {
-                report.s_star = Some(0.0);
+            // Even the noise-free switching network does not reach
+            // consensus (switching between modes whose mean dynamics are
+            // each stable can do that): s* = 0, verified where ρ(𝒯₀) ≥ 1
+            // checks, an estimate otherwise (a four-mode ring of 300
+            // agents: ρ̂(0) = 1.0001, beyond the amplified sums' reach).
+            report.s_star = Some(0.0);
+            let e0 = est(&zero, Some(e0.x), Some(LOOSE), its);
+            if zero.at_least_or_amplified_tuple(&e0.x, e0.rho, 1.0).is_some() {
                 report.s_star_bracket = Some([0.0, 0.0]);
             }
+            *its += zero.amplified_applications.get();
             return;
         }
         (0.0, 1.0, f_of(e0.rho), e0.x, Some(at_one))
