@@ -1313,7 +1313,7 @@ fn s_star(
     let mut points = vec![(lo, f_lo)];
     // Every estimate starts from the tuples of the points nearby.
     let mut starts = WarmStarts::new(lo, &x_lo);
-    let mut f_hi;
+    let f_hi;
     loop {
         let Ok(op) = at(hi) else { return };
         let e = match known.take() {
@@ -1336,32 +1336,89 @@ fn s_star(
         }
         hi *= 2.0;
     }
-    // The root of ln ρ̂(s) in [lo, hi] by inverse Möbius interpolation
-    // through the last three estimated points ([`inverse_mobius`]: the
-    // doubling's too, so the first step already has three), kept inside
-    // the bracket, a bisection where two steps in a row have not halved
-    // |ln ρ̂|, and a least step of `tol1` (so that the bracket closes from
-    // both sides).
-    // The doubling's last step multiplies |ln ρ̂| (across the flat stretch
-    // where the mean dynamics hold ρ̂ near ρ₀, then steeply past s*), so
-    // the first step is as a rule a bisection. Brent's method (zeroin,
-    // with the same Möbius interpolation in place of its quadratic), used
-    // before, took nine steps on examples/markov/four-modes-100.toml
-    // where this takes seven (4 651 applications in all instead of
-    // 5 164; 3 052 instead of 3 471 and 3 546 instead of 4 070 on two
-    // smaller variants, 1 227 instead of 1 193 on a 30-agent one): its
-    // first step had only the bracket's ends, a secant across the flat
-    // stretch.
+    // The root of ln ρ̂(s) in [lo, hi] ([`root`]), each estimate started
+    // from the tuples of the points nearby.
+    let Some((lo, hi)) = root(&mut points, (lo, f_lo), (hi, f_hi), &mut |m, tol| {
+        let op = at(m).ok()?;
+        let e = steer(&op, starts.at(m), tol, its);
+        starts.push(m, &e.x);
+        Some(f_of(e.rho))
+    }) else {
+        return;
+    };
+    let s_hat = 0.5 * (lo + hi);
+    report.s_star = Some(s_hat);
+    // Verified ends: ρ < 1 below, ρ ≥ 1 above, each from an estimate to
+    // the relative residual `end_tol(w)` (the checks verify the tuple,
+    // whatever its accuracy: on the jammed rings of 100 and 200 agents
+    // and four-modes-100 strict estimates gave the same brackets as
+    // loose ones in 3 745, 11 107 and 5 864 applications against 3 317,
+    // 8 902 and 5 560; `10⁻⁵·w` instead of `LOOSE` at width w the same
+    // brackets again on four-modes-100 and three smaller variants, 5 447
+    // applications instead of 5 789; `10⁻³·w` widened four-modes-100's
+    // bracket from 1e-5 to 1e-3), at the narrowest width of WIDTHS
+    // ([`narrowest`]).
+    let low = narrowest(&mut |w| {
+        let sl = s_hat * (1.0 - w);
+        at(sl).is_ok_and(|op| {
+            let e = est(&op, Some(starts.at(sl)), Some(end_tol(w)), its);
+            let holds = op.below_or_lyapunov(&e.x, e.rho, 1.0);
+            *its += op.amplified_applications.get();
+            holds
+        })
+    })
+    .map(|w| s_hat * (1.0 - w));
+    let high = narrowest(&mut |w| {
+        let sh = s_hat * (1.0 + w);
+        at(sh).is_ok_and(|op| {
+            let e = est(&op, Some(starts.at(sh)), Some(end_tol(w)), its);
+            let holds = op.at_least_or_amplified_tuple(&e.x, e.rho, 1.0).is_some();
+            *its += op.amplified_applications.get();
+            holds
+        })
+    })
+    .map(|w| s_hat * (1.0 + w));
+    if let (Some(a), Some(b)) = (low, high) {
+        report.s_star_bracket = Some([a, b]);
+    }
+}
+
+/// The root of an increasing `g` (ln ρ̂ along a parameter, or its
+/// negative) in `[lo, hi]`, `g(lo) < 0 ≤ g(hi)`, by inverse Möbius
+/// interpolation through the last three of `points` (every `(p, g(p))`
+/// estimated so far, in order: [`inverse_mobius`]), kept inside the
+/// bracket, a bisection where two steps in a row have not halved `|g|`,
+/// and a least step of `tol1` (so that the bracket closes from both
+/// sides). `eval(p, tol)` estimates `g(p)` to the relative residual `tol`
+/// ([`rough`] of the bracket's ends), None where it cannot. Returns the
+/// final bracket, one point where `|g| ≤ 1e-11`.
+///
+/// In the s* search the doubling's last step multiplies `|g|` (across
+/// the flat stretch where the mean dynamics hold ρ̂ near ρ₀, then steeply
+/// past s*), so the first step is as a rule a bisection. Brent's method
+/// (zeroin, with the same Möbius interpolation in place of its
+/// quadratic), used before, took nine steps on
+/// examples/markov/four-modes-100.toml where this takes seven (4 651
+/// applications in all instead of 5 164; 3 052 instead of 3 471 and
+/// 3 546 instead of 4 070 on two smaller variants, 1 227 instead of 1 193
+/// on a 30-agent one): its first step had only the bracket's ends, a
+/// secant across the flat stretch.
+fn root(
+    points: &mut Vec<(f64, f64)>,
+    (mut lo, mut f_lo): (f64, f64),
+    (mut hi, mut f_hi): (f64, f64),
+    eval: &mut dyn FnMut(f64, f64) -> Option<f64>,
+) -> Option<(f64, f64)> {
     for _ in 0..100 {
         // ρ̂ is known to a few 1e-12: closer than 1e-9 in s is noise.
-        let tol1 = 0.5e-9 * hi;
+        let tol1 = 0.5e-9 * hi.abs();
         let width = hi - lo;
         if width <= 2.0 * tol1 {
             break;
         }
         let inside = |m: f64| m > lo && m < hi;
         let secant = lo - f_lo * width / (f_hi - f_lo);
-        // Two steps in a row that did not halve |ln ρ̂|: bisect.
+        // Two steps in a row that did not halve |g|: bisect.
         let stuck = points.len() >= 3 && {
             let n = points.len();
             let a = |k: usize| points[k].1.abs();
@@ -1391,17 +1448,13 @@ fn s_star(
             };
         }
         m = m.clamp(lo + 0.5 * tol1, hi - 0.5 * tol1);
-        let Ok(op) = at(m) else { return };
-        let e = steer(&op, starts.at(m), rough(f_lo, f_hi), its);
-        let f = f_of(e.rho);
-        starts.push(m, &e.x);
+        let f = eval(m, rough(f_lo, f_hi))?;
         points.push((m, f));
         // The loose estimates carry errors up to about 1e-11 (Ritz values
         // of a non-normal operator): closer than that to ρ̂ = 1, the sign
         // of ln ρ̂ means nothing.
         if f.abs() <= 1e-11 {
-            (lo, hi) = (m, m);
-            break;
+            return Some((m, m));
         }
         if f < 0.0 {
             (lo, f_lo) = (m, f);
@@ -1409,42 +1462,13 @@ fn s_star(
             (hi, f_hi) = (m, f);
         }
     }
-    let s_hat = 0.5 * (lo + hi);
-    report.s_star = Some(s_hat);
-    // Verified ends: ρ < 1 below, ρ ≥ 1 above, each from an estimate to
-    // the relative residual `end_tol(w)` (the checks verify the tuple,
-    // whatever its accuracy: on the jammed rings of 100 and 200 agents
-    // and four-modes-100 strict estimates gave the same brackets as
-    // loose ones in 3 745, 11 107 and 5 864 applications against 3 317,
-    // 8 902 and 5 560; `10⁻⁵·w` instead of `LOOSE` at width w the same
-    // brackets again on four-modes-100 and three smaller variants, 5 447
-    // applications instead of 5 789; `10⁻³·w` widened four-modes-100's
-    // bracket from 1e-5 to 1e-3), at the narrowest width of WIDTHS
-    // ([`narrowest`]).
-    let end_tol = |w: f64| (1e-5 * w).clamp(LOOSE, 1e-8);
-    let low = narrowest(&mut |w| {
-        let sl = s_hat * (1.0 - w);
-        at(sl).is_ok_and(|op| {
-            let e = est(&op, Some(starts.at(sl)), Some(end_tol(w)), its);
-            let holds = op.below_or_lyapunov(&e.x, e.rho, 1.0);
-            *its += op.amplified_applications.get();
-            holds
-        })
-    })
-    .map(|w| s_hat * (1.0 - w));
-    let high = narrowest(&mut |w| {
-        let sh = s_hat * (1.0 + w);
-        at(sh).is_ok_and(|op| {
-            let e = est(&op, Some(starts.at(sh)), Some(end_tol(w)), its);
-            let holds = op.at_least_or_amplified_tuple(&e.x, e.rho, 1.0).is_some();
-            *its += op.amplified_applications.get();
-            holds
-        })
-    })
-    .map(|w| s_hat * (1.0 + w));
-    if let (Some(a), Some(b)) = (low, high) {
-        report.s_star_bracket = Some([a, b]);
-    }
+    Some((lo, hi))
+}
+
+/// The relative residual of the estimates at the ends of a bracket of
+/// relative width `w` (s*, a critical transition probability).
+fn end_tol(w: f64) -> f64 {
+    (1e-5 * w).clamp(LOOSE, 1e-8)
 }
 
 /// The value at `f = 0` of the Möbius function `s(f) = (g₀ + g₁f)/(1 + hf)`
@@ -1528,26 +1552,27 @@ fn critical_transition_shared(
     if (f_lo < 0.0) == (f_hi < 0.0) {
         return Some(out);
     }
-    let (mut a, mut b) = (0.0, top);
-    while b - a > 1e-10 * top.max(1e-300) {
-        let mid = 0.5 * (a + b);
-        if (side(mid, &mut its)? < 0.0) == (f_lo < 0.0) {
-            a = mid;
-        } else {
-            b = mid;
-        }
-    }
+    // The root of ±ln ρ(M(1)), negative on the side of p = 0 ([`root`]).
+    let sign = if f_lo < 0.0 { 1.0 } else { -1.0 };
+    let mut points = vec![(0.0, sign * f_lo), (top, sign * f_hi)];
+    let (a, b) = root(
+        &mut points,
+        (0.0, sign * f_lo),
+        (top, sign * f_hi),
+        &mut |m, _| side(m, &mut its).map(|f| sign * f),
+    )?;
     let p_hat = 0.5 * (a + b);
     out.value = Some(p_hat);
     let stable_low = f_lo < 0.0;
-    for w in WIDTHS {
-        let (pa, pb) = ((p_hat - w * top).max(0.0), (p_hat + w * top).min(top));
-        let (sa, sb) = (stable_at(pa, &mut its), stable_at(pb, &mut its));
-        if sa == Some(stable_low) && sb == Some(!stable_low) {
-            out.bracket = Some([pa, pb]);
-            break;
-        }
-    }
+    let ends = |w: f64| ((p_hat - w * top).max(0.0), (p_hat + w * top).min(top));
+    out.bracket = narrowest(&mut |w| {
+        let (pa, pb) = ends(w);
+        stable_at(pa, &mut its) == Some(stable_low) && stable_at(pb, &mut its) == Some(!stable_low)
+    })
+    .map(|w| {
+        let (pa, pb) = ends(w);
+        [pa, pb]
+    });
     Some(out)
 }
 
@@ -1716,22 +1741,26 @@ pub fn critical_transition(
     if (r_lo < 1.0) == (r_hi < 1.0) {
         return Ok(out);
     }
-    let (mut a, mut b) = (0.0, top);
-    // Every estimate starts from the tuples of the points nearby.
+    // g = ±ln ρ̂, negative on the side of p = 0, its root by [`root`];
+    // every estimate started from the tuples of the points nearby.
+    let sign = if r_lo < 1.0 { 1.0 } else { -1.0 };
+    let g = |r: f64| sign * r.max(1e-300).ln();
     let mut starts = WarmStarts::new(0.0, &x_lo);
     starts.push(top, &x_hi);
-    while b - a > 1e-10 * top.max(1e-300) {
-        let mid = 0.5 * (a + b);
-        let op = at(mid)?;
-        let (r, x, _) = op.perron(Some(starts.at(mid)), &pi, true);
-        starts.push(mid, &x);
-        // Move the end on the same side of 1 as the midpoint.
-        if (r < 1.0) == (r_lo < 1.0) {
-            a = mid;
-        } else {
-            b = mid;
+    let mut points = vec![(0.0, g(r_lo)), (top, g(r_hi))];
+    let (a, b) = root(&mut points, (0.0, g(r_lo)), (top, g(r_hi)), &mut |m, tol| {
+        let op = at(m).ok()?;
+        let mut e = op.perron_within(Some(starts.at(m)), &pi, Some(tol));
+        // Within a thousand times `tol` of ρ̂ = 1: redone loose.
+        if tol > LOOSE && g(e.0).abs() <= 1e3 * tol {
+            e = op.perron_within(Some(e.1), &pi, Some(LOOSE));
         }
-    }
+        starts.push(m, &e.1);
+        Some(g(e.0))
+    })
+    .ok_or_else(|| {
+        format!("markov.transition[{from}][{to}]: an operator of the search could not be formed")
+    })?;
     let p_hat = 0.5 * (a + b);
     out.value = Some(p_hat);
     // Verified ends around p̂: the stable side and the unstable side.
@@ -1742,8 +1771,8 @@ pub fn critical_transition(
         let (Ok(oa), Ok(ob)) = (at(pa), at(pb)) else {
             return false;
         };
-        let (ra, ya, _) = oa.perron(Some(starts.at(pa)), &pi, false);
-        let (rb, yb, _) = ob.perron(Some(starts.at(pb)), &pi, false);
+        let (ra, ya, _) = oa.perron_within(Some(starts.at(pa)), &pi, Some(end_tol(w)));
+        let (rb, yb, _) = ob.perron_within(Some(starts.at(pb)), &pi, Some(end_tol(w)));
         if stable_low {
             oa.below_or_lyapunov(&ya, ra, 1.0) && ob.at_least(&yb, 1.0)
         } else {
