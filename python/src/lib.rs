@@ -430,6 +430,36 @@ fn design(py: Python<'_>, scenario: &PyScenario, objective: Option<String>) -> P
     json_of(py, move || robust_consensus::design::compare(&s, objective))
 }
 
+/// The JSON of the critical transition probability `p_ij` (modes
+/// 1-based), as `rcons analyze --critical-transition i,j` adds it to the
+/// switching report; the protocol (α, K) is the scenario's design.
+#[pyfunction]
+#[pyo3(signature = (scenario, i, j))]
+fn critical_transition(py: Python<'_>, scenario: &PyScenario, i: usize, j: usize) -> PyResult<String> {
+    if scenario.inner.markov.is_none() {
+        return Err(errors::argument(
+            py,
+            "scenario",
+            "needs a Markov-switching scenario ([markov] section)",
+        ));
+    }
+    let s = Arc::clone(&scenario.inner);
+    let control = Control::default();
+    let out = interruptible(py, None, 1, &control, move || {
+        let opts = AnalyzeOptions {
+            exact: false,
+            ..AnalyzeOptions::default()
+        };
+        analyze_with(&s, opts)
+            .map(|(_, d)| robust_consensus::exact::switching::critical_transition(&s, d.alpha, &d.k, i, j))
+    })?;
+    match out {
+        Err(e) => Err(errors::design(py, &e)),
+        Ok(Err(e)) => Err(errors::argument(py, "i, j", e)),
+        Ok(Ok(ct)) => serde_json::to_string(&ct).map_err(errors::internal),
+    }
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
@@ -439,6 +469,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sweep, m)?)?;
     m.add_function(wrap_pyfunction!(design, m)?)?;
+    m.add_function(wrap_pyfunction!(critical_transition, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -134,3 +134,28 @@ def test_exact_refuses_what_it_does_not_cover():
     sc = rc.Scenario.from_dict(s)
     with pytest.raises(rc.NotCovered):
         rc.exact(sc)
+
+
+def test_critical_transition_equals_the_cli(rcons, tmp_path):
+    # The 20-agent jammed ring with a louder jammer: consensus is lost at
+    # an entry probability of about 0.0135.
+    text = (EXAMPLES / "markov/jammed-ring.toml").read_text().replace("variance = 1.5", "variance = 10.0")
+    path = tmp_path / "jammer.toml"
+    path.write_text(text)
+    cli = json.loads(rcons("analyze", path, "--json", "--critical-transition", "1,2").stdout)
+    want = cli["switching"]["critical_transition"]
+    got = rc.critical_transition(str(path), 1, 2)
+    assert plain(got) == plain(want)
+    lo, hi = got["bracket"]
+    assert lo <= got["value"] <= hi and 0.0 < lo < hi < 0.05
+    assert got["stable_at_ends"] == [True, False]
+
+
+def test_critical_transition_names_bad_modes():
+    path = str(EXAMPLES / "markov/jammed-ring.toml")
+    with pytest.raises(rc.ArgumentError, match="markov.transition"):
+        rc.critical_transition(path, 1, 1)
+    with pytest.raises(rc.ArgumentError, match="scenario"):
+        rc.critical_transition(rc.Scenario.paper(), 1, 2)
+    with pytest.raises(rc.ArgumentTypeError):
+        rc.critical_transition(path, 1.0, 2)

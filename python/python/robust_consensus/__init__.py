@@ -64,6 +64,7 @@ __all__ = [
     "sweep",
     "Table",
     "design",
+    "critical_transition",
     "RobustConsensusError",
     "ArgumentError",
     "ArgumentTypeError",
@@ -287,6 +288,24 @@ def analyze(scenario: ScenarioLike, *, exact: bool = True, best_alpha: Optional[
     s = _scenario(scenario)
     text = _core.analyze(s, bool(exact), None if best_alpha is None else bool(best_alpha))
     return _arrays(json.loads(text))
+
+
+def critical_transition(scenario: ScenarioLike, i: int, j: int) -> Dict[str, Any]:
+    """The transition probability ``p_ij`` of a Markov-switching scenario
+    (modes numbered from 1, as in ``markov.transition[i][j]``) at which
+    mean-square consensus is lost or gained, over ``[0, p_ij + p_ii]``
+    with the row kept stochastic by ``p_ii`` (``rcons analyze
+    --critical-transition i,j``): ``value`` (None where both ends of the
+    range are on the same side), its verified ``bracket`` (consensus
+    checked on one side, none on the other; None where the checks did not
+    hold), the ``range`` and ``stable_at_ends`` (a checked verdict at
+    ``p_ij = 0`` and at the top of the range, None where undecided). The
+    protocol is the scenario's design (α, K)."""
+    s = _scenario(scenario)
+    ii, jj = _count("i", i), _count("j", j)
+    if ii is None or jj is None:
+        raise ArgumentTypeError("i, j: the mode numbers are integers from 1", argument="i" if ii is None else "j")
+    return _arrays(json.loads(_core.critical_transition(s, ii, jj)))
 
 
 class ExactResult:
