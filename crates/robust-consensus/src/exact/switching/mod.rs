@@ -66,7 +66,7 @@
 //! `1e-6`), redone loose where they come out within a thousand times that
 //! of `ρ̂ = 1`. None of them enters a bracket: the bracket's ends are
 //! estimates to `10⁻⁵` of their width, checked. Every estimate of the
-//! search (and of the critical transition's bisection) starts Arnoldi from
+//! search (and of the critical transition's root search) starts Arnoldi from
 //! the parabola through the Perron tuples of the nearest points found
 //! (`WarmStarts`), not from the nearest tuple: an end check near `ŝ*`
 //! then takes one basis of applications instead of seven.
@@ -1254,6 +1254,19 @@ impl WarmStarts {
     }
 }
 
+/// A steering estimate of a one-parameter search: rough to `tol`, which
+/// tells the side of 1 and steers as well as a loose one in fewer
+/// applications; where its value comes out within a thousand times `tol`
+/// of ρ̂ = 1 it is redone loose from its own vector.
+fn steer(est: &EstimateFn<'_>, op: &Coupled, start: Vec<Matrix>, tol: f64, its: &mut usize) -> Estimate {
+    let e = est(op, Some(start), Some(tol), its);
+    if tol > LOOSE && e.rho.max(1e-300).ln().abs() <= 1e3 * tol {
+        est(op, Some(e.x), Some(LOOSE), its)
+    } else {
+        e
+    }
+}
+
 /// Fills `ŝ*` and its verified bracket: `ρ̂(s)` is increasing in `s`;
 /// bracketed by doubling, then inverse Möbius interpolation on `ln ρ̂`
 /// inside the bracket, each estimate started from the tuples of the
@@ -1266,18 +1279,7 @@ fn s_star(
     its: &mut usize,
 ) {
     let f_of = |r: f64| r.max(1e-300).ln();
-    // A steering estimate: rough to `tol`, which tells the side of 1 and
-    // steers as well as a loose one in fewer applications; where its
-    // value comes out within a thousand times `tol` of ρ̂ = 1 it is redone
-    // loose from its own vector.
-    let steer = |op: &Coupled, start: Vec<Matrix>, tol: f64, its: &mut usize| {
-        let e = est(op, Some(start), Some(tol), its);
-        if tol > LOOSE && f_of(e.rho).abs() <= 1e3 * tol {
-            est(op, Some(e.x), Some(LOOSE), its)
-        } else {
-            e
-        }
-    };
+    let steer = |op: &Coupled, start: Vec<Matrix>, tol: f64, its: &mut usize| steer(est, op, start, tol, its);
     // Bracket [lo, hi] with ρ̂(lo) < 1 ≤ ρ̂(hi), f = ln ρ̂, by doubling
     // from s = 1 (whose strict estimate is at hand). s = 0 is estimated
     // only where ρ̂(1) ≥ 1: otherwise ρ(0) ≤ ρ(1) < 1 (the noise terms are
@@ -1503,7 +1505,7 @@ fn inverse_mobius(points: [(f64, f64); 3]) -> Option<f64> {
 
 /// [`critical_transition`] where the modes share their mean closed loop
 /// at every probability ([`shared`]): the side of 1 from `ρ(M(1))`
-/// (`ρ(𝒯) < 1 ⟺ ρ(M(1)) < 1`), bisected to `1e-10` of the range; the
+/// (`ρ(𝒯) < 1 ⟺ ρ(M(1)) < 1`), its root found by [`root`]; the
 /// bracket's ends checked on the dense operator, the stable side from
 /// `(I − 𝒯)⁻¹(I)`, the other from the Perron tuple. None where the path
 /// does not apply (the general one then runs).
@@ -1564,15 +1566,12 @@ fn critical_transition_shared(
     let p_hat = 0.5 * (a + b);
     out.value = Some(p_hat);
     let stable_low = f_lo < 0.0;
-    let ends = |w: f64| ((p_hat - w * top).max(0.0), (p_hat + w * top).min(top));
+    let ends = |w: f64| [(p_hat - w * top).max(0.0), (p_hat + w * top).min(top)];
     out.bracket = narrowest(&mut |w| {
-        let (pa, pb) = ends(w);
+        let [pa, pb] = ends(w);
         stable_at(pa, &mut its) == Some(stable_low) && stable_at(pb, &mut its) == Some(!stable_low)
     })
-    .map(|w| {
-        let (pa, pb) = ends(w);
-        [pa, pb]
-    });
+    .map(ends);
     Some(out)
 }
 
@@ -1674,9 +1673,10 @@ pub struct CriticalTransition {
 
 /// The value of `p_ij` (`i ≠ j`, 1-based) at which mean-square consensus
 /// of the switching network is lost or gained, the row kept stochastic by
-/// `p_ii`: bisection of `ρ̂(p) − 1` between the ends of the range (which
-/// must have different verdicts; one crossing assumed), then a verified
-/// bracket. `rcons analyze --critical-transition i,j`.
+/// `p_ii`: the root of `ln ρ̂(p)` between the ends of the range (which
+/// must have different verdicts; one crossing assumed), by inverse Möbius
+/// steps safeguarded by bisection, as the s* search finds `ŝ*`; then a
+/// verified bracket. `rcons analyze --critical-transition i,j`.
 ///
 /// # Errors
 /// Indices out of range or equal, or a mode that cannot be formed.
@@ -1747,16 +1747,18 @@ pub fn critical_transition(
     let g = |r: f64| sign * r.max(1e-300).ln();
     let mut starts = WarmStarts::new(0.0, &x_lo);
     starts.push(top, &x_hi);
+    let est = |op: &Coupled, start: Option<Vec<Matrix>>, tol: Option<f64>, _: &mut usize| {
+        let (rho, x, _) = op.perron_within(start, &pi, tol);
+        Estimate { rho, x }
+    };
+    // (The applications are not reported here.)
+    let mut its = 0;
     let mut points = vec![(0.0, g(r_lo)), (top, g(r_hi))];
     let (a, b) = root(&mut points, (0.0, g(r_lo)), (top, g(r_hi)), &mut |m, tol| {
         let op = at(m).ok()?;
-        let mut e = op.perron_within(Some(starts.at(m)), &pi, Some(tol));
-        // Within a thousand times `tol` of ρ̂ = 1: redone loose.
-        if tol > LOOSE && g(e.0).abs() <= 1e3 * tol {
-            e = op.perron_within(Some(e.1), &pi, Some(LOOSE));
-        }
-        starts.push(m, &e.1);
-        Some(g(e.0))
+        let e = steer(&est, &op, starts.at(m), tol, &mut its);
+        starts.push(m, &e.x);
+        Some(g(e.rho))
     })
     .ok_or_else(|| {
         format!("markov.transition[{from}][{to}]: an operator of the search could not be formed")
@@ -1765,9 +1767,9 @@ pub fn critical_transition(
     out.value = Some(p_hat);
     // Verified ends around p̂: the stable side and the unstable side.
     let stable_low = r_lo < 1.0;
-    let ends = |w: f64| ((p_hat - w * top).max(0.0), (p_hat + w * top).min(top));
-    let width = narrowest(&mut |w| {
-        let (pa, pb) = ends(w);
+    let ends = |w: f64| [(p_hat - w * top).max(0.0), (p_hat + w * top).min(top)];
+    out.bracket = narrowest(&mut |w| {
+        let [pa, pb] = ends(w);
         let (Ok(oa), Ok(ob)) = (at(pa), at(pb)) else {
             return false;
         };
@@ -1778,11 +1780,8 @@ pub fn critical_transition(
         } else {
             oa.at_least(&ya, 1.0) && ob.below_or_lyapunov(&yb, rb, 1.0)
         }
-    });
-    out.bracket = width.map(|w| {
-        let (pa, pb) = ends(w);
-        [pa, pb]
-    });
+    })
+    .map(ends);
     Ok(out)
 }
 
