@@ -497,22 +497,28 @@ mod simulation_lane_kernel {
     /// for one, two and three inputs.
     #[test]
     fn every_instruction_set_gives_the_same_bits() {
-        // Two of the geometric graph's links with variances of their own.
-        let geometric = Scenario::from_toml(GEOMETRIC_700, std::path::Path::new(".")).unwrap();
-        let geometric_links: String = geometric
-            .graph
-            .edges()
-            .iter()
-            .take(2)
-            .zip([0.6, 0.05])
-            .map(|(e, v)| {
-                format!(
-                    "[[channel.link]]\nfrom = {}\nto = {}\nvariance = {v}\n",
-                    e.0 + 1,
-                    e.1 + 1
-                )
-            })
-            .collect();
+        // Two of a scenario's links with variances of their own.
+        let two_links = |text: &str| -> String {
+            let s = Scenario::from_toml(text, std::path::Path::new(".")).unwrap();
+            s.graph
+                .edges()
+                .iter()
+                .take(2)
+                .zip([0.6, 0.05])
+                .map(|(e, v)| {
+                    format!(
+                        "[[channel.link]]\nfrom = {}\nto = {}\nvariance = {v}\n",
+                        e.0 + 1,
+                        e.1 + 1
+                    )
+                })
+                .collect()
+        };
+        let geometric_links = two_links(GEOMETRIC_700);
+        const REGULAR_206: &str = "[agent]\nA = [[1.0, 0.2], [0.0, 1.0]]\nB = [[0.0], [1.0]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 206\nfamily = \"random-regular\"\ndegree = 4\nseed = 5\n\
+             [channel]\nvariance = 0.2\n[protocol]\nalpha = 0.02\ndelta = 0.9\n";
+        let regular_links = two_links(REGULAR_206);
         let scenarios = [
             robust_consensus::scenario::PAPER_EXAMPLE.to_string(),
             robust_consensus::scenario::PAPER_EXAMPLE.replace("variance = 1.5", "model = \"dropout\"\ndelivery = 0.7"),
@@ -536,6 +542,13 @@ mod simulation_lane_kernel {
              [graph]\ntopology = \"undirected\"\nagents = 203\nfamily = \"random-geometric\"\nradius = 0.15\nseed = 9\n\
              [channel]\nvariance = 0.2\ninput_variance = 0.05\n[protocol]\nalpha = 0.02\ndelta = 0.9\n"
                 .to_string(),
+            // A random 4-regular graph of 206 agents: the link sums of
+            // eight agents of one degree side by side without masks, of four
+            // where fewer than eight are left in the last chunk (14 agents),
+            // and one by one for its last two; with input noise, and with
+            // variances of their own on two links.
+            REGULAR_206.replace("[protocol]", "input_variance = 0.05\n[protocol]"),
+            REGULAR_206.replace("[protocol]", &format!("{regular_links}[protocol]")),
             // A random geometric graph of 700 agents numbered at random: the
             // link sums in the Cuthill–McKee order of their own pass (and
             // the grouped sums elsewhere), one variance and per-link ones.
@@ -665,6 +678,10 @@ mod simulation_lane_kernel {
                 };
                 assert!(8 * span(&|i| pos[i]) <= span(&|i| i));
             }
+            if text.contains("agents = 206") {
+                assert!(f.band == 0 && f.degrees.iter().all(|&d| d == 4));
+                assert_eq!(f.uniform_var, !text.contains("channel.link"));
+            }
             if text.contains("agents = 203") {
                 assert!(f.uniform_var && f.band == 0);
                 assert!(f.degrees.iter().min() < Some(&4) && f.degrees.iter().max() > Some(&12));
@@ -672,7 +689,8 @@ mod simulation_lane_kernel {
             if text.contains("channel.link") && s.markov.is_some() {
                 // Each union link's variance in each mode.
                 assert!(f.mode_link_var);
-            } else if text.contains("channel.link") && s.agent.inputs() == 1 {
+            } else if text.contains("channel.link") && s.agent.inputs() == 1 && !text.contains("agents = 206")
+            {
                 assert!(!f.uniform_var);
                 // Both the unrolled degrees and the general loop.
                 assert!(f.degrees.iter().any(|&d| d <= 8) && f.degrees.iter().any(|&d| d > 8));

@@ -129,6 +129,51 @@ pub(super) fn grouped_links_avx512<const G: usize, const PER_LINK: bool>(
     std::array::from_fn(|a| (s1[a], s2[a]))
 }
 
+/// [`grouped_links_avx512`] where the `G` agents have the same degree
+/// `deg` (every group of a regular graph): the same operations in the same
+/// order, without the masks and the loads of the largest degree's links
+/// that the unequal degrees need. On bench-regular (a random 6-regular
+/// graph) eight agents side by side and no masks took about 15 % off the
+/// run against four masked (a Zen 5 processor, medians of 7, alternated).
+/// Returns what [`grouped_links_avx512`] returns.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(super) fn equal_links_avx512<const G: usize, const PER_LINK: bool>(
+    y: &[lanes::V],
+    yi: [std::arch::x86_64::__m512d; G],
+    from: &[u32],
+    var: &[f64],
+    start: [usize; G],
+    deg: usize,
+) -> [(std::arch::x86_64::__m512d, std::arch::x86_64::__m512d); G] {
+    use std::arch::x86_64::*;
+    for &st in &start {
+        assert!(st + deg <= from.len() && (!PER_LINK || st + deg <= var.len()));
+    }
+    let mut s1 = [_mm512_setzero_pd(); G];
+    let mut s2 = [_mm512_setzero_pd(); G];
+    for t in 0..deg {
+        for a in 0..G {
+            // SAFETY: `start[a] + t < from.len()` (asserted above).
+            let j = unsafe { *from.get_unchecked(start[a] + t) } as usize;
+            debug_assert!(j < y.len());
+            // SAFETY: `j` is an agent (every entry of `in_from` is), so
+            // `y[j]` is 8 contiguous f64, loaded unaligned.
+            let c = _mm512_sub_pd(yi[a], unsafe { _mm512_loadu_pd(y.as_ptr().add(j).cast()) });
+            s1[a] = _mm512_add_pd(s1[a], c);
+            let w = if PER_LINK {
+                // SAFETY: `start[a] + t < var.len()` (asserted above).
+                _mm512_mul_pd(_mm512_set1_pd(unsafe { *var.get_unchecked(start[a] + t) }), c)
+            } else {
+                c
+            };
+            s2[a] = _mm512_fmadd_pd(w, c, s2[a]);
+        }
+    }
+    std::array::from_fn(|a| (s1[a], s2[a]))
+}
+
 /// [`links_avx512`] under one variance for an agent `i` whose links are
 /// the band `i − K, …, i − 1, i + 1, …, i + K` ([`band_of`]), in that
 /// order (the link order): the same operations, with the neighbours at

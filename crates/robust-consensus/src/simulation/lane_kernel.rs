@@ -93,7 +93,7 @@ impl Simulator {
                 }))
             })
             .collect();
-        let mut x: Vec<V> = limits::filled(na * n, [0.0; LANES], "the states of a block of runs")?;
+        let mut x = lanes::Lines::zeros(na * n, "the states of a block of runs")?;
         match &opts.x0 {
             InitialState::Given(v) => {
                 for (i, xi) in v.iter().enumerate() {
@@ -112,8 +112,8 @@ impl Simulator {
             }
         }
         let m = self.m;
-        let mut y: Vec<V> = limits::filled(na * m, [0.0; LANES], "the inputs of a block of runs")?;
-        let mut y_next: Vec<V> = limits::filled(na * m, [0.0; LANES], "the inputs of a block of runs")?;
+        let mut y = lanes::Lines::zeros(na * m, "the inputs of a block of runs")?;
+        let mut y_next = lanes::Lines::zeros(na * m, "the inputs of a block of runs")?;
         let mut tile_sums: Vec<V> = vec![[0.0; LANES]; tiles * n];
         let mut tile_d: Vec<V> = vec![[0.0; LANES]; tiles];
         let mut sums: Vec<V> = vec![[0.0; LANES]; n];
@@ -169,11 +169,8 @@ impl Simulator {
         // states are recorded or saved: each tile copies its agents' states
         // in the pass that overwrites them.
         let keeps = !recorded.is_empty() || saving;
-        let mut before: Vec<V> = limits::filled(
-            if keeps { na * n } else { 0 },
-            [0.0; LANES],
-            "the states of a block of runs",
-        )?;
+        let mut before =
+            lanes::Lines::zeros(if keeps { na * n } else { 0 }, "the states of a block of runs")?;
         // The relative states of a recorded step are added in by the tiles
         // of the next pass (from `before`, for the runs still alive after
         // the step's divergence test, relative to agent 1's state kept in
@@ -183,11 +180,11 @@ impl Simulator {
         let rel_base = relative.as_mut_ptr();
         let mut centre: Vec<V> = vec![[0.0; LANES]; n];
         let mut next_rec = 0;
-        // The link sums computed in the traversal order ([`super::order`]).
+        // The link sums computed in the traversal order ([`super::order`]),
+        // agent `i`'s two at `2i` and `2i + 1`.
         let ordered = self.ordered_links(isa) && switching.is_none();
-        let mut link_sums: Vec<[V; 2]> = limits::filled(
-            if ordered { na } else { 0 },
-            [[0.0; LANES]; 2],
+        let mut link_sums = lanes::Lines::zeros(
+            if ordered { 2 * na } else { 0 },
             "the link sums of a block of runs",
         )?;
         for k in 0..=opts.steps {
@@ -206,7 +203,7 @@ impl Simulator {
                 self.lane_disagreement(&x, &centre)
             } else {
                 let sums_ptr = if ordered {
-                    link_sums.as_mut_ptr()
+                    link_sums.as_mut_ptr().cast::<[V; 2]>()
                 } else {
                     std::ptr::null_mut()
                 };
@@ -250,7 +247,7 @@ impl Simulator {
             };
             let size = self.lane_size(&centre);
             let norm2: V = std::array::from_fn(|l| d[l] + size[l]);
-            let xk = if keep { &before } else { &x };
+            let xk: &[V] = if keep { &before } else { &x };
             for l in 0..active {
                 if !alive[l] {
                     continue;
@@ -614,9 +611,11 @@ impl Simulator {
     /// `from`, `var` as `in_start`, `in_from`, `in_var`), row `r` the links
     /// of agent `agent(r)`, handed to `put(r, sums)` with the second sum
     /// times the one variance where there is one (as
-    /// [`scaled_links_avx512`] gives them): four rows side by side
-    /// ([`grouped_links_avx512`]), or one by one where the links the loop
-    /// reads past a row's own would run off the table (the last agents).
+    /// [`scaled_links_avx512`] gives them): eight rows side by side where
+    /// they have the same degree ([`equal_links_avx512`]), else four
+    /// (unmasked where their degrees are equal, [`grouped_links_avx512`]
+    /// otherwise), or one by one for the last rows and where the links the
+    /// masked loop reads past a row's own would run off the table.
     #[cfg(target_arch = "x86_64")]
     #[inline]
     #[target_feature(enable = "avx512f")]
@@ -635,35 +634,55 @@ impl Simulator {
             Some(v) => (s1, _mm512_mul_pd(_mm512_set1_pd(v), s2)),
             None => (s1, s2),
         };
-        let sums = |r: [usize; 4]| -> [(__m512d, __m512d); 4] {
-            let yi = r.map(|r| load(&y[agent(r)]));
-            let (st, deg) = (r.map(|r| start[r]), r.map(|r| start[r + 1] - start[r]));
-            match self.uniform_var {
-                Some(_) => grouped_links_avx512::<4, false>(y, yi, from, &[], st, deg),
-                None => grouped_links_avx512::<4, true>(y, yi, from, var, st, deg),
-            }
+        let degree = |r: usize| start[r + 1] - start[r];
+        // The rows `r..r + G` if they have one degree.
+        let equal = |r: usize, g: usize| -> Option<usize> {
+            let d = degree(r);
+            (r + 1..r + g).all(|q| degree(q) == d).then_some(d)
         };
         let single = |r: usize| -> (__m512d, __m512d) {
-            let (yi, st, deg) = ([load(&y[agent(r)])], [start[r]], [start[r + 1] - start[r]]);
+            let (yi, st, deg) = ([load(&y[agent(r)])], [start[r]], [degree(r)]);
             match self.uniform_var {
                 Some(_) => grouped_links_avx512::<1, false>(y, yi, from, &[], st, deg)[0],
                 None => grouped_links_avx512::<1, true>(y, yi, from, var, st, deg)[0],
             }
         };
         let mut r = rows.start;
-        while r + 4 <= rows.end {
-            let group = [r, r + 1, r + 2, r + 3];
-            let max = group.iter().map(|&r| start[r + 1] - start[r]).max().unwrap_or(0);
-            if group.iter().all(|&r| start[r] + max <= from.len()) {
-                for (&r, s) in group.iter().zip(sums(group)) {
+        while r < rows.end {
+            if r + 8 <= rows.end
+                && let Some(d) = equal(r, 8)
+            {
+                let group: [usize; 8] = std::array::from_fn(|a| r + a);
+                let (yi, st) = (group.map(|r| load(&y[agent(r)])), group.map(|r| start[r]));
+                let sums = match self.uniform_var {
+                    Some(_) => equal_links_avx512::<8, false>(y, yi, from, &[], st, d),
+                    None => equal_links_avx512::<8, true>(y, yi, from, var, st, d),
+                };
+                for (&r, s) in group.iter().zip(sums) {
                     put(r, scale(s));
                 }
+                r += 8;
+            } else if r + 4 <= rows.end {
+                let group = [r, r + 1, r + 2, r + 3];
+                let (yi, st) = (group.map(|r| load(&y[agent(r)])), group.map(|r| start[r]));
+                let deg = group.map(degree);
+                let max = deg.iter().copied().max().unwrap_or(0);
+                let sums = match (equal(r, 4), self.uniform_var) {
+                    (Some(d), Some(_)) => equal_links_avx512::<4, false>(y, yi, from, &[], st, d),
+                    (Some(d), None) => equal_links_avx512::<4, true>(y, yi, from, var, st, d),
+                    _ if st.iter().any(|&s| s + max > from.len()) => group.map(single),
+                    (None, Some(_)) => grouped_links_avx512::<4, false>(y, yi, from, &[], st, deg),
+                    (None, None) => grouped_links_avx512::<4, true>(y, yi, from, var, st, deg),
+                };
+                for (&r, s) in group.iter().zip(sums) {
+                    put(r, scale(s));
+                }
+                r += 4;
             } else {
-                group.iter().for_each(|&r| put(r, scale(single(r))));
+                put(r, scale(single(r)));
+                r += 1;
             }
-            r += 4;
         }
-        (r..rows.end).for_each(|r| put(r, scale(single(r))));
     }
 
     /// The link sums of the agents at `positions` of the traversal order
@@ -732,10 +751,13 @@ impl Simulator {
         let band_var = _mm512_set1_pd(self.uniform_var.unwrap_or(0.0));
         // Markov switching: the union links' modes and the lanes' step.
         let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
-        // Without a band, the link sums of the whole chunk first, four
-        // agents side by side ([`Simulator::grouped_rows_avx512`]; `y` is
-        // read and `y_next` written, so the order changes nothing), unless
-        // the pass before computed them in the traversal order.
+        // Without a band, the link sums of the whole chunk first, eight or
+        // four agents side by side ([`Simulator::grouped_rows_avx512`]; `y`
+        // is read and `y_next` written, so the order changes nothing),
+        // unless the pass before computed them in the traversal order.
+        // (Drawing the normals of each eight agents just before their sums,
+        // so that the draws' arithmetic would fill the time the sums wait
+        // for the neighbours' `y`, was no faster on bench-regular.)
         let ordered = !p.link_sums.is_empty();
         let grouped = BAND == 0 && !MODES && !ordered;
         let mut link_sums = [std::mem::MaybeUninit::<(__m512d, __m512d)>::uninit(); CHUNK];
@@ -850,9 +872,9 @@ pub(super) fn input_gain(u: &mut [lanes::V], sd: f64, z: &lanes::V) {
 /// One thread's buffers for a pass: a chunk's link and input normals, and
 /// one agent's state.
 pub(super) struct Scratch {
-    pub(super) z: Vec<lanes::V>,
-    pub(super) zi: Vec<lanes::V>,
-    pub(super) xi: Vec<lanes::V>,
+    pub(super) z: lanes::Lines,
+    pub(super) zi: lanes::Lines,
+    pub(super) xi: lanes::Lines,
 }
 
 /// One tile of a lane block for one pass: its agents' states (agent

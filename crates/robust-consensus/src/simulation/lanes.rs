@@ -566,3 +566,50 @@ pub fn exp(t: f64) -> f64 {
     // 2ᵏ from the integer k in the low bits of kb (two's complement).
     p * f64::from_bits((kb.wrapping_add(1023) << 52) & 0x7ff0_0000_0000_0000)
 }
+
+/// A [`V`] on a cache line of its own (64 bytes, 64-byte aligned).
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Line(V);
+
+/// Lane values from a cache-line boundary on, so that each [`V`] (8 × 8
+/// bytes) fills one line; read and written as a slice of `V`. In a
+/// `Vec<V>` (8-byte alignment) a value can straddle two lines, and a
+/// neighbour's `y` gathered from a block's state then brings in two:
+/// aligning the states, the inputs and the draws took 8 to 10 % off
+/// bench-regular's run (a Zen 5 processor, medians of 5, alternated),
+/// where the allocator had left them 16, 32 or 48 bytes off a line.
+#[derive(Debug, Clone)]
+pub(crate) struct Lines(Vec<Line>);
+
+impl Lines {
+    /// `len` zeros, the memory reserved fallibly (the block-sized buffers).
+    ///
+    /// # Errors
+    ///
+    /// Where the memory is not there (`what` names the buffer).
+    pub(crate) fn zeros(len: usize, what: &'static str) -> Result<Self, crate::limits::OutOfMemory> {
+        crate::limits::filled(len, Line([0.0; LANES]), what).map(Lines)
+    }
+
+    /// `len` zeros (the small per-thread buffers).
+    pub(crate) fn small(len: usize) -> Self {
+        Lines(vec![Line([0.0; LANES]); len])
+    }
+}
+
+impl std::ops::Deref for Lines {
+    type Target = [V];
+    fn deref(&self) -> &[V] {
+        // SAFETY: a `Line` is a `V` (`repr(C)`, 64 bytes, no padding) with
+        // a stricter alignment, so `len` lines are `len` values.
+        unsafe { std::slice::from_raw_parts(self.0.as_ptr().cast(), self.0.len()) }
+    }
+}
+
+impl std::ops::DerefMut for Lines {
+    fn deref_mut(&mut self) -> &mut [V] {
+        // SAFETY: as for `deref`, borrowed mutably.
+        unsafe { std::slice::from_raw_parts_mut(self.0.as_mut_ptr().cast(), self.0.len()) }
+    }
+}

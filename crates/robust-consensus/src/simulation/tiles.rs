@@ -17,9 +17,9 @@ impl Simulator {
         let chunk = CHUNK.min(self.agents);
         let gaussian = self.kernel == Kernel::AggregatedGaussian;
         Scratch {
-            z: vec![[0.0; lanes::LANES]; if gaussian { chunk * self.m } else { 0 }],
-            zi: vec![[0.0; lanes::LANES]; if self.input_sd.is_empty() { 0 } else { chunk }],
-            xi: vec![[0.0; lanes::LANES]; self.n],
+            z: lanes::Lines::small(if gaussian { chunk * self.m } else { 0 }),
+            zi: lanes::Lines::small(if self.input_sd.is_empty() { 0 } else { chunk }),
+            xi: lanes::Lines::small(self.n),
         }
     }
 
