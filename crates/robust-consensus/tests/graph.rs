@@ -68,6 +68,31 @@ fn large_grid_spectrum_by_lanczos() {
     assert!(rel(s.lambda_max, lmax) < 1e-6, "λ_max {} vs {lmax}", s.lambda_max);
 }
 
+/// A 60 × 60 grid numbered at random (as an edge list from a file can
+/// be): no band to see, so the plain recurrence is tried first, and given
+/// up (the grid's `L` is ill-conditioned), and the factor, whose fill is
+/// low, gives both ends; against the grid's analytic spectrum.
+#[test]
+fn shuffled_grid_gives_up_the_plain_recurrence() {
+    use rand::SeedableRng;
+    use rand::seq::SliceRandom;
+    let n = 60;
+    let mut label: Vec<usize> = (0..n * n).collect();
+    label.shuffle(&mut rand::rngs::StdRng::seed_from_u64(7));
+    let edges: Vec<(usize, usize)> = Family::Grid { rows: n, cols: n }
+        .generate(n * n)
+        .unwrap()
+        .into_iter()
+        .map(|(a, b)| (label[a], label[b]))
+        .collect();
+    let s = Graph::undirected(n * n, &edges).unwrap().spectrum().unwrap();
+    assert_eq!(s.method, "lanczos");
+    let lmin = 2.0 - 2.0 * (PI / n as f64).cos();
+    let lmax = 2.0 * (2.0 - 2.0 * (PI * (n - 1) as f64 / n as f64).cos());
+    assert!(rel(s.lambda_min, lmin) < 1e-6, "λ_min {} vs {lmin}", s.lambda_min);
+    assert!(rel(s.lambda_max, lmax) < 1e-6, "λ_max {} vs {lmax}", s.lambda_max);
+}
+
 /// A large ring lattice on the circulant path and a large leader-follower
 /// path on the sparse path: ring lattice `λ_k = Σ_{d=1..K} (2 −
 /// 2cos(2πdk/N))` (written here with the neighbour distances, not the

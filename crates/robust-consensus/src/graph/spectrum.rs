@@ -244,22 +244,39 @@ fn fill_ratio(m: &SparseMatrix, keep: usize) -> Option<f64> {
     Some(sym.len_val() as f64 / m.nnz().max(1) as f64)
 }
 
+/// Steps after which the plain Lanczos recurrence tried first on a graph
+/// without a band ([`Graph::spectrum`]) is given up where a residual bound
+/// is still above [`PLAIN_TRIAL_BOUND`].
+pub const PLAIN_TRIAL_STEPS: usize = 50;
+
+/// See [`PLAIN_TRIAL_STEPS`]. After 50 steps the larger bounds of random
+/// 6-regular graphs were 1.3e-2 (10⁴ agents) and 1.9e-2 (10⁵), that of the
+/// random geometric graph of bench-geometric (numbered at random) 3.6
+/// (2e-4, 5.5e-3 and 3.2 after 100). A graph given up wrongly only takes
+/// the longer way (the fill, then the recurrence from the start).
+pub const PLAIN_TRIAL_BOUND: f64 = 0.1;
+
 /// On graphs without locality (expanders: random regular graphs) a
 /// Cholesky factor fills in (a random 6-regular graph of 10⁴ agents:
 /// about 40 MB, 7 s): there `L` is well conditioned, and the plain Lanczos
 /// recurrence on `L` itself ([`lanczos_extremes`]) finds both ends in a
-/// few hundred products. `None` where the fill is low (grids, paths,
-/// geometric graphs: the factorised path converges in far fewer steps) or
-/// the recurrence does not converge.
+/// few hundred products. It is tried first, and given up after
+/// [`PLAIN_TRIAL_STEPS`] where it is not converging fast (an
+/// ill-conditioned `L`: grids, geometric graphs); only then is the fill of
+/// the factor measured (a symbolic factorisation: 30 ms on that graph, 1.8 s
+/// on a 10⁵-agent one, where the whole recurrence takes 0.1 s and 0.8 s), and
+/// the recurrence run to the end where it is high. `None` where the fill is
+/// low (the factorised path converges in far fewer steps) or the
+/// recurrence does not converge.
 fn plain_when_fill_in(m: &SparseMatrix, keep: usize, consensus: bool) -> Option<Spectrum> {
     let n = m.n();
     // Banded numbering (grids, paths, lattices numbered along a line): the
-    // factor is cheap and the symbolic analysis would only cost time.
+    // factor is cheap, and the trial would only cost time.
     let spread: f64 = (0..n)
         .map(|i| m.row(i).map(|(j, _)| i.abs_diff(j) as f64).sum::<f64>())
         .sum::<f64>()
         / m.nnz().max(1) as f64;
-    if spread <= 4.0 * (n as f64).sqrt() || fill_ratio(m, keep)? <= FILL_LIMIT {
+    if spread <= 4.0 * (n as f64).sqrt() {
         return None;
     }
     // The zero eigenvalue of `L` (eigenvector 1) is moved to the mean degree
@@ -280,8 +297,16 @@ fn plain_when_fill_in(m: &SparseMatrix, keep: usize, consensus: bool) -> Option<
             y.iter_mut().for_each(|v| *v += c * mean);
         }
     };
-    let [(lo, lo_bound), (hi, hi_bound)] =
-        lanczos_extremes(n, &mut op, PLAIN_MAX_STEPS.min(10 * n), LANCZOS_TOLERANCE);
+    let max_steps = PLAIN_MAX_STEPS.min(10 * n);
+    let trial = Some((PLAIN_TRIAL_STEPS, PLAIN_TRIAL_BOUND));
+    let (mut ends, gave_up) = lanczos_extremes(n, &mut op, max_steps, LANCZOS_TOLERANCE, trial);
+    if gave_up {
+        if fill_ratio(m, keep)? <= FILL_LIMIT {
+            return None;
+        }
+        ends = lanczos_extremes(n, &mut op, max_steps, LANCZOS_TOLERANCE, None).0;
+    }
+    let [(lo, lo_bound), (hi, hi_bound)] = ends;
     let clear_of_c = !consensus || ((lo - c).abs() > 1e-6 * c && (hi - c).abs() > 1e-6 * c);
     (lo_bound <= LANCZOS_TOLERANCE && hi_bound <= LANCZOS_TOLERANCE && lo > 0.0 && clear_of_c)
         .then(|| Spectrum::new(lo, hi, "lanczos-plain"))
@@ -445,13 +470,16 @@ fn tridiagonal_largest(alpha: &[f64], beta: &[f64]) -> (f64, f64) {
 /// Ritz values (Paige), so the extreme ones stay valid, and their residual
 /// bounds `β_k |s_k|` still bound their errors. Returns
 /// `[(θ_min, bound), (θ_max, bound)]` (bounds relative to `|θ|`) once both
-/// are below `tol` or after `max_steps`.
+/// are below `tol` or after `max_steps`, or with `give_up = Some((k, r))`
+/// after `k` steps (a multiple of 10) where a bound is still above `r`;
+/// the flag says whether it gave up.
 fn lanczos_extremes(
     n: usize,
     op: &mut dyn FnMut(&[f64], &mut [f64]),
     max_steps: usize,
     tol: f64,
-) -> [(f64, f64); 2] {
+    give_up: Option<(usize, f64)>,
+) -> ([(f64, f64); 2], bool) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5eed);
     let mut v: Vec<f64> = (0..n).map(|_| rng.random::<f64>() - 0.5).collect();
     normalize(&mut v);
@@ -486,7 +514,10 @@ fn lanczos_extremes(
                 if b <= 1e-14 * scale {
                     best.iter_mut().for_each(|x| x.1 = x.1.min(tol));
                 }
-                return best;
+                return (best, false);
+            }
+            if give_up.is_some_and(|(k, r)| j + 1 == k && best.iter().any(|&(_, b)| b > r)) {
+                return (best, true);
             }
         }
         if last {
@@ -497,7 +528,7 @@ fn lanczos_extremes(
         std::mem::swap(&mut v_prev, &mut v);
         v.iter_mut().zip(&w).for_each(|(x, &y)| *x = y / b);
     }
-    best
+    (best, false)
 }
 
 /// The smallest (or with `high` the largest) eigenvalue of the symmetric
