@@ -71,7 +71,10 @@ pub(super) fn links_avx512<const D: usize, const PER_LINK: bool>(
 
 /// [`links_avx512`] for `G` agents side by side, for the chunks of a
 /// graph without a band: agent `a`'s links are `from[start[a]..][..deg[a]]`
-/// (and `var` alike), and the loop runs over the largest of the `G`
+/// (and `var` alike), each entry where the neighbour's `y` starts, counted
+/// in `f64` (`in_lines`: the agent times 8, which the load's address takes
+/// without the shift an index into `y` needs; 3 to 8 % off bench-regular,
+/// medians of 11, alternated), and the loop runs over the largest of the `G`
 /// degrees for all of them, each agent's adds past its own degree masked
 /// off (a masked add or fused multiply-add leaves its accumulator as it
 /// was, so each agent's links get the same operations in the same order:
@@ -110,11 +113,11 @@ pub(super) fn grouped_links_avx512<const G: usize, const PER_LINK: bool>(
             let k: __mmask8 = if t < deg[a] { 0xff } else { 0 };
             // SAFETY: `start[a] + t < from.len()` (asserted above).
             let j = unsafe { *from.get_unchecked(start[a] + t) } as usize;
-            debug_assert!(j < y.len());
-            // SAFETY: `j` is an agent (every entry of `in_from` is), so
-            // `y[j]` is 8 contiguous f64, loaded unaligned, and only where
-            // `k` is set.
-            let yj = unsafe { _mm512_maskz_loadu_pd(k, y.as_ptr().add(j).cast()) };
+            debug_assert!(j < y.len() * lanes::LANES);
+            // SAFETY: `j` is where an agent's `y` starts (every entry of
+            // `in_lines` is), 8 contiguous f64, loaded unaligned, and only
+            // where `k` is set.
+            let yj = unsafe { _mm512_maskz_loadu_pd(k, y.as_ptr().cast::<f64>().add(j)) };
             let c = _mm512_sub_pd(yi[a], yj);
             s1[a] = _mm512_mask_add_pd(s1[a], k, s1[a], c);
             let w = if PER_LINK {
@@ -157,10 +160,10 @@ pub(super) fn equal_links_avx512<const G: usize, const PER_LINK: bool>(
         for a in 0..G {
             // SAFETY: `start[a] + t < from.len()` (asserted above).
             let j = unsafe { *from.get_unchecked(start[a] + t) } as usize;
-            debug_assert!(j < y.len());
-            // SAFETY: `j` is an agent (every entry of `in_from` is), so
-            // `y[j]` is 8 contiguous f64, loaded unaligned.
-            let c = _mm512_sub_pd(yi[a], unsafe { _mm512_loadu_pd(y.as_ptr().add(j).cast()) });
+            debug_assert!(j < y.len() * lanes::LANES);
+            // SAFETY: `j` is where an agent's `y` starts (every entry of
+            // `in_lines` is), 8 contiguous f64, loaded unaligned.
+            let c = _mm512_sub_pd(yi[a], unsafe { _mm512_loadu_pd(y.as_ptr().cast::<f64>().add(j)) });
             s1[a] = _mm512_add_pd(s1[a], c);
             let w = if PER_LINK {
                 // SAFETY: `start[a] + t < var.len()` (asserted above).

@@ -608,7 +608,7 @@ impl Simulator {
     }
 
     /// `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of the rows `rows` of a link table (`start`,
-    /// `from`, `var` as `in_start`, `in_from`, `in_var`), row `r` the links
+    /// `lines`, `var` as `in_start`, `in_lines`, `in_var`), row `r` the links
     /// of agent `agent(r)`, handed to `put(r, sums)` with the second sum
     /// times the one variance where there is one (as
     /// [`scaled_links_avx512`] gives them): eight rows side by side where
@@ -705,15 +705,21 @@ impl Simulator {
         use std::arch::x86_64::*;
         let o = &self.ordered;
         let agent = |p: usize| self.order[p] as usize;
-        self.grouped_rows_avx512(y, (&o.start, &o.from, &o.var), positions, agent, |p, (s1, s2)| {
-            // SAFETY: `out` has an entry for every agent (the caller's
-            // promise); a `V` is 8 contiguous f64, stored unaligned.
-            unsafe {
-                let o = &mut *out.add(agent(p));
-                _mm512_storeu_pd(o[0].as_mut_ptr(), s1);
-                _mm512_storeu_pd(o[1].as_mut_ptr(), s2);
-            }
-        });
+        self.grouped_rows_avx512(
+            y,
+            (&o.start, &o.lines, &o.var),
+            positions,
+            agent,
+            |p, (s1, s2)| {
+                // SAFETY: `out` has an entry for every agent (the caller's
+                // promise); a `V` is 8 contiguous f64, stored unaligned.
+                unsafe {
+                    let o = &mut *out.add(agent(p));
+                    _mm512_storeu_pd(o[0].as_mut_ptr(), s1);
+                    _mm512_storeu_pd(o[1].as_mut_ptr(), s2);
+                }
+            },
+        );
     }
 
     /// The agents of one chunk under aggregated Gaussian links, in AVX-512
@@ -762,7 +768,10 @@ impl Simulator {
         let grouped = BAND == 0 && !MODES && !ordered;
         let mut link_sums = [std::mem::MaybeUninit::<(__m512d, __m512d)>::uninit(); CHUNK];
         if grouped {
-            let (first, table) = (p.first, (&self.in_start[..], &self.in_from[..], &self.in_var[..]));
+            let (first, table) = (
+                p.first,
+                (&self.in_start[..], &self.in_lines[..], &self.in_var[..]),
+            );
             self.grouped_rows_avx512(
                 p.y,
                 table,

@@ -567,6 +567,12 @@ pub fn exp(t: f64) -> f64 {
     p * f64::from_bits((kb.wrapping_add(1023) << 52) & 0x7ff0_0000_0000_0000)
 }
 
+/// Where agent `j`'s value starts in a slice of [`V`], counted in `f64`
+/// (`j·LANES`), for each `j` of `from`.
+pub(crate) fn lines_of(from: &[u32]) -> Vec<u32> {
+    from.iter().map(|&j| j * LANES as u32).collect()
+}
+
 /// A [`V`] on a cache line of its own (64 bytes, 64-byte aligned).
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(64))]

@@ -351,6 +351,11 @@ pub struct Simulator {
     /// Incoming links of agent `i`: `in_start[i]..in_start[i + 1]`.
     in_start: Vec<usize>,
     in_from: Vec<u32>,
+    /// `in_from` times [`lanes::LANES`], with one input under aggregated
+    /// Gaussian links (else empty): where each link's `y` starts in a lane
+    /// block, counted in `f64`, so that the AVX-512 link sums address it
+    /// without a shift ([`isa::grouped_links_avx512`]).
+    in_lines: Vec<u32>,
     /// The channel (draw slot) of each incoming link.
     in_slot: Vec<u32>,
     /// `μ_ij` of each incoming link (the deterministic kernel).
@@ -493,6 +498,11 @@ impl Simulator {
             Vec::new()
         };
         let ordered = order::OrderedLinks::of(&order, &in_start, &in_from, &in_var);
+        let in_lines = if kernel == Kernel::AggregatedGaussian && m == 1 {
+            lanes::lines_of(&in_from)
+        } else {
+            Vec::new()
+        };
         let (a, b, ak) = (
             rows(&s.agent.a, 1.0),
             rows(&s.agent.b, 1.0),
@@ -513,6 +523,7 @@ impl Simulator {
             multi,
             in_start,
             in_from,
+            in_lines,
             in_slot,
             in_mean,
             in_var,

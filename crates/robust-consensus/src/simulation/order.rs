@@ -109,6 +109,8 @@ pub(super) struct OrderedLinks {
     pub(super) start: Vec<usize>,
     pub(super) from: Vec<u32>,
     pub(super) var: Vec<f64>,
+    /// `from` times [`super::lanes::LANES`] ([`super::lanes::lines_of`]).
+    pub(super) lines: Vec<u32>,
 }
 
 impl OrderedLinks {
@@ -121,6 +123,7 @@ impl OrderedLinks {
             start: Vec::with_capacity(order.len() + 1),
             from: Vec::with_capacity(in_from.len()),
             var: Vec::with_capacity(in_var.len()),
+            lines: Vec::new(),
         };
         out.start.push(0);
         for &i in order {
@@ -129,6 +132,7 @@ impl OrderedLinks {
             out.var.extend_from_slice(&in_var[s..e]);
             out.start.push(out.from.len());
         }
+        out.lines = super::lanes::lines_of(&out.from);
         out
     }
 }
