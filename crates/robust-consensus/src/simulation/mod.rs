@@ -21,13 +21,13 @@
 //! | `scalar.rs` | the scalar reference kernel: any `m`, any model; the kernel every fast one is tested against |
 //! | `lane_kernel.rs` | the lane kernels: 8 runs side by side, one fused pass per step (their instruction-set test: `tests/building_blocks.rs`, through the hidden `testing` hooks) |
 //! | `lane_multi.rs` | the lane pass of multi-input agents (`2 ≤ m ≤ 8`), with its AVX-512 chunks (`n ≤ 8`, `m ≤ 3`) |
-//! | `isa.rs` | instruction-set detection and the AVX-512 link routines (four agents' sums side by side on graphs without a band) |
+//! | `isa.rs` | instruction-set detection and the AVX-512 link routines (on graphs without a band: eight agents' sums side by side where their degrees are equal, else four, masked) |
 //! | `modes.rs` | Markov switching in the lane kernels: the modes' links merged into one table, masked per lane by each lane's mode |
 //! | `band.rs` | band detection of the link tables (contiguous neighbours) |
 //! | `order.rs` | the traversal order (Cuthill–McKee) in which the one-input AVX-512 pass computes the link sums where the numbering scatters linked agents; the step and every output keep the user's numbering |
 //! | `tiles.rs` | the tile scheduler: tiles of agents shared by two threads, sums in tile order |
 //! | `relay.rs` | the handshake with the helper thread of a lane block |
-//! | [`lanes`] | the lane generators: xoshiro per lane, ziggurat normals, the aggregated draw |
+//! | [`lanes`] | the lane generators: xoshiro per lane, ziggurat normals, the aggregated draw; the lane buffers on cache-line boundaries (`Lines`) |
 //! | [`stats`] | `D(k)`, its standard error and batch-means interval, relative states, divergence |
 //! | [`output`] | the CSV files and `summary.json` |
 //!
