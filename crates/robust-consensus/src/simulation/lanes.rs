@@ -570,6 +570,8 @@ pub fn exp(t: f64) -> f64 {
 /// Where agent `j`'s value starts in a slice of [`V`], counted in `f64`
 /// (`j·LANES`), for each `j` of `from`.
 pub(crate) fn lines_of(from: &[u32]) -> Vec<u32> {
+    // Every agent's offset fits a `u32`.
+    const _: () = assert!(crate::limits::MAX_AGENTS * LANES <= u32::MAX as usize);
     from.iter().map(|&j| j * LANES as u32).collect()
 }
 
