@@ -11,11 +11,15 @@
 //!   graphs, whose Cholesky factor fills in: a random 6-regular graph of
 //!   10⁴ agents took 3.5–7 s and 194 MB that way): the plain three-term
 //!   Lanczos recurrence on `L` itself, both ends from one run in `O(N)`
-//!   memory ([`FILL_LIMIT`]: factor nonzeros over `nnz(L)` under AMD,
-//!   from the symbolic factorisation; a numbering whose mean `|i − j|` per
-//!   link is below `4√N` skips the test). An expander is well conditioned
-//!   (`λ₂ ≈ 1.5`, `λ_N ≈ 10.5` for degree 6), so a few hundred products
-//!   suffice: 0.1 s and 16 MB for 10⁴ agents, 3–4 s for 10⁵. The zero
+//!   memory. It is tried first where the numbering has no band (a mean
+//!   `|i − j|` per link of `4√N` or more), and given up after
+//!   [`PLAIN_TRIAL_STEPS`] where it is not converging; then the fill
+//!   decides ([`FILL_LIMIT`]: factor nonzeros over `nnz(L)` under AMD, from
+//!   the symbolic factorisation, which alone took 1.8 s on a 10⁵-agent
+//!   expander). An expander is well conditioned (`λ₂ ≈ 1.5`, `λ_N ≈ 10.5`
+//!   for degree 6), so a few hundred products suffice: 0.03 s and 13 MB
+//!   for 10⁴ agents, 0.9 s and 62 MB for 10⁵ (whole `rcons analyze
+//!   --no-exact`). The zero
 //!   eigenvalue is moved to the mean degree by `y = Lx + c·mean(x)·1`
 //!   rather than projected out (the recurrence regrows a rounding-level
 //!   component of an extreme eigenvalue). On the bench's 10⁴-agent graph
