@@ -497,12 +497,13 @@ impl Simulator {
         } else {
             Vec::new()
         };
-        let ordered = order::OrderedLinks::of(&order, &in_start, &in_from, &in_var);
         let in_lines = if kernel == Kernel::AggregatedGaussian && m == 1 {
             lanes::lines_of(&in_from)
         } else {
             Vec::new()
         };
+        // (An order is found only where `in_lines` is filled.)
+        let ordered = order::OrderedLinks::of(&order, &in_start, &in_lines, &in_var);
         let (a, b, ak) = (
             rows(&s.agent.a, 1.0),
             rows(&s.agent.b, 1.0),

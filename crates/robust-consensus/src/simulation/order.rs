@@ -101,38 +101,36 @@ pub(super) fn traversal_order(in_start: &[usize], in_from: &[u32]) -> Option<Vec
 }
 
 /// The links of the agents in a traversal order: agent `order[p]`'s
-/// incoming links are `from[start[p]..start[p + 1]]` with variances
+/// incoming links are `lines[start[p]..start[p + 1]]` (where each
+/// neighbour's `y` starts, as in `Simulator::in_lines`) with variances
 /// `var[..]`, in the order of `in_from` (so the link sums keep their
 /// operations' order), the agents still named by their own numbers.
 #[derive(Debug, Clone, Default)]
 pub(super) struct OrderedLinks {
     pub(super) start: Vec<usize>,
-    pub(super) from: Vec<u32>,
-    pub(super) var: Vec<f64>,
-    /// `from` times [`super::lanes::LANES`] ([`super::lanes::lines_of`]).
     pub(super) lines: Vec<u32>,
+    pub(super) var: Vec<f64>,
 }
 
 impl OrderedLinks {
-    /// The tables of `order` (empty for an empty order).
-    pub(super) fn of(order: &[u32], in_start: &[usize], in_from: &[u32], in_var: &[f64]) -> Self {
+    /// The tables of `order` (empty for an empty order), from the link
+    /// tables `in_start`, `in_lines` and `in_var`.
+    pub(super) fn of(order: &[u32], in_start: &[usize], in_lines: &[u32], in_var: &[f64]) -> Self {
         if order.is_empty() {
             return Self::default();
         }
         let mut out = OrderedLinks {
             start: Vec::with_capacity(order.len() + 1),
-            from: Vec::with_capacity(in_from.len()),
+            lines: Vec::with_capacity(in_lines.len()),
             var: Vec::with_capacity(in_var.len()),
-            lines: Vec::new(),
         };
         out.start.push(0);
         for &i in order {
             let (s, e) = (in_start[i as usize], in_start[i as usize + 1]);
-            out.from.extend_from_slice(&in_from[s..e]);
+            out.lines.extend_from_slice(&in_lines[s..e]);
             out.var.extend_from_slice(&in_var[s..e]);
-            out.start.push(out.from.len());
+            out.start.push(out.lines.len());
         }
-        out.lines = super::lanes::lines_of(&out.from);
         out
     }
 }
