@@ -10,28 +10,44 @@ use faer::sparse::{SparseColMat, Triplet};
 use super::Link;
 use crate::linalg::Matrix;
 
-/// A sparse square matrix in CSR form.
+/// A sparse square matrix in CSR form; column indices in `u32` (the
+/// agents are at most [`crate::limits::MAX_AGENTS`] = 10⁷), which halves
+/// the bytes a product streams next to `usize`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SparseMatrix {
     n: usize,
     row_ptr: Vec<usize>,
-    col: Vec<usize>,
+    col: Vec<u32>,
     val: Vec<f64>,
 }
+
+const _: () = assert!(crate::limits::MAX_AGENTS <= u32::MAX as usize);
 
 impl SparseMatrix {
     /// The Laplacian `L = D − 𝒜` of the links (`a_ij = 1` for `i ← j`).
     pub fn laplacian(n: usize, links: &[Link]) -> Self {
-        let mut rows: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+        // Rows by counting (each row's `−1`s and its degree), then each
+        // row's entries sorted by column: no vector per row.
+        let mut row_ptr = vec![0usize; n + 1];
         for l in links {
-            rows[l.to].push((l.from, -1.0));
+            row_ptr[l.to + 1] += 1;
         }
-        for (i, r) in rows.iter_mut().enumerate() {
-            let deg = r.len() as f64;
-            r.push((i, deg));
-            r.sort_unstable_by_key(|e| e.0);
+        for i in 0..n {
+            row_ptr[i + 1] += row_ptr[i] + 1;
         }
-        Self::from_rows(n, rows)
+        let mut entries = vec![(0u32, 0.0); row_ptr[n]];
+        let mut fill: Vec<usize> = row_ptr[..n].to_vec();
+        for l in links {
+            entries[fill[l.to]] = (l.from as u32, -1.0);
+            fill[l.to] += 1;
+        }
+        for i in 0..n {
+            let deg = (fill[i] - row_ptr[i]) as f64;
+            entries[fill[i]] = (i as u32, deg);
+            entries[row_ptr[i]..row_ptr[i + 1]].sort_unstable_by_key(|e| e.0);
+        }
+        let (col, val) = entries.into_iter().unzip();
+        SparseMatrix { n, row_ptr, col, val }
     }
 
     fn from_rows(n: usize, rows: Vec<Vec<(usize, f64)>>) -> Self {
@@ -41,7 +57,7 @@ impl SparseMatrix {
         row_ptr.push(0);
         for r in rows {
             for (c, v) in r {
-                col.push(c);
+                col.push(c as u32);
                 val.push(v);
             }
             row_ptr.push(col.len());
@@ -76,18 +92,20 @@ impl SparseMatrix {
     /// The entries `(column, value)` of row `i`.
     pub fn row(&self, i: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
         let (s, e) = (self.row_ptr[i], self.row_ptr[i + 1]);
-        self.col[s..e].iter().copied().zip(self.val[s..e].iter().copied())
+        self.col[s..e]
+            .iter()
+            .map(|&c| c as usize)
+            .zip(self.val[s..e].iter().copied())
     }
 
     /// `y = M x`.
     pub fn matvec(&self, x: &[f64], y: &mut [f64]) {
-        for (i, yi) in y.iter_mut().enumerate().take(self.n) {
-            let (s, e) = (self.row_ptr[i], self.row_ptr[i + 1]);
-            let mut acc = 0.0;
-            for k in s..e {
-                acc += self.val[k] * x[self.col[k]];
-            }
-            *yi = acc;
+        for (yi, r) in y.iter_mut().zip(self.row_ptr.windows(2)).take(self.n) {
+            let (cols, vals) = (&self.col[r[0]..r[1]], &self.val[r[0]..r[1]]);
+            *yi = cols
+                .iter()
+                .zip(vals)
+                .fold(0.0, |acc, (&c, &v)| acc + v * x[c as usize]);
         }
     }
 

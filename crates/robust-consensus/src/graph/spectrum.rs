@@ -18,8 +18,11 @@
 //!   the symbolic factorisation, which alone took 1.8 s on a 10⁵-agent
 //!   expander). An expander is well conditioned (`λ₂ ≈ 1.5`, `λ_N ≈ 10.5`
 //!   for degree 6), so a few hundred products suffice: 0.03 s and 13 MB
-//!   for 10⁴ agents, 0.9 s and 62 MB for 10⁵ (whole `rcons analyze
-//!   --no-exact`). The zero
+//!   for 10⁴ agents, 0.6 s and 58 MB for 10⁵ (whole `rcons analyze
+//!   --no-exact`; the recurrence alone on 10⁴ agents 20 ms in the
+//!   criterion bench `spectrum/random-regular-10000-plain`, of which the
+//!   products are two thirds; the dot products in eight partial sums
+//!   took it from 25 ms). The zero
 //!   eigenvalue is moved to the mean degree by `y = Lx + c·mean(x)·1`
 //!   rather than projected out (the recurrence regrows a rounding-level
 //!   component of an extreme eigenvalue). On the bench's 10⁴-agent graph
@@ -268,7 +271,7 @@ pub const PLAIN_TRIAL_BOUND: f64 = 0.1;
 /// [`PLAIN_TRIAL_STEPS`] where it is not converging fast (an
 /// ill-conditioned `L`: grids, geometric graphs); only then is the fill of
 /// the factor measured (a symbolic factorisation: 30 ms on that graph, 1.8 s
-/// on a 10⁵-agent one, where the whole recurrence takes 0.1 s and 0.8 s), and
+/// on a 10⁵-agent one, where the whole recurrence takes 0.02 s and 0.5 s), and
 /// the recurrence run to the end where it is high. `None` where the fill is
 /// low (the factorised path converges in far fewer steps) or the
 /// recurrence does not converge.
@@ -297,8 +300,8 @@ fn plain_when_fill_in(m: &SparseMatrix, keep: usize, consensus: bool) -> Option<
     let mut op = |x: &[f64], y: &mut [f64]| {
         m.matvec(x, y);
         if consensus {
-            let mean = x.iter().sum::<f64>() / n as f64;
-            y.iter_mut().for_each(|v| *v += c * mean);
+            let shift = c * sum(x) / n as f64;
+            y.iter_mut().for_each(|v| *v += shift);
         }
     };
     let max_steps = PLAIN_MAX_STEPS.min(10 * n);
@@ -508,8 +511,8 @@ fn lanczos_extremes(
         if (j + 1) % 10 == 0 || last || b == 0.0 {
             let scale = alpha.iter().map(|x: &f64| x.abs()).fold(0.0, f64::max)
                 + 2.0 * beta.iter().map(|x: &f64| x.abs()).fold(0.0, f64::max);
-            for (slot, high) in [(0, false), (1, true)] {
-                let theta = tridiagonal_extreme(&alpha, &beta, high);
+            let thetas = tridiagonal_extremes(&alpha, &beta);
+            for (slot, theta) in thetas.into_iter().enumerate() {
                 let s = tridiagonal_last_component(&alpha, &beta, theta, scale);
                 let rel = (b * s).abs() / theta.abs().max(f64::MIN_POSITIVE);
                 best[slot] = (theta, rel);
@@ -530,15 +533,18 @@ fn lanczos_extremes(
         beta.push(b);
         b_prev = b;
         std::mem::swap(&mut v_prev, &mut v);
-        v.iter_mut().zip(&w).for_each(|(x, &y)| *x = y / b);
+        let inv = 1.0 / b;
+        v.iter_mut().zip(&w).for_each(|(x, &y)| *x = y * inv);
     }
     (best, false)
 }
 
-/// The smallest (or with `high` the largest) eigenvalue of the symmetric
-/// tridiagonal matrix with diagonal `alpha` and off-diagonal `beta`, by
-/// Sturm-sequence bisection to full precision (`O(k)` per step).
-fn tridiagonal_extreme(alpha: &[f64], beta: &[f64], high: bool) -> f64 {
+/// The smallest and the largest eigenvalue of the symmetric tridiagonal
+/// matrix with diagonal `alpha` and off-diagonal `beta`, by Sturm-sequence
+/// bisection to full precision (`O(k)` per step). The two bisections run
+/// in one loop, so that their recurrences (a chain of divisions each)
+/// overlap.
+fn tridiagonal_extremes(alpha: &[f64], beta: &[f64]) -> [f64; 2] {
     let k = alpha.len();
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for i in 0..k {
@@ -546,35 +552,60 @@ fn tridiagonal_extreme(alpha: &[f64], beta: &[f64], high: bool) -> f64 {
         lo = lo.min(alpha[i] - r);
         hi = hi.max(alpha[i] + r);
     }
-    // Eigenvalues below x.
-    let below = |x: f64| -> usize {
-        let mut count = 0;
-        let mut d = 1.0;
+    // b2[i] = β²ᵢ₋₁ (b2[0] is not read).
+    let b2: Vec<f64> = std::iter::once(0.0)
+        .chain(beta.iter().map(|b| b * b))
+        .take(k)
+        .collect();
+    // The eigenvalues below x and below y.
+    let below = |x: f64, y: f64| -> (usize, usize) {
+        let (mut cx, mut cy) = (0, 0);
+        let (mut dx, mut dy) = (alpha[0] - x, alpha[0] - y);
         for i in 0..k {
-            let b2 = if i > 0 { beta[i - 1] * beta[i - 1] } else { 0.0 };
-            d = alpha[i] - x - if i > 0 { b2 / d } else { 0.0 };
-            if d == 0.0 {
-                d = -f64::MIN_POSITIVE;
+            if i > 0 {
+                dx = alpha[i] - x - b2[i] / dx;
+                dy = alpha[i] - y - b2[i] / dy;
             }
-            if d < 0.0 {
-                count += 1;
+            if dx == 0.0 {
+                dx = -f64::MIN_POSITIVE;
             }
+            if dy == 0.0 {
+                dy = -f64::MIN_POSITIVE;
+            }
+            cx += usize::from(dx < 0.0);
+            cy += usize::from(dy < 0.0);
         }
-        count
+        (cx, cy)
     };
-    let target = if high { k - 1 } else { 0 };
+    // [lo, hi] brackets of the smallest (count 0 below) and the largest
+    // (count k − 1 below) eigenvalue.
+    let mut small = (lo, hi);
+    let mut large = (lo, hi);
     for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if mid <= lo || mid >= hi {
+        let ms = 0.5 * (small.0 + small.1);
+        let ml = 0.5 * (large.0 + large.1);
+        let small_open = ms > small.0 && ms < small.1;
+        let large_open = ml > large.0 && ml < large.1;
+        if !small_open && !large_open {
             break;
         }
-        if below(mid) > target {
-            hi = mid;
-        } else {
-            lo = mid;
+        let (cs, cl) = below(ms, ml);
+        if small_open {
+            if cs > 0 {
+                small.1 = ms;
+            } else {
+                small.0 = ms;
+            }
+        }
+        if large_open {
+            if cl > k - 1 {
+                large.1 = ml;
+            } else {
+                large.0 = ml;
+            }
         }
     }
-    0.5 * (lo + hi)
+    [0.5 * (small.0 + small.1), 0.5 * (large.0 + large.1)]
 }
 
 /// The last component of the unit eigenvector of the tridiagonal matrix
@@ -634,11 +665,82 @@ fn tridiagonal_last_component(alpha: &[f64], beta: &[f64], theta: f64, scale: f6
     x[k - 1]
 }
 
+/// `Σ aᵢbᵢ` in eight partial sums (element `i` into sum `i mod 8`, the
+/// tail after them), added pairwise: eight independent chains of adds
+/// instead of one, which the processor overlaps (a single chain waited
+/// four cycles per element: a third of the plain recurrence's time on
+/// the random 6-regular graph of bench-regular), and no less accurate.
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let mut acc = [0.0; 8];
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+}
+
+/// `Σ aᵢ` in eight partial sums, as [`dot`].
+fn sum(a: &[f64]) -> f64 {
+    let c = a.chunks_exact(8);
+    let tail: f64 = c.remainder().iter().sum();
+    let mut acc = [0.0; 8];
+    for x in c {
+        for l in 0..8 {
+            acc[l] += x[l];
+        }
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
 fn normalize(v: &mut [f64]) {
     let n = dot(v, v).sqrt();
     v.iter_mut().for_each(|x| *x /= n);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_sums_match_the_plain_sums_at_every_tail_length() {
+        for len in 0..27 {
+            let a: Vec<f64> = (0..len).map(|i| (i as f64 * 0.37).sin()).collect();
+            let b: Vec<f64> = (0..len).map(|i| 1.0 + i as f64 / 3.0).collect();
+            let plain: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+            assert!(
+                (dot(&a, &b) - plain).abs() <= 1e-13 * (1.0 + plain.abs()),
+                "len {len}"
+            );
+            let plain: f64 = a.iter().sum();
+            assert!(
+                (sum(&a) - plain).abs() <= 1e-13 * (1.0 + plain.abs()),
+                "len {len}"
+            );
+        }
+    }
+
+    /// The path's tridiagonal `tridiag(−1, 2, −1)` of order `k` has the
+    /// eigenvalues `2 − 2 cos(jπ/(k + 1))`, `j = 1..k`.
+    #[test]
+    fn tridiagonal_extremes_of_the_second_difference() {
+        for k in [1usize, 2, 3, 10, 97] {
+            let alpha = vec![2.0; k];
+            let beta = vec![-1.0; k.saturating_sub(1)];
+            let [lo, hi] = tridiagonal_extremes(&alpha, &beta);
+            let h = std::f64::consts::PI / (k + 1) as f64;
+            assert!((lo - (2.0 - 2.0 * h.cos())).abs() <= 1e-14, "k {k}: {lo}");
+            assert!(
+                (hi - (2.0 - 2.0 * (k as f64 * h).cos())).abs() <= 1e-14,
+                "k {k}: {hi}"
+            );
+        }
+    }
 }
