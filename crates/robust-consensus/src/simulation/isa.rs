@@ -74,26 +74,33 @@ pub(super) fn links_avx512<const D: usize, const PER_LINK: bool>(
 /// (and `var` alike), each entry where the neighbour's `y` starts, counted
 /// in `f64` (`in_lines`: the agent times 8, which the load's address takes
 /// without the shift an index into `y` needs; 3 to 8 % off bench-regular,
-/// medians of 11, alternated), and the loop runs over the largest of the `G`
-/// degrees for all of them, each agent's adds past its own degree masked
-/// off (a masked add or fused multiply-add leaves its accumulator as it
-/// was, so each agent's links get the same operations in the same order:
-/// the same bits). Its `y` there is not loaded (masked loads); `from` and
-/// `var` must hold `start[a]` plus that largest degree entries (the caller
-/// checks it). Returns `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of each agent, or `Σⱼ cⱼ²`
-/// for the second without `PER_LINK`.
+/// medians of 11, alternated). Returns `(Σⱼ cⱼ, Σⱼ σⱼ² cⱼ²)` of each agent,
+/// or `Σⱼ cⱼ²` for the second without `PER_LINK`.
+///
+/// With `MASKED` the loop runs over the largest of the `G` degrees for all
+/// of them, each agent's adds past its own degree masked off (a masked add
+/// or fused multiply-add leaves its accumulator as it was, so each agent's
+/// links get the same operations in the same order: the same bits); its
+/// `y` there is not loaded (masked loads), and `from` and `var` must hold
+/// `start[a]` plus that largest degree entries (asserted). Without
+/// `MASKED` the `G` degrees must be equal (every group of a regular graph;
+/// asserted): the same operations without the masks, which with `G = 8`
+/// took about 15 % off bench-regular against four masked (a Zen 5
+/// processor, medians of 7, alternated).
 ///
 /// Why: one agent's sums are a chain of dependent adds (four cycles a
 /// link for the fused multiply-add), which the processor overlapped with
-/// the next agent's only in part; four chains side by side keep the
-/// vector units busy. And one loop for the group instead of a jump by
+/// the next agent's only in part; four or eight chains side by side keep
+/// the vector units busy. And one loop for the group instead of a jump by
 /// each agent's degree: on the random geometric graph of bench-geometric
 /// (degrees 2 to 27) that jump and the exit of the loop were mispredicted
-/// nearly every agent, a fifth of the time of the link sums.
+/// nearly every agent, a fifth of the time of the link sums. (No closures
+/// in the loop: a version with `array::from_fn` over slices was not
+/// inlined and ran slower than the masked loop.)
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-pub(super) fn grouped_links_avx512<const G: usize, const PER_LINK: bool>(
+pub(super) fn grouped_links_avx512<const G: usize, const PER_LINK: bool, const MASKED: bool>(
     y: &[lanes::V],
     yi: [std::arch::x86_64::__m512d; G],
     from: &[u32],
@@ -103,6 +110,7 @@ pub(super) fn grouped_links_avx512<const G: usize, const PER_LINK: bool>(
 ) -> [(std::arch::x86_64::__m512d, std::arch::x86_64::__m512d); G] {
     use std::arch::x86_64::*;
     let max = deg.iter().copied().max().unwrap_or(0);
+    assert!(MASKED || deg.iter().all(|&d| d == max));
     for &st in &start {
         assert!(st + max <= from.len() && (!PER_LINK || st + max <= var.len()));
     }
@@ -110,68 +118,36 @@ pub(super) fn grouped_links_avx512<const G: usize, const PER_LINK: bool>(
     let mut s2 = [_mm512_setzero_pd(); G];
     for t in 0..max {
         for a in 0..G {
+            // SAFETY: `start[a] + t < from.len()` (asserted above).
+            let j = unsafe { *from.get_unchecked(start[a] + t) } as usize;
+            debug_assert!(j < y.len() * lanes::LANES);
+            // SAFETY: `j` is where an agent's `y` starts (every entry of
+            // `in_lines` is), 8 contiguous f64, loaded unaligned (masked:
+            // only where `k` is set).
+            let at = unsafe { y.as_ptr().cast::<f64>().add(j) };
             let k: __mmask8 = if t < deg[a] { 0xff } else { 0 };
-            // SAFETY: `start[a] + t < from.len()` (asserted above).
-            let j = unsafe { *from.get_unchecked(start[a] + t) } as usize;
-            debug_assert!(j < y.len() * lanes::LANES);
-            // SAFETY: `j` is where an agent's `y` starts (every entry of
-            // `in_lines` is), 8 contiguous f64, loaded unaligned, and only
-            // where `k` is set.
-            let yj = unsafe { _mm512_maskz_loadu_pd(k, y.as_ptr().cast::<f64>().add(j)) };
+            let yj = if MASKED {
+                unsafe { _mm512_maskz_loadu_pd(k, at) }
+            } else {
+                unsafe { _mm512_loadu_pd(at) }
+            };
             let c = _mm512_sub_pd(yi[a], yj);
-            s1[a] = _mm512_mask_add_pd(s1[a], k, s1[a], c);
+            s1[a] = if MASKED {
+                _mm512_mask_add_pd(s1[a], k, s1[a], c)
+            } else {
+                _mm512_add_pd(s1[a], c)
+            };
             let w = if PER_LINK {
                 // SAFETY: `start[a] + t < var.len()` (asserted above).
                 _mm512_mul_pd(_mm512_set1_pd(unsafe { *var.get_unchecked(start[a] + t) }), c)
             } else {
                 c
             };
-            s2[a] = _mm512_mask3_fmadd_pd(w, c, s2[a], k);
-        }
-    }
-    std::array::from_fn(|a| (s1[a], s2[a]))
-}
-
-/// [`grouped_links_avx512`] where the `G` agents have the same degree
-/// `deg` (every group of a regular graph): the same operations in the same
-/// order, without the masks and the loads of the largest degree's links
-/// that the unequal degrees need. On bench-regular (a random 6-regular
-/// graph) eight agents side by side and no masks took about 15 % off the
-/// run against four masked (a Zen 5 processor, medians of 7, alternated).
-/// Returns what [`grouped_links_avx512`] returns.
-#[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx512f")]
-pub(super) fn equal_links_avx512<const G: usize, const PER_LINK: bool>(
-    y: &[lanes::V],
-    yi: [std::arch::x86_64::__m512d; G],
-    from: &[u32],
-    var: &[f64],
-    start: [usize; G],
-    deg: usize,
-) -> [(std::arch::x86_64::__m512d, std::arch::x86_64::__m512d); G] {
-    use std::arch::x86_64::*;
-    for &st in &start {
-        assert!(st + deg <= from.len() && (!PER_LINK || st + deg <= var.len()));
-    }
-    let mut s1 = [_mm512_setzero_pd(); G];
-    let mut s2 = [_mm512_setzero_pd(); G];
-    for t in 0..deg {
-        for a in 0..G {
-            // SAFETY: `start[a] + t < from.len()` (asserted above).
-            let j = unsafe { *from.get_unchecked(start[a] + t) } as usize;
-            debug_assert!(j < y.len() * lanes::LANES);
-            // SAFETY: `j` is where an agent's `y` starts (every entry of
-            // `in_lines` is), 8 contiguous f64, loaded unaligned.
-            let c = _mm512_sub_pd(yi[a], unsafe { _mm512_loadu_pd(y.as_ptr().cast::<f64>().add(j)) });
-            s1[a] = _mm512_add_pd(s1[a], c);
-            let w = if PER_LINK {
-                // SAFETY: `start[a] + t < var.len()` (asserted above).
-                _mm512_mul_pd(_mm512_set1_pd(unsafe { *var.get_unchecked(start[a] + t) }), c)
+            s2[a] = if MASKED {
+                _mm512_mask3_fmadd_pd(w, c, s2[a], k)
             } else {
-                c
+                _mm512_fmadd_pd(w, c, s2[a])
             };
-            s2[a] = _mm512_fmadd_pd(w, c, s2[a]);
         }
     }
     std::array::from_fn(|a| (s1[a], s2[a]))

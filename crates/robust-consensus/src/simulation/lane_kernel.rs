@@ -612,10 +612,10 @@ impl Simulator {
     /// of agent `agent(r)`, handed to `put(r, sums)` with the second sum
     /// times the one variance where there is one (as
     /// [`scaled_links_avx512`] gives them): eight rows side by side where
-    /// they have the same degree ([`equal_links_avx512`]), else four
-    /// (unmasked where their degrees are equal, [`grouped_links_avx512`]
-    /// otherwise), or one by one for the last rows and where the links the
-    /// masked loop reads past a row's own would run off the table.
+    /// they have the same degree, else four (unmasked where their degrees
+    /// are equal, masked otherwise: [`grouped_links_avx512`]), or one by
+    /// one for the last rows and where the links the masked loop reads past
+    /// a row's own would run off the table.
     #[cfg(target_arch = "x86_64")]
     #[inline]
     #[target_feature(enable = "avx512f")]
@@ -643,8 +643,8 @@ impl Simulator {
         let single = |r: usize| -> (__m512d, __m512d) {
             let (yi, st, deg) = ([load(&y[agent(r)])], [start[r]], [degree(r)]);
             match self.uniform_var {
-                Some(_) => grouped_links_avx512::<1, false>(y, yi, from, &[], st, deg)[0],
-                None => grouped_links_avx512::<1, true>(y, yi, from, var, st, deg)[0],
+                Some(_) => grouped_links_avx512::<1, false, false>(y, yi, from, &[], st, deg)[0],
+                None => grouped_links_avx512::<1, true, false>(y, yi, from, var, st, deg)[0],
             }
         };
         let mut r = rows.start;
@@ -655,8 +655,8 @@ impl Simulator {
                 let group: [usize; 8] = std::array::from_fn(|a| r + a);
                 let (yi, st) = (group.map(|r| load(&y[agent(r)])), group.map(|r| start[r]));
                 let sums = match self.uniform_var {
-                    Some(_) => equal_links_avx512::<8, false>(y, yi, from, &[], st, d),
-                    None => equal_links_avx512::<8, true>(y, yi, from, var, st, d),
+                    Some(_) => grouped_links_avx512::<8, false, false>(y, yi, from, &[], st, [d; 8]),
+                    None => grouped_links_avx512::<8, true, false>(y, yi, from, var, st, [d; 8]),
                 };
                 for (&r, s) in group.iter().zip(sums) {
                     put(r, scale(s));
@@ -668,11 +668,11 @@ impl Simulator {
                 let deg = group.map(degree);
                 let max = deg.iter().copied().max().unwrap_or(0);
                 let sums = match (equal(r, 4), self.uniform_var) {
-                    (Some(d), Some(_)) => equal_links_avx512::<4, false>(y, yi, from, &[], st, d),
-                    (Some(d), None) => equal_links_avx512::<4, true>(y, yi, from, var, st, d),
+                    (Some(_), Some(_)) => grouped_links_avx512::<4, false, false>(y, yi, from, &[], st, deg),
+                    (Some(_), None) => grouped_links_avx512::<4, true, false>(y, yi, from, var, st, deg),
                     _ if st.iter().any(|&s| s + max > from.len()) => group.map(single),
-                    (None, Some(_)) => grouped_links_avx512::<4, false>(y, yi, from, &[], st, deg),
-                    (None, None) => grouped_links_avx512::<4, true>(y, yi, from, var, st, deg),
+                    (None, Some(_)) => grouped_links_avx512::<4, false, true>(y, yi, from, &[], st, deg),
+                    (None, None) => grouped_links_avx512::<4, true, true>(y, yi, from, var, st, deg),
                 };
                 for (&r, s) in group.iter().zip(sums) {
                     put(r, scale(s));
