@@ -19,10 +19,12 @@
 //!   expander). An expander is well conditioned (`λ₂ ≈ 1.5`, `λ_N ≈ 10.5`
 //!   for degree 6), so a few hundred products suffice: 0.03 s and 13 MB
 //!   for 10⁴ agents, 0.6 s and 58 MB for 10⁵ (whole `rcons analyze
-//!   --no-exact`; the recurrence alone on 10⁴ agents 20 ms in the
-//!   criterion bench `spectrum/random-regular-10000-plain`, of which the
-//!   products are two thirds; the dot products in eight partial sums
-//!   took it from 25 ms). The zero
+//!   --no-exact`; the recurrence alone on 10⁴ agents 16 ms in the
+//!   criterion bench `spectrum/random-regular-10000-plain`, half of it in
+//!   the products: 25 ms with one chain of adds per dot product, 20 ms
+//!   with eight, then the products by eight rows side by side with `x`
+//!   gathered (the sliced rows of `laplacian.rs`, the same bits) instead
+//!   of one row at a time). The zero
 //!   eigenvalue is moved to the mean degree by `y = Lx + c·mean(x)·1`
 //!   rather than projected out (the recurrence regrows a rounding-level
 //!   component of an extreme eigenvalue). On the bench's 10⁴-agent graph
@@ -297,8 +299,9 @@ fn plain_when_fill_in(m: &SparseMatrix, keep: usize, consensus: bool) -> Option<
     } else {
         0.0
     };
+    let sliced = m.sliced();
     let mut op = |x: &[f64], y: &mut [f64]| {
-        m.matvec(x, y);
+        sliced.matvec(x, y);
         if consensus {
             let shift = c * sum(x) / n as f64;
             y.iter_mut().for_each(|v| *v += shift);
