@@ -1,7 +1,8 @@
 //! Band detection: whether an agent's links are exactly
 //! `i − K, …, i − 1, i + 1, …, i + K` (ring lattices, cycles and paths
 //! away from their ends), which the AVX-512 pass exploits with contiguous
-//! loads.
+//! loads; and the chunks whose agents all have one degree (every chunk of
+//! a regular graph), whose link sums it runs without a test per group.
 
 use super::*;
 
@@ -37,4 +38,19 @@ pub(super) fn band_of(in_start: &[usize], in_from: &[u32]) -> (usize, Vec<bool>)
         return (0, Vec::new());
     }
     (k, banded)
+}
+
+/// The degree `d ≤ 8` that every agent of chunk `q` (the [`CHUNK`] agents
+/// from `q·CHUNK`) has, for every full chunk where they all have one, and
+/// 0 for the others ([`Simulator`]'s `chunk_degree`).
+pub(super) fn chunk_degrees(in_start: &[usize]) -> Vec<u8> {
+    let agents = in_start.len() - 1;
+    (0..agents.div_ceil(CHUNK))
+        .map(|q| {
+            let (a, b) = (q * CHUNK, (q + 1) * CHUNK);
+            let d = in_start[a + 1] - in_start[a];
+            let even = b <= agents && (a..b).all(|i| in_start[i + 1] - in_start[i] == d);
+            if even && (1..=8).contains(&d) { d as u8 } else { 0 }
+        })
+        .collect()
 }

@@ -685,6 +685,54 @@ impl Simulator {
         }
     }
 
+    /// [`Simulator::grouped_rows_avx512`] for the chunk of agents from
+    /// `first` (a multiple of [`CHUNK`]) whose agents all have degree `D`
+    /// (`chunk_degree`): the same sums, eight agents side by side
+    /// ([`grouped_links_avx512`] unmasked), without testing each group's
+    /// degrees or loading where its links start (`first`'s plus `D` per
+    /// agent). On bench-ring run through this path instead of its band's,
+    /// the general one cost 21 % more time (median of 11, alternated).
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn even_rows_avx512<const D: usize, const PER_LINK: bool>(
+        &self,
+        y: &[lanes::V],
+        first: usize,
+        mut put: impl FnMut(usize, (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d)),
+    ) {
+        use std::arch::x86_64::*;
+        let (from, var) = (&self.in_lines[..], &self.in_var[..]);
+        let base = self.in_start[first];
+        assert!(first + CHUNK <= y.len() && self.in_start[first + CHUNK] == base + CHUNK * D);
+        let uniform = _mm512_set1_pd(self.uniform_var.unwrap_or(0.0));
+        for g in (0..CHUNK).step_by(8) {
+            let r = first + g;
+            let mut yi = [_mm512_setzero_pd(); 8];
+            let mut st = [0; 8];
+            for a in 0..8 {
+                // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
+                yi[a] = unsafe { _mm512_loadu_pd(y[r + a].as_ptr()) };
+                st[a] = base + (g + a) * D;
+            }
+            let sums = if PER_LINK {
+                grouped_links_avx512::<8, true, false>(y, yi, from, var, st, [D; 8])
+            } else {
+                grouped_links_avx512::<8, false, false>(y, yi, from, &[], st, [D; 8])
+            };
+            for (a, (s1, s2)) in sums.into_iter().enumerate() {
+                put(
+                    r + a,
+                    if PER_LINK {
+                        (s1, s2)
+                    } else {
+                        (s1, _mm512_mul_pd(uniform, s2))
+                    },
+                );
+            }
+        }
+    }
+
     /// The link sums of the agents at `positions` of the traversal order
     /// (a tile of it, [`super::order`]) into their entries of `out`
     /// (indexed by agent), over the link tables laid out in that order
@@ -767,7 +815,34 @@ impl Simulator {
         let ordered = !p.link_sums.is_empty();
         let grouped = BAND == 0 && !MODES && !ordered;
         let mut link_sums = [std::mem::MaybeUninit::<(__m512d, __m512d)>::uninit(); CHUNK];
-        if grouped {
+        let even = match self.chunk_degree.get(p.first / CHUNK) {
+            Some(&d) if grouped && p.y_next.len() == CHUNK && p.first.is_multiple_of(CHUNK) => d,
+            _ => 0,
+        };
+        if even > 0 {
+            let first = p.first;
+            let put = |i: usize, sums| {
+                link_sums[i - first].write(sums);
+            };
+            macro_rules! by_degree {
+                ($per_link:literal) => {
+                    match even {
+                        1 => self.even_rows_avx512::<1, $per_link>(p.y, first, put),
+                        2 => self.even_rows_avx512::<2, $per_link>(p.y, first, put),
+                        3 => self.even_rows_avx512::<3, $per_link>(p.y, first, put),
+                        4 => self.even_rows_avx512::<4, $per_link>(p.y, first, put),
+                        5 => self.even_rows_avx512::<5, $per_link>(p.y, first, put),
+                        6 => self.even_rows_avx512::<6, $per_link>(p.y, first, put),
+                        7 => self.even_rows_avx512::<7, $per_link>(p.y, first, put),
+                        _ => self.even_rows_avx512::<8, $per_link>(p.y, first, put),
+                    }
+                };
+            }
+            match self.uniform_var {
+                Some(_) => by_degree!(false),
+                None => by_degree!(true),
+            }
+        } else if grouped {
             let (first, table) = (
                 p.first,
                 (&self.in_start[..], &self.in_lines[..], &self.in_var[..]),

@@ -21,9 +21,9 @@
 //! | `scalar.rs` | the scalar reference kernel: any `m`, any model; the kernel every fast one is tested against |
 //! | `lane_kernel.rs` | the lane kernels: 8 runs side by side, one fused pass per step (their instruction-set test: `tests/building_blocks.rs`, through the hidden `testing` hooks) |
 //! | `lane_multi.rs` | the lane pass of multi-input agents (`2 ≤ m ≤ 8`), with its AVX-512 chunks (`n ≤ 8`, `m ≤ 3`) |
-//! | `isa.rs` | instruction-set detection and the AVX-512 link routines (on graphs without a band: eight agents' sums side by side where their degrees are equal, else four, masked) |
+//! | `isa.rs` | instruction-set detection and the AVX-512 link routines (on graphs without a band: eight agents' sums side by side where their degrees are equal, else four, masked; a chunk of one degree without a test per group) |
 //! | `modes.rs` | Markov switching in the lane kernels: the modes' links merged into one table, masked per lane by each lane's mode |
-//! | `band.rs` | band detection of the link tables (contiguous neighbours) |
+//! | `band.rs` | band detection of the link tables (contiguous neighbours), and the chunks whose agents have one degree |
 //! | `order.rs` | the traversal order (Cuthill–McKee) in which the one-input AVX-512 pass computes the link sums where the numbering scatters linked agents; the step and every output keep the user's numbering |
 //! | `tiles.rs` | the tile scheduler: tiles of agents shared by two threads, sums in tile order |
 //! | `relay.rs` | the handshake with the helper thread of a lane block |
@@ -372,6 +372,10 @@ pub struct Simulator {
     /// Whether every agent of chunk `q` (agents `q·CHUNK` on) has exactly
     /// those links (empty when `band` is 0).
     banded: Vec<bool>,
+    /// The one degree of every agent of chunk `q` where they have one
+    /// (at most 8), else 0 ([`band::chunk_degrees`]; filled for the
+    /// one-input AVX-512 pass of aggregated Gaussian links only).
+    chunk_degree: Vec<u8>,
     /// The order in which the one-input AVX-512 pass computes the link
     /// sums, where it brings linked agents much closer together than the
     /// numbering does (`order.rs`); empty otherwise.
@@ -502,6 +506,11 @@ impl Simulator {
         } else {
             Vec::new()
         };
+        let chunk_degree = if in_lines.is_empty() {
+            Vec::new()
+        } else {
+            band::chunk_degrees(&in_start)
+        };
         // (An order is found only where `in_lines` is filled.)
         let ordered = order::OrderedLinks::of(&order, &in_start, &in_lines, &in_var);
         let (a, b, ak) = (
@@ -531,6 +540,7 @@ impl Simulator {
             uniform_var,
             band,
             banded,
+            chunk_degree,
             ordered,
             order,
             slot_sampler,
