@@ -94,13 +94,22 @@ pub(super) fn links_avx512<const D: usize, const PER_LINK: bool>(
 /// the vector units busy. And one loop for the group instead of a jump by
 /// each agent's degree: on the random geometric graph of bench-geometric
 /// (degrees 2 to 27) that jump and the exit of the loop were mispredicted
-/// nearly every agent, a fifth of the time of the link sums. (No closures
-/// in the loop: a version with `array::from_fn` over slices was not
-/// inlined and ran slower than the masked loop.)
+/// nearly every agent, a fifth of the time of the link sums.
+///
+/// Always inlined, and so not compiled for AVX-512 itself (the two do not
+/// go together): left a function of its own, as `#[inline]` left it at
+/// some of its call sites (two out-of-line copies in the build), the eight
+/// agents' `y` and sums went through memory at every group; inlined
+/// everywhere, bench-regular's loop took 0.89 of the time (median of 11,
+/// alternated; bench-ring run through this path instead of its band's
+/// had taken 1.18 times the time).
+///
+/// # Safety
+/// The caller must be compiled for AVX-512F (the intrinsics are inlined
+/// into it).
 #[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx512f")]
-pub(super) fn grouped_links_avx512<const G: usize, const PER_LINK: bool, const MASKED: bool>(
+#[inline(always)]
+pub(super) unsafe fn grouped_links_avx512<const G: usize, const PER_LINK: bool, const MASKED: bool>(
     y: &[lanes::V],
     yi: [std::arch::x86_64::__m512d; G],
     from: &[u32],
@@ -114,43 +123,50 @@ pub(super) fn grouped_links_avx512<const G: usize, const PER_LINK: bool, const M
     for &st in &start {
         assert!(st + max <= from.len() && (!PER_LINK || st + max <= var.len()));
     }
-    let mut s1 = [_mm512_setzero_pd(); G];
-    let mut s2 = [_mm512_setzero_pd(); G];
-    for t in 0..max {
-        for a in 0..G {
-            // SAFETY: `start[a] + t < from.len()` (asserted above).
-            let j = unsafe { *from.get_unchecked(start[a] + t) } as usize;
-            debug_assert!(j < y.len() * lanes::LANES);
-            // SAFETY: `j` is where an agent's `y` starts (every entry of
-            // `in_lines` is), 8 contiguous f64, loaded unaligned (masked:
-            // only where `k` is set).
-            let at = unsafe { y.as_ptr().cast::<f64>().add(j) };
-            let k: __mmask8 = if t < deg[a] { 0xff } else { 0 };
-            let yj = if MASKED {
-                unsafe { _mm512_maskz_loadu_pd(k, at) }
-            } else {
-                unsafe { _mm512_loadu_pd(at) }
-            };
-            let c = _mm512_sub_pd(yi[a], yj);
-            s1[a] = if MASKED {
-                _mm512_mask_add_pd(s1[a], k, s1[a], c)
-            } else {
-                _mm512_add_pd(s1[a], c)
-            };
-            let w = if PER_LINK {
-                // SAFETY: `start[a] + t < var.len()` (asserted above).
-                _mm512_mul_pd(_mm512_set1_pd(unsafe { *var.get_unchecked(start[a] + t) }), c)
-            } else {
-                c
-            };
-            s2[a] = if MASKED {
-                _mm512_mask3_fmadd_pd(w, c, s2[a], k)
-            } else {
-                _mm512_fmadd_pd(w, c, s2[a])
-            };
+    // SAFETY (the intrinsics): the processor has AVX-512F (the contract).
+    unsafe {
+        let mut s1 = [_mm512_setzero_pd(); G];
+        let mut s2 = [_mm512_setzero_pd(); G];
+        for t in 0..max {
+            for a in 0..G {
+                // SAFETY: `start[a] + t < from.len()` (asserted above).
+                let j = *from.get_unchecked(start[a] + t) as usize;
+                debug_assert!(j < y.len() * lanes::LANES);
+                // SAFETY: `j` is where an agent's `y` starts (every entry
+                // of `in_lines` is), 8 contiguous f64, loaded unaligned
+                // (masked: only where `k` is set).
+                let at = y.as_ptr().cast::<f64>().add(j);
+                let k: __mmask8 = if t < deg[a] { 0xff } else { 0 };
+                let yj = if MASKED {
+                    _mm512_maskz_loadu_pd(k, at)
+                } else {
+                    _mm512_loadu_pd(at)
+                };
+                let c = _mm512_sub_pd(yi[a], yj);
+                s1[a] = if MASKED {
+                    _mm512_mask_add_pd(s1[a], k, s1[a], c)
+                } else {
+                    _mm512_add_pd(s1[a], c)
+                };
+                let w = if PER_LINK {
+                    // SAFETY: `start[a] + t < var.len()` (asserted above).
+                    _mm512_mul_pd(_mm512_set1_pd(*var.get_unchecked(start[a] + t)), c)
+                } else {
+                    c
+                };
+                s2[a] = if MASKED {
+                    _mm512_mask3_fmadd_pd(w, c, s2[a], k)
+                } else {
+                    _mm512_fmadd_pd(w, c, s2[a])
+                };
+            }
         }
+        let mut out = [(_mm512_setzero_pd(), _mm512_setzero_pd()); G];
+        for a in 0..G {
+            out[a] = (s1[a], s2[a]);
+        }
+        out
     }
-    std::array::from_fn(|a| (s1[a], s2[a]))
 }
 
 /// [`links_avx512`] under one variance for an agent `i` whose links are

@@ -640,11 +640,13 @@ impl Simulator {
             let d = degree(r);
             (r + 1..r + g).all(|q| degree(q) == d).then_some(d)
         };
+        // SAFETY (every call of `grouped_links_avx512` here): this function
+        // and its closures are compiled for AVX-512F.
         let single = |r: usize| -> (__m512d, __m512d) {
             let (yi, st, deg) = ([load(&y[agent(r)])], [start[r]], [degree(r)]);
             match self.uniform_var {
-                Some(_) => grouped_links_avx512::<1, false, false>(y, yi, from, &[], st, deg)[0],
-                None => grouped_links_avx512::<1, true, false>(y, yi, from, var, st, deg)[0],
+                Some(_) => unsafe { grouped_links_avx512::<1, false, false>(y, yi, from, &[], st, deg)[0] },
+                None => unsafe { grouped_links_avx512::<1, true, false>(y, yi, from, var, st, deg)[0] },
             }
         };
         let mut r = rows.start;
@@ -655,8 +657,10 @@ impl Simulator {
                 let group: [usize; 8] = std::array::from_fn(|a| r + a);
                 let (yi, st) = (group.map(|r| load(&y[agent(r)])), group.map(|r| start[r]));
                 let sums = match self.uniform_var {
-                    Some(_) => grouped_links_avx512::<8, false, false>(y, yi, from, &[], st, [d; 8]),
-                    None => grouped_links_avx512::<8, true, false>(y, yi, from, var, st, [d; 8]),
+                    Some(_) => unsafe {
+                        grouped_links_avx512::<8, false, false>(y, yi, from, &[], st, [d; 8])
+                    },
+                    None => unsafe { grouped_links_avx512::<8, true, false>(y, yi, from, var, st, [d; 8]) },
                 };
                 for (&r, s) in group.iter().zip(sums) {
                     put(r, scale(s));
@@ -668,11 +672,19 @@ impl Simulator {
                 let deg = group.map(degree);
                 let max = deg.iter().copied().max().unwrap_or(0);
                 let sums = match (equal(r, 4), self.uniform_var) {
-                    (Some(_), Some(_)) => grouped_links_avx512::<4, false, false>(y, yi, from, &[], st, deg),
-                    (Some(_), None) => grouped_links_avx512::<4, true, false>(y, yi, from, var, st, deg),
+                    (Some(_), Some(_)) => unsafe {
+                        grouped_links_avx512::<4, false, false>(y, yi, from, &[], st, deg)
+                    },
+                    (Some(_), None) => unsafe {
+                        grouped_links_avx512::<4, true, false>(y, yi, from, var, st, deg)
+                    },
                     _ if st.iter().any(|&s| s + max > from.len()) => group.map(single),
-                    (None, Some(_)) => grouped_links_avx512::<4, false, true>(y, yi, from, &[], st, deg),
-                    (None, None) => grouped_links_avx512::<4, true, true>(y, yi, from, var, st, deg),
+                    (None, Some(_)) => unsafe {
+                        grouped_links_avx512::<4, false, true>(y, yi, from, &[], st, deg)
+                    },
+                    (None, None) => unsafe {
+                        grouped_links_avx512::<4, true, true>(y, yi, from, var, st, deg)
+                    },
                 };
                 for (&r, s) in group.iter().zip(sums) {
                     put(r, scale(s));
@@ -715,10 +727,11 @@ impl Simulator {
                 yi[a] = unsafe { _mm512_loadu_pd(y[r + a].as_ptr()) };
                 st[a] = base + (g + a) * D;
             }
+            // SAFETY: this function is compiled for AVX-512F.
             let sums = if PER_LINK {
-                grouped_links_avx512::<8, true, false>(y, yi, from, var, st, [D; 8])
+                unsafe { grouped_links_avx512::<8, true, false>(y, yi, from, var, st, [D; 8]) }
             } else {
-                grouped_links_avx512::<8, false, false>(y, yi, from, &[], st, [D; 8])
+                unsafe { grouped_links_avx512::<8, false, false>(y, yi, from, &[], st, [D; 8]) }
             };
             for (a, (s1, s2)) in sums.into_iter().enumerate() {
                 put(
