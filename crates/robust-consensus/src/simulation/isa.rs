@@ -106,7 +106,8 @@ pub(super) fn links_avx512<const D: usize, const PER_LINK: bool>(
 ///
 /// # Safety
 /// The caller must be compiled for AVX-512F (the intrinsics are inlined
-/// into it).
+/// into it), and every entry of `from` that the loop reads must be where
+/// an agent's `y` starts in `y` (a table of offsets like `in_lines`).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 pub(super) unsafe fn grouped_links_avx512<const G: usize, const PER_LINK: bool, const MASKED: bool>(

@@ -641,7 +641,8 @@ impl Simulator {
             (r + 1..r + g).all(|q| degree(q) == d).then_some(d)
         };
         // SAFETY (every call of `grouped_links_avx512` here): this function
-        // and its closures are compiled for AVX-512F.
+        // and its closures are compiled for AVX-512F, and `from` is a table
+        // of `y` offsets (the caller's).
         let single = |r: usize| -> (__m512d, __m512d) {
             let (yi, st, deg) = ([load(&y[agent(r)])], [start[r]], [degree(r)]);
             match self.uniform_var {
@@ -702,8 +703,8 @@ impl Simulator {
     /// (`chunk_degree`): the same sums, eight agents side by side
     /// ([`grouped_links_avx512`] unmasked), without testing each group's
     /// degrees or loading where its links start (`first`'s plus `D` per
-    /// agent). On bench-ring run through this path instead of its band's,
-    /// the general one cost 21 % more time (median of 11, alternated).
+    /// agent): bench-regular's loop 0.90–0.93 of the time of the general
+    /// rows (medians of 11, alternated).
     #[cfg(target_arch = "x86_64")]
     #[inline]
     #[target_feature(enable = "avx512f")]
@@ -727,7 +728,8 @@ impl Simulator {
                 yi[a] = unsafe { _mm512_loadu_pd(y[r + a].as_ptr()) };
                 st[a] = base + (g + a) * D;
             }
-            // SAFETY: this function is compiled for AVX-512F.
+            // SAFETY: this function is compiled for AVX-512F; `in_lines`
+            // holds where each agent's `y` starts.
             let sums = if PER_LINK {
                 unsafe { grouped_links_avx512::<8, true, false>(y, yi, from, var, st, [D; 8]) }
             } else {
