@@ -267,6 +267,45 @@ pub(super) unsafe fn aggregated_avx512(
     out
 }
 
+/// The dropout links of a one-input agent `i` in AVX-512 registers: per
+/// link one 32-bit uniform per lane ([`lanes::LaneRng::next_u32_avx512`]),
+/// `g = 1` below the threshold and 0 otherwise, and `u ← u + g·(yᵢ − yⱼ)`
+/// (a product, then a sum, from `u = 0`): the operations of the generic
+/// loop of [`Simulator::lane_pass_impl`] in the same order, so the same
+/// bits.
+///
+/// # Safety
+/// The processor must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn dropout_links_avx512(
+    y: &[lanes::V],
+    from: &[u32],
+    i: usize,
+    threshold: u64,
+    rng: &mut lanes::LaneRng,
+) -> lanes::V {
+    use std::arch::x86_64::*;
+    // The draws are below 2³², the threshold at most 2³² (as unsigned).
+    let threshold = _mm512_set1_epi64(threshold as i64);
+    let one = _mm512_set1_pd(1.0);
+    // SAFETY (every load and store): a `V` is 8 contiguous f64, unaligned.
+    let load = |v: &lanes::V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
+    let yi = load(&y[i]);
+    let mut u = _mm512_setzero_pd();
+    for &j in from {
+        // SAFETY: this function is compiled for AVX-512F.
+        let r = unsafe { rng.next_u32_avx512() };
+        let g = _mm512_maskz_mov_pd(_mm512_cmplt_epu64_mask(r, threshold), one);
+        u = _mm512_add_pd(u, _mm512_mul_pd(g, _mm512_sub_pd(yi, load(&y[j as usize]))));
+    }
+    let mut out = [0.0; lanes::LANES];
+    // SAFETY: as above.
+    unsafe { _mm512_storeu_pd(out.as_mut_ptr(), u) };
+    out
+}
+
 /// [`lanes::aggregated_multi`] for `M` inputs (`P = M(M + 1)/2` pairs)
 /// under AVX2: the lanes in two halves of four, each over all the links, so
 /// that a half's differences, sums and products stay in the 16 registers

@@ -566,6 +566,11 @@ impl Simulator {
                             u = lanes::aggregated(y, from, var, &z[i - c0], i);
                         }
                     }
+                    #[cfg(target_arch = "x86_64")]
+                    (Kernel::Dropout, None) if WIDE => {
+                        // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
+                        u = unsafe { dropout_links_avx512(y, &self.in_from[s..e], i, threshold, rng) };
+                    }
                     (Kernel::Dropout, None) => {
                         for &j in &self.in_from[s..e] {
                             let yj = &y[j as usize];

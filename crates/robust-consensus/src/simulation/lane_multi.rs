@@ -616,9 +616,8 @@ impl Simulator {
             self.prefetch_inputs::<MS>(p.y, i + PREFETCH_AHEAD);
             for &j in &self.in_from[self.in_start[i]..self.in_start[i + 1]] {
                 let yj = &p.y[j as usize * MS..(j as usize + 1) * MS];
-                let r = rng.next_u32();
-                // SAFETY: as above.
-                let r = unsafe { _mm512_loadu_si512(r.as_ptr().cast()) };
+                // SAFETY: this chunk is compiled for AVX-512F.
+                let r = unsafe { rng.next_u32_avx512() };
                 let g = _mm512_maskz_mov_pd(_mm512_cmplt_epu64_mask(r, threshold), one);
                 for (ur, (yir, yjr)) in u.iter_mut().zip(yi.iter().zip(yj)) {
                     *ur = _mm512_add_pd(*ur, _mm512_mul_pd(g, _mm512_sub_pd(*yir, load(yjr))));

@@ -124,6 +124,33 @@ pub static ZIGGURAT: LazyLock<Ziggurat> = LazyLock::new(|| {
     Ziggurat { x, f: x.map(f) }
 });
 
+/// One xoshiro256++ step of the eight lanes' generators in AVX-512
+/// registers, the state words `s` as four vectors (word `k` of every
+/// lane in `s[k]`): the output, and `s` advanced (as `xoshiro_step` lane
+/// by lane).
+///
+/// # Safety
+/// The caller must be compiled for AVX-512F (the intrinsics are inlined
+/// into it).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn xoshiro_avx512(s: &mut [std::arch::x86_64::__m512i; 4]) -> std::arch::x86_64::__m512i {
+    use std::arch::x86_64::*;
+    let [s0, s1, s2, s3] = *s;
+    // SAFETY: AVX-512F is there (the contract).
+    unsafe {
+        let b = _mm512_add_epi64(_mm512_rol_epi64::<23>(_mm512_add_epi64(s0, s3)), s0);
+        let t = _mm512_slli_epi64::<17>(s1);
+        let s2 = _mm512_xor_si512(s2, s0);
+        let s3 = _mm512_xor_si512(s3, s1);
+        let s1 = _mm512_xor_si512(s1, s2);
+        let s0 = _mm512_xor_si512(s0, s3);
+        let s2 = _mm512_xor_si512(s2, t);
+        *s = [s0, s1, s2, _mm512_rol_epi64::<45>(s3)];
+        b
+    }
+}
+
 impl LaneRng {
     /// Whether two generators are in the same state (the cached halves
     /// aside).
@@ -186,6 +213,40 @@ impl LaneRng {
             }
             self.have_half = true;
             lo
+        }
+    }
+
+    /// [`LaneRng::next_u32`] in an AVX-512 register: the same draws, the
+    /// four state words of the eight lanes stepped as four vectors (as in
+    /// [`LaneRng::fill_normals_avx512`]). The portable loop over the lanes,
+    /// compiled inside the AVX-512 dropout pass of bench-drones-dropout,
+    /// came out as some eighty shuffles and moves a draw.
+    ///
+    /// # Safety
+    /// The caller must be compiled for AVX-512F (the intrinsics are inlined
+    /// into it).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(super) unsafe fn next_u32_avx512(&mut self) -> std::arch::x86_64::__m512i {
+        use std::arch::x86_64::*;
+        // SAFETY: AVX-512F is there (the contract); each state word and
+        // `half` are 8 contiguous u64, accessed unaligned.
+        unsafe {
+            if self.have_half {
+                self.have_half = false;
+                return _mm512_loadu_si512(self.half.as_ptr().cast());
+            }
+            let mut st = [_mm512_setzero_si512(); 4];
+            for (v, w) in st.iter_mut().zip(&self.s) {
+                *v = _mm512_loadu_si512(w.as_ptr().cast());
+            }
+            let b = xoshiro_avx512(&mut st);
+            for (w, v) in self.s.iter_mut().zip(st) {
+                _mm512_storeu_si512(w.as_mut_ptr().cast(), v);
+            }
+            _mm512_storeu_si512(self.half.as_mut_ptr().cast(), _mm512_srli_epi64::<32>(b));
+            self.have_half = true;
+            _mm512_and_si512(b, _mm512_set1_epi64(0xffff_ffff))
         }
     }
 
@@ -265,21 +326,14 @@ impl LaneRng {
             // SAFETY: 8 u64 are 64 bytes; unaligned load.
             unsafe { _mm512_loadu_si512(w.as_ptr().cast()) }
         };
-        let [mut s0, mut s1, mut s2, mut s3] = self.s.each_ref().map(load);
+        let mut s = self.s.each_ref().map(load);
         let byte = _mm512_set1_epi64(LAYER_MASK as i64);
         let two = _mm512_set1_epi64(TWO as i64);
         let three = _mm512_set1_pd(3.0);
         let abs = _mm512_set1_epi64(0x7fff_ffff_ffff_ffff);
         for o in out.iter_mut() {
-            // xoshiro256++ on every lane (as `next_u64`).
-            let b = _mm512_add_epi64(_mm512_rol_epi64::<23>(_mm512_add_epi64(s0, s3)), s0);
-            let t = _mm512_slli_epi64::<17>(s1);
-            s2 = _mm512_xor_si512(s2, s0);
-            s3 = _mm512_xor_si512(s3, s1);
-            s1 = _mm512_xor_si512(s1, s2);
-            s0 = _mm512_xor_si512(s0, s3);
-            s2 = _mm512_xor_si512(s2, t);
-            s3 = _mm512_rol_epi64::<45>(s3);
+            // SAFETY: this function is compiled for AVX-512F.
+            let b = unsafe { xoshiro_avx512(&mut s) };
             let i = _mm512_and_si512(b, byte);
             // SAFETY: the indices are below LAYERS and the tables have LAYERS + 1 entries.
             let (xi, xi1) = unsafe {
@@ -302,7 +356,7 @@ impl LaneRng {
                     // SAFETY: as for the load.
                     unsafe { _mm512_storeu_si512(w.as_mut_ptr().cast(), v) }
                 };
-                for (w, v) in self.s.iter_mut().zip([s0, s1, s2, s3]) {
+                for (w, v) in self.s.iter_mut().zip(s) {
                     store(w, v);
                 }
                 let mut bits = [0u64; LANES];
@@ -315,10 +369,10 @@ impl LaneRng {
                         o[l] = self.lane_normal_slow(l, (bits[l] & LAYER_MASK) as usize, us[l], o[l]);
                     }
                 }
-                [s0, s1, s2, s3] = self.s.each_ref().map(load);
+                s = self.s.each_ref().map(load);
             }
         }
-        for (w, v) in self.s.iter_mut().zip([s0, s1, s2, s3]) {
+        for (w, v) in self.s.iter_mut().zip(s) {
             // SAFETY: as for the load.
             unsafe { _mm512_storeu_si512(w.as_mut_ptr().cast(), v) };
         }
