@@ -462,13 +462,32 @@ impl Simulator {
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
         let mut d = [0.0; LANES];
         let threshold = self.dropout_threshold;
-        let chunk = z.len().max(zi.len()).max(1);
         let end = first + y_next.len();
+        // The tile's normals at once where the scratch holds a tile's
+        // (`Simulator::scratch`: nothing else draws in between), so that
+        // the ziggurat's table is read from L1 for 256 agents in a row
+        // rather than 64 (the link sums between two chunks' draws evict
+        // it): bench-ring and bench-regular 0.93–0.95 of the time.
+        let by_tile =
+            self.kernel == Kernel::AggregatedGaussian && zi.is_empty() && z.len() > CHUNK.min(self.agents);
+        let chunk = if by_tile {
+            CHUNK
+        } else {
+            z.len().max(zi.len()).max(1)
+        };
+        if by_tile {
+            rng.fill_normals(&mut z[..end - first]);
+        }
         for c0 in (first..end).step_by(chunk) {
             let c1 = (c0 + chunk).min(end);
-            if self.kernel == Kernel::AggregatedGaussian {
+            if self.kernel == Kernel::AggregatedGaussian && !by_tile {
                 rng.fill_normals(&mut z[..c1 - c0]);
             }
+            let z: &[lanes::V] = if by_tile {
+                &z[c0 - first..c1 - first]
+            } else {
+                &z[..(c1 - c0).min(z.len())]
+            };
             if !self.input_sd.is_empty() {
                 rng.fill_normals(&mut zi[..c1 - c0]);
             }
@@ -478,7 +497,7 @@ impl Simulator {
                     x: &mut x[(c0 - first) * n..(c1 - first) * n],
                     y,
                     y_next: &mut y_next[c0 - first..c1 - first],
-                    z: &z[..c1 - c0],
+                    z,
                     zi: &zi[..if zi.is_empty() { 0 } else { c1 - c0 }],
                     first: c0,
                     centre: c,

@@ -206,13 +206,30 @@ impl Simulator {
         sums_next.iter_mut().for_each(|v| *v = [0.0; LANES]);
         let mut d = [0.0; LANES];
         let threshold = self.dropout_threshold;
-        let chunk = (z.len() / m).max(zi.len()).max(1);
         let end = first + y_next.len() / m;
+        // The tile's normals at once, as for one input
+        // ([`Simulator::lane_pass_impl`]).
+        let by_tile = self.kernel == Kernel::AggregatedGaussian
+            && zi.is_empty()
+            && z.len() / m > CHUNK.min(self.agents);
+        let chunk = if by_tile {
+            CHUNK
+        } else {
+            (z.len() / m).max(zi.len()).max(1)
+        };
+        if by_tile {
+            rng.fill_normals(&mut z[..(end - first) * m]);
+        }
         for c0 in (first..end).step_by(chunk) {
             let c1 = (c0 + chunk).min(end);
-            if self.kernel == Kernel::AggregatedGaussian {
+            if self.kernel == Kernel::AggregatedGaussian && !by_tile {
                 rng.fill_normals(&mut z[..(c1 - c0) * m]);
             }
+            let z: &[lanes::V] = if by_tile {
+                &z[(c0 - first) * m..(c1 - first) * m]
+            } else {
+                &z[..((c1 - c0) * m).min(z.len())]
+            };
             if !self.input_sd.is_empty() {
                 rng.fill_normals(&mut zi[..c1 - c0]);
             }
@@ -222,7 +239,7 @@ impl Simulator {
                     x: &mut x[(c0 - first) * n..(c1 - first) * n],
                     y,
                     y_next: &mut y_next[(c0 - first) * m..(c1 - first) * m],
-                    z: &z[..(c1 - c0) * m],
+                    z,
                     zi: &zi[..if zi.is_empty() { 0 } else { c1 - c0 }],
                     first: c0,
                     centre: c,

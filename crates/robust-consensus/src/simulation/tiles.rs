@@ -16,8 +16,18 @@ impl Simulator {
     pub(super) fn scratch(&self) -> Scratch {
         let chunk = CHUNK.min(self.agents);
         let gaussian = self.kernel == Kernel::AggregatedGaussian;
+        // The normals of a whole tile at once where nothing else draws in
+        // between (no input noise, no switching): the same draws as chunk
+        // by chunk (each lane's in turn).
+        let by_tile = gaussian && self.input_sd.is_empty() && self.lane_modes.is_none();
         Scratch {
-            z: lanes::Lines::small(if gaussian { chunk * self.m } else { 0 }),
+            z: lanes::Lines::small(if by_tile {
+                TILE.min(self.agents) * self.m
+            } else if gaussian {
+                chunk * self.m
+            } else {
+                0
+            }),
             zi: lanes::Lines::small(if self.input_sd.is_empty() { 0 } else { chunk }),
             xi: lanes::Lines::small(self.n),
         }
