@@ -42,7 +42,10 @@
 //! its own generator (tile 0 seeded from `(seed, r)`, tile `t ≥ 1` from
 //! that seed and `t`, the random initial state from tile 0's), per chunk
 //! of 64 agents the chunk's aggregated normals (`m` per agent, agent by
-//! agent), then its input normals, then the dropout draws link by link. Normals are drawn by the ziggurat
+//! agent), then its input normals, then the dropout draws link by link
+//! (where a tile has only aggregated normals to draw, all of its chunks'
+//! are drawn at once: the same sequence, with the ziggurat's table kept in
+//! L1). Normals are drawn by the ziggurat
 //! method in the lane kernels and
 //! by `rand_distr`'s in the scalar one. Runs are grouped in blocks of
 //! [`RUNS_PER_BLOCK`] consecutive runs; blocks run in parallel and their
