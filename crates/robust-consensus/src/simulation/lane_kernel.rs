@@ -452,7 +452,8 @@ impl Simulator {
             modes,
             link_sums,
         } = p;
-        let Scratch { z, zi, xi } = scratch;
+        let Scratch { by_tile, z, zi, xi } = scratch;
+        let by_tile = *by_tile;
         // Markov switching in the lanes: each union link's modes; mixed
         // kinds or per-mode input channels in the generic loop only.
         let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
@@ -463,13 +464,11 @@ impl Simulator {
         let mut d = [0.0; LANES];
         let threshold = self.dropout_threshold;
         let end = first + y_next.len();
-        // The tile's normals at once where the scratch holds a tile's
+        // The tile's normals at once where the scratch is for a tile's
         // (`Simulator::scratch`: nothing else draws in between), so that
         // the ziggurat's table is read from L1 for 256 agents in a row
         // rather than 64 (the link sums between two chunks' draws evict
         // it): bench-ring and bench-regular 0.93–0.95 of the time.
-        let by_tile =
-            self.kernel == Kernel::AggregatedGaussian && zi.is_empty() && z.len() > CHUNK.min(self.agents);
         let chunk = if by_tile {
             CHUNK
         } else {
@@ -995,6 +994,9 @@ pub(super) fn input_gain(u: &mut [lanes::V], sd: f64, z: &lanes::V) {
 /// One thread's buffers for a pass: a chunk's link and input normals, and
 /// one agent's state.
 pub(super) struct Scratch {
+    /// Whether `z` holds a tile's normals, drawn at once
+    /// ([`Simulator::scratch`]), rather than a chunk's.
+    pub(super) by_tile: bool,
     pub(super) z: lanes::Lines,
     pub(super) zi: lanes::Lines,
     pub(super) xi: lanes::Lines,

@@ -196,7 +196,8 @@ impl Simulator {
             modes,
             link_sums: _,
         } = p;
-        let Scratch { z, zi, xi } = scratch;
+        let Scratch { by_tile, z, zi, xi } = scratch;
+        let by_tile = *by_tile;
         // Markov switching in the lanes: each union link's modes (the
         // generic loop below; the AVX-512 chunks do not take modes).
         let mask: &[u8] = self.lane_modes.as_ref().map_or(&[], |m| &m.mask);
@@ -209,9 +210,6 @@ impl Simulator {
         let end = first + y_next.len() / m;
         // The tile's normals at once, as for one input
         // ([`Simulator::lane_pass_impl`]).
-        let by_tile = self.kernel == Kernel::AggregatedGaussian
-            && zi.is_empty()
-            && z.len() / m > CHUNK.min(self.agents);
         let chunk = if by_tile {
             CHUNK
         } else {

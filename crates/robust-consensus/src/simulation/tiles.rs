@@ -19,8 +19,10 @@ impl Simulator {
         // The normals of a whole tile at once where nothing else draws in
         // between (no input noise, no switching): the same draws as chunk
         // by chunk (each lane's in turn).
-        let by_tile = gaussian && self.input_sd.is_empty() && self.lane_modes.is_none();
+        let by_tile =
+            gaussian && self.input_sd.is_empty() && self.lane_modes.is_none() && self.agents > CHUNK;
         Scratch {
+            by_tile,
             z: lanes::Lines::small(if by_tile {
                 TILE.min(self.agents) * self.m
             } else if gaussian {
