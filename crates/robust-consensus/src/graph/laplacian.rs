@@ -127,16 +127,17 @@ impl SparseMatrix {
                 .max()
                 .unwrap_or(0);
             for t in 0..w {
-                for r in 0..SLICE {
-                    let i = (s * SLICE + r).min(self.n - 1);
-                    let k = self.row_ptr[i] + t;
-                    if rows.contains(&(s * SLICE + r)) && k < self.row_ptr[i + 1] {
-                        col.push(self.col[k]);
-                        val.push(self.val[k]);
-                    } else {
-                        // Padding: a zero times an entry of x (any will do).
-                        col.push(i as u32);
-                        val.push(0.0);
+                for i in s * SLICE..(s + 1) * SLICE {
+                    match (i < self.n).then(|| self.row_ptr[i] + t) {
+                        Some(k) if k < self.row_ptr[i + 1] => {
+                            col.push(self.col[k]);
+                            val.push(self.val[k]);
+                        }
+                        _ => {
+                            // Padding: a zero times an entry of x (any will do).
+                            col.push(i.min(self.n - 1) as u32);
+                            val.push(0.0);
+                        }
                     }
                 }
             }
