@@ -572,6 +572,14 @@ mod simulation_lane_kernel {
              [graph]\ntopology = \"undirected\"\nagents = 300\nfamily = \"watts-strogatz\"\nneighbors = 3\nrewire = 0.3\nseed = 4\n\
              [channel]\nmodel = \"dropout\"\ndelivery = 0.6\ninput_variance = 0.05\n[protocol]\nalpha = 0.1\ndelta = 0.5\n"
                 .to_string(),
+            // Two inputs, a row of zeros in `A` and in `B`: that state is
+            // `0·x₀` (a signed zero) at every step, which the AVX-512 step's
+            // masked multiply-adds must round as the sparse rows do.
+            "[agent]\nA = [[1.0, 0.1, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.1], [0.0, 0.0, 0.0, 1.0]]\n\
+             B = [[0.1, 0.0], [0.0, 0.0], [0.0, 0.005], [0.0, 0.1]]\n\
+             [graph]\ntopology = \"undirected\"\nagents = 300\nfamily = \"watts-strogatz\"\nneighbors = 3\nrewire = 0.3\nseed = 4\n\
+             [channel]\nvariance = 0.3\n[protocol]\nalpha = 0.1\ndelta = 0.5\n"
+                .to_string(),
             // Markov switching in the lanes: two modes with different
             // graphs (a link table of their union, masked per lane) and
             // variances, input noise, a state of dimension 3 (the AVX-512
@@ -698,6 +706,9 @@ mod simulation_lane_kernel {
             let mut opts = RunOptions::from_scenario(&s);
             opts.steps = 60;
             opts.x0 = InitialState::Random { scale: 1.0 };
+            // The sample paths of two runs: the states themselves, signed
+            // zeros included (the relative states and `D(k)` are sums).
+            opts.save_runs = 2;
             let recorded: Vec<usize> = (0..=opts.steps).collect();
             let (na, n) = (s.graph.agents(), s.agent.states());
             let runs = 0..lanes::LANES - 1;
@@ -705,7 +716,13 @@ mod simulation_lane_kernel {
             let plain = lane_block(&sim, Isa::Plain, runs.clone(), &opts, &recorded, &mut rel_plain).unwrap();
             let bits = |r: &[RunRecord]| -> Vec<Vec<u64>> {
                 r.iter()
-                    .map(|x| x.disagreement.iter().map(|v| v.to_bits()).collect())
+                    .map(|x| {
+                        x.disagreement
+                            .iter()
+                            .chain(&x.path)
+                            .map(|v| v.to_bits())
+                            .collect()
+                    })
                     .collect()
             };
             assert!(plain.iter().all(|r| r.disagreement.len() == opts.steps + 1));

@@ -87,21 +87,42 @@ fn sparse_gain(cols: &[usize], vals: &[f64], x: &[lanes::V]) -> lanes::V {
     acc
 }
 
-/// The rows of `A`, `B` and `αK` of a multi-input agent, zeros left out.
+impl SparseRows {
+    /// The rows as dense masks, row-major over `rows × cols` entries: `0xff`
+    /// (all eight lanes) where the row has the entry, 0 elsewhere: the
+    /// masks of the masked multiply-adds of [`Simulator::step_agent_avx512`].
+    fn masks(&self, cols: usize) -> Vec<u8> {
+        let rows = self.start.len() - 1;
+        let mut out = vec![0; rows * cols];
+        for r in 0..rows {
+            for &c in self.row(r).0 {
+                out[r * cols + c] = 0xff;
+            }
+        }
+        out
+    }
+}
+
+/// The rows of `A`, `B` and `αK` of a multi-input agent, zeros left out,
+/// and the same entries as dense masks.
 #[derive(Debug, Clone, Default)]
 pub(super) struct MultiRows {
     pub(super) a: SparseRows,
     pub(super) b: SparseRows,
     pub(super) ak: SparseRows,
+    /// [`SparseRows::masks`] of `a` (`n × n`), `b` (`n × m`), `ak` (`m × n`).
+    pub(super) masks: [Vec<u8>; 3],
 }
 
 impl MultiRows {
     pub(super) fn new(a: &[f64], b: &[f64], ak: &[f64], n: usize, m: usize) -> Self {
-        MultiRows {
-            a: SparseRows::of(a, n, n, true),
-            b: SparseRows::of(b, n, m, false),
-            ak: SparseRows::of(ak, m, n, true),
-        }
+        let (a, b, ak) = (
+            SparseRows::of(a, n, n, true),
+            SparseRows::of(b, n, m, false),
+            SparseRows::of(ak, m, n, true),
+        );
+        let masks = [a.masks(n), b.masks(m), ak.masks(n)];
+        MultiRows { a, b, ak, masks }
     }
 }
 
@@ -510,9 +531,16 @@ impl Simulator {
     /// `u` times the input channel's `fma(σ̃ᵢ, z̃ᵢ, 1)` (with `zi`), the
     /// agent's share of `D`, `x ← A x + B u` with the column sums, and
     /// `y = αK x`: the operations of [`Simulator::lane_pass_multi`], the
-    /// rows' zeros skipped in the same way ([`SparseRows`]), by tests on
-    /// the dense rows that the unrolled loops answer the same way at every
-    /// agent (so the states stay in registers).
+    /// rows' zeros skipped in the same way ([`SparseRows`]), without a
+    /// branch: every entry is a multiply-add masked by whether the sparse
+    /// row has it ([`MultiRows::masks`]; a masked-off one leaves the sum
+    /// as it is), and each row's sum starts from `−0`, so that its first
+    /// multiply-add rounds as the sparse row's first product does
+    /// (`fma(a, x, −0) = a·x` for every `a·x`, `±0` included). The loops
+    /// are unrolled by the dimensions, so the states stay in registers.
+    /// Tests on the entries instead (skipping the zeros by branches) took
+    /// 1.14 × the time of bench-drones' pass (one thread, median of 11,
+    /// alternated): some seventy compares and branches per agent.
     ///
     /// # Safety
     /// The processor must support AVX-512F (the function is inlined into
@@ -535,31 +563,19 @@ impl Simulator {
         // SAFETY (the whole body): AVX-512F is there (the contract); a `V`
         // is 8 contiguous f64, accessed unaligned.
         unsafe {
-            // `Σₜ rowₜ xₜ` over the nonzero entries in column order (a row
+            // `Σₜ rowₜ xₜ` over the row's entries in column order (a row
             // of zeros: `0·x₀`), as `sparse_gain`; a macro, so that the
             // intrinsics stay in the caller compiled for AVX-512.
             macro_rules! row_gain {
-                ($row:expr, $x:expr, $len:expr) => {{
-                    let mut v = _mm512_setzero_pd();
-                    let mut first = true;
+                ($row:expr, $mask:expr, $x:expr, $len:expr) => {{
+                    let mut v = _mm512_set1_pd(-0.0);
                     for t in 0..$len {
-                        let a = $row[t];
-                        if a != 0.0 {
-                            v = if first {
-                                _mm512_mul_pd(_mm512_set1_pd(a), $x[t])
-                            } else {
-                                _mm512_fmadd_pd(_mm512_set1_pd(a), $x[t], v)
-                            };
-                            first = false;
-                        }
+                        v = _mm512_mask3_fmadd_pd(_mm512_set1_pd($row[t]), $x[t], v, $mask[t]);
                     }
-                    if first {
-                        _mm512_mul_pd(_mm512_setzero_pd(), $x[0])
-                    } else {
-                        v
-                    }
+                    v
                 }};
             }
+            let [mask_a, mask_b, mask_ak] = &self.multi.masks;
             if let Some(zi) = zi {
                 let sd = _mm512_set1_pd(self.input_sd[i]);
                 let g = _mm512_fmadd_pd(sd, _mm512_loadu_pd(zi.as_ptr()), _mm512_set1_pd(1.0));
@@ -577,18 +593,27 @@ impl Simulator {
             }
             let mut xn = [_mm512_setzero_pd(); NS];
             for r in 0..NS {
-                let mut v = row_gain!(&self.a[r * NS..(r + 1) * NS], xi, NS);
+                let mut v = row_gain!(
+                    &self.a[r * NS..(r + 1) * NS],
+                    &mask_a[r * NS..(r + 1) * NS],
+                    xi,
+                    NS
+                );
+                let mb = &mask_b[r * MS..(r + 1) * MS];
                 for (p, &b) in self.b[r * MS..(r + 1) * MS].iter().enumerate() {
-                    if b != 0.0 {
-                        v = _mm512_fmadd_pd(_mm512_set1_pd(b), u[p], v);
-                    }
+                    v = _mm512_mask3_fmadd_pd(_mm512_set1_pd(b), u[p], v, mb[p]);
                 }
                 acc_sums[r] = _mm512_add_pd(acc_sums[r], v);
                 xn[r] = v;
                 _mm512_storeu_pd(xq[r].as_mut_ptr(), v);
             }
             for (p, out) in yq.iter_mut().enumerate() {
-                let g = row_gain!(&self.ak[p * NS..(p + 1) * NS], xn, NS);
+                let g = row_gain!(
+                    &self.ak[p * NS..(p + 1) * NS],
+                    &mask_ak[p * NS..(p + 1) * NS],
+                    xn,
+                    NS
+                );
                 _mm512_storeu_pd(out.as_mut_ptr(), g);
             }
         }
