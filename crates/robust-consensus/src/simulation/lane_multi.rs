@@ -539,7 +539,7 @@ impl Simulator {
     /// (`fma(a, x, −0) = a·x` for every `a·x`, `±0` included). The loops
     /// are unrolled by the dimensions, so the states stay in registers.
     /// Tests on the entries instead (skipping the zeros by branches) took
-    /// 1.14 × the time of bench-drones' pass (one thread, median of 11,
+    /// 1.16 × the time of bench-drones' pass (one thread, median of 11,
     /// alternated): some seventy compares and branches per agent.
     ///
     /// # Safety
