@@ -541,7 +541,8 @@ impl Simulator {
                         // Mixed kinds: the dropout lanes' draws too.
                         #[cfg(target_arch = "x86_64")]
                         if WIDE && mixed {
-                            // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
+                            // SAFETY: `WIDE` is set only by `lane_pass_avx512`,
+                            // which this pass is inlined into.
                             u = unsafe {
                                 modes::mixed_links_avx512(y, from, mk, step, lv, &z[i - c0], i, rng)
                             };
@@ -554,6 +555,21 @@ impl Simulator {
                             let draws = if mixed { Some(&mut *rng) } else { None };
                             u = modes::aggregated_modes(y, from, mk, step, lv, &z[i - c0], i, draws);
                         }
+                    }
+                    #[cfg(target_arch = "x86_64")]
+                    (Kernel::Dropout, Some(step)) if WIDE => {
+                        // SAFETY: `WIDE` is set only by `lane_pass_avx512`,
+                        // which this pass is inlined into.
+                        u = unsafe {
+                            modes::dropout_modes_links_avx512(
+                                y,
+                                &self.in_from[s..e],
+                                &mask[s..e],
+                                step,
+                                i,
+                                rng,
+                            )
+                        };
                     }
                     (Kernel::Dropout, Some(step)) => {
                         for (&j, &mk) in self.in_from[s..e].iter().zip(&mask[s..e]) {
@@ -904,7 +920,10 @@ impl Simulator {
                 let (s, e) = (self.in_start[i], self.in_start[i + 1]);
                 let step = p.modes.expect("a step with the lanes' modes");
                 let lv = modes::agent_link_var(self.lane_modes.as_deref(), s, e);
-                modes::masked_scaled_links_avx512(p.y, yi, &self.in_from[s..e], &mask[s..e], step, lv)
+                // SAFETY: this chunk is compiled for AVX-512F.
+                unsafe {
+                    modes::masked_scaled_links_avx512(p.y, yi, &self.in_from[s..e], &mask[s..e], step, lv)
+                }
             } else if BAND > 0 {
                 // The same sums with the neighbours at fixed distances,
                 // and the same product by the one variance.

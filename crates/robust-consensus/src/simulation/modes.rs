@@ -495,10 +495,13 @@ pub(super) fn lane_input_gain(u: &mut [lanes::V], lm: &LaneModes, step: &LaneSte
 /// link's adds masked to the lanes whose mode has it, over exactly `D`
 /// links (unrolled), or any number with `D = 0`; `PER_LINK`: each link's
 /// variance in each lane's mode from `link_var` (then `σ² = 1`).
+///
+/// # Safety
+/// The caller must be compiled for AVX-512F (the intrinsics are inlined
+/// into it).
 #[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx512f")]
-pub(super) fn masked_links_avx512<const D: usize, const PER_LINK: bool>(
+#[inline(always)]
+pub(super) unsafe fn masked_links_avx512<const D: usize, const PER_LINK: bool>(
     y: &[lanes::V],
     yi: std::arch::x86_64::__m512d,
     from: &[u32],
@@ -509,34 +512,39 @@ pub(super) fn masked_links_avx512<const D: usize, const PER_LINK: bool>(
     use std::arch::x86_64::*;
     let d = if D > 0 { D } else { from.len() };
     let (from, mask) = (&from[..d], &mask[..d]);
-    let mut s1 = _mm512_setzero_pd();
-    let mut s2 = _mm512_setzero_pd();
-    for t in 0..d {
-        // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
-        let c = _mm512_sub_pd(yi, unsafe { _mm512_loadu_pd(y[from[t] as usize].as_ptr()) });
-        let k: __mmask8 = step.lanes[mask[t] as usize];
-        s1 = _mm512_mask_add_pd(s1, k, s1, c);
-        let w = match lane_link_var(step, link_var, t) {
-            // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
-            Some(v) if PER_LINK => _mm512_mul_pd(unsafe { _mm512_loadu_pd(v.as_ptr()) }, c),
-            _ => c,
-        };
-        s2 = _mm512_mask3_fmadd_pd(w, c, s2, k);
+    // SAFETY (the whole body): AVX-512F is there (the contract); a `V` is
+    // 8 contiguous f64, loaded unaligned.
+    unsafe {
+        let mut s1 = _mm512_setzero_pd();
+        let mut s2 = _mm512_setzero_pd();
+        for t in 0..d {
+            let c = _mm512_sub_pd(yi, _mm512_loadu_pd(y[from[t] as usize].as_ptr()));
+            let k: __mmask8 = step.lanes[mask[t] as usize];
+            s1 = _mm512_mask_add_pd(s1, k, s1, c);
+            let w = match lane_link_var(step, link_var, t) {
+                Some(v) if PER_LINK => _mm512_mul_pd(_mm512_loadu_pd(v.as_ptr()), c),
+                _ => c,
+            };
+            s2 = _mm512_mask3_fmadd_pd(w, c, s2, k);
+        }
+        let var = _mm512_loadu_pd(step.var.as_ptr());
+        (s1, _mm512_mul_pd(var, s2))
     }
-    // SAFETY: a `V` is 8 contiguous f64, loaded unaligned.
-    let var = unsafe { _mm512_loadu_pd(step.var.as_ptr()) };
-    (s1, _mm512_mul_pd(var, s2))
 }
 
 /// [`aggregated_modes`] with its draws (mixed kinds, one input) in AVX-512
 /// registers: the same operations in the same order (a masked add for
 /// `s₁`, a masked fused multiply-add for `s₂`, the dropout lanes' `u = s₁`
-/// blended in), so the same bits.
+/// blended in), so the same bits; the uniforms drawn in AVX-512 registers
+/// ([`lanes::LaneRng::next_u32_avx512`]: the same draws).
+///
+/// # Safety
+/// The caller must be compiled for AVX-512F (the intrinsics are inlined
+/// into it).
 #[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx512f")]
+#[inline(always)]
 #[allow(clippy::too_many_arguments)] // the pieces of one agent's draw
-pub(super) fn mixed_links_avx512(
+pub(super) unsafe fn mixed_links_avx512(
     y: &[lanes::V],
     from: &[u32],
     mask: &[u8],
@@ -547,39 +555,91 @@ pub(super) fn mixed_links_avx512(
     rng: &mut lanes::LaneRng,
 ) -> lanes::V {
     use std::arch::x86_64::*;
-    // SAFETY (every load and store): a `V` is 8 contiguous f64, and
-    // `[u64; 8]` 8 contiguous u64, accessed unaligned.
-    let load = |v: &lanes::V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
-    let yi = load(&y[i]);
-    let threshold = unsafe { _mm512_loadu_si512(step.threshold.as_ptr().cast()) };
-    let dropout: __mmask8 = step.dropout;
-    let mut s1 = _mm512_setzero_pd();
-    let mut s2 = _mm512_setzero_pd();
-    for (t, (&j, &mk)) in from.iter().zip(mask).enumerate() {
-        let c = _mm512_sub_pd(yi, load(&y[j as usize]));
-        let r = rng.next_u32();
-        let delivered = _mm512_cmplt_epu64_mask(unsafe { _mm512_loadu_si512(r.as_ptr().cast()) }, threshold);
-        let k: __mmask8 = step.lanes[mk as usize];
-        let gaussian = k & !dropout;
-        let adds = gaussian | (k & dropout & delivered);
-        s1 = _mm512_mask_add_pd(s1, adds, s1, c);
-        let w = match lane_link_var(step, link_var, t) {
-            Some(v) => _mm512_mul_pd(load(&v), c),
-            None => c,
-        };
-        s2 = _mm512_mask3_fmadd_pd(w, c, s2, gaussian);
+    // SAFETY (the whole body): AVX-512F is there (the contract); a `V` is
+    // 8 contiguous f64, and `[u64; 8]` 8 contiguous u64, accessed
+    // unaligned. (No closures: they would not be compiled for AVX-512F.)
+    unsafe {
+        let yi = _mm512_loadu_pd(y[i].as_ptr());
+        let threshold = _mm512_loadu_si512(step.threshold.as_ptr().cast());
+        let dropout: __mmask8 = step.dropout;
+        let mut s1 = _mm512_setzero_pd();
+        let mut s2 = _mm512_setzero_pd();
+        for (t, (&j, &mk)) in from.iter().zip(mask).enumerate() {
+            let c = _mm512_sub_pd(yi, _mm512_loadu_pd(y[j as usize].as_ptr()));
+            let delivered = _mm512_cmplt_epu64_mask(rng.next_u32_avx512(), threshold);
+            let k: __mmask8 = step.lanes[mk as usize];
+            let gaussian = k & !dropout;
+            let adds = gaussian | (k & dropout & delivered);
+            s1 = _mm512_mask_add_pd(s1, adds, s1, c);
+            let w = match lane_link_var(step, link_var, t) {
+                Some(v) => _mm512_mul_pd(_mm512_loadu_pd(v.as_ptr()), c),
+                None => c,
+            };
+            s2 = _mm512_mask3_fmadd_pd(w, c, s2, gaussian);
+        }
+        let var = _mm512_loadu_pd(step.var.as_ptr());
+        let g = _mm512_fmadd_pd(
+            _mm512_sqrt_pd(_mm512_mul_pd(var, s2)),
+            _mm512_loadu_pd(z.as_ptr()),
+            s1,
+        );
+        let mut out = [0.0; lanes::LANES];
+        _mm512_storeu_pd(out.as_mut_ptr(), _mm512_mask_blend_pd(dropout, g, s1));
+        out
     }
-    let g = _mm512_fmadd_pd(_mm512_sqrt_pd(_mm512_mul_pd(load(&step.var), s2)), load(z), s1);
-    let mut out = [0.0; lanes::LANES];
-    unsafe { _mm512_storeu_pd(out.as_mut_ptr(), _mm512_mask_blend_pd(dropout, g, s1)) };
-    out
+}
+
+/// The dropout links of a one-input agent `i` under switching in AVX-512
+/// registers: per union link one 32-bit uniform per lane
+/// ([`lanes::LaneRng::next_u32_avx512`]), delivered in lane `l` when lane
+/// `l`'s mode has the link and the draw is below that mode's threshold,
+/// `u ← u + g·(yᵢ − yⱼ)` with `g` 1 or 0: the operations of the generic
+/// loop of [`Simulator::lane_pass_impl`] in the same order, so the same
+/// bits.
+///
+/// # Safety
+/// The caller must be compiled for AVX-512F (the intrinsics are inlined
+/// into it).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(super) unsafe fn dropout_modes_links_avx512(
+    y: &[lanes::V],
+    from: &[u32],
+    mask: &[u8],
+    step: &LaneStep,
+    i: usize,
+    rng: &mut lanes::LaneRng,
+) -> lanes::V {
+    use std::arch::x86_64::*;
+    // SAFETY (the whole body): as for `mixed_links_avx512`.
+    unsafe {
+        let yi = _mm512_loadu_pd(y[i].as_ptr());
+        let threshold = _mm512_loadu_si512(step.threshold.as_ptr().cast());
+        let one = _mm512_set1_pd(1.0);
+        let mut u = _mm512_setzero_pd();
+        for (&j, &mk) in from.iter().zip(mask) {
+            let k: __mmask8 = step.lanes[mk as usize];
+            let delivered = _mm512_mask_cmplt_epu64_mask(k, rng.next_u32_avx512(), threshold);
+            let g = _mm512_maskz_mov_pd(delivered, one);
+            u = _mm512_add_pd(
+                u,
+                _mm512_mul_pd(g, _mm512_sub_pd(yi, _mm512_loadu_pd(y[j as usize].as_ptr()))),
+            );
+        }
+        let mut out = [0.0; lanes::LANES];
+        _mm512_storeu_pd(out.as_mut_ptr(), u);
+        out
+    }
 }
 
 /// [`masked_links_avx512`] with the degrees up to 8 unrolled.
+///
+/// # Safety
+/// The caller must be compiled for AVX-512F (the intrinsics are inlined
+/// into it).
 #[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx512f")]
-pub(super) fn masked_scaled_links_avx512(
+#[inline(always)]
+pub(super) unsafe fn masked_scaled_links_avx512(
     y: &[lanes::V],
     yi: std::arch::x86_64::__m512d,
     from: &[u32],
@@ -587,18 +647,22 @@ pub(super) fn masked_scaled_links_avx512(
     step: &LaneStep,
     link_var: &[f64],
 ) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+    // SAFETY: the caller is compiled for AVX-512F (the contract).
     if !link_var.is_empty() {
-        return masked_links_avx512::<0, true>(y, yi, from, mask, step, link_var);
+        return unsafe { masked_links_avx512::<0, true>(y, yi, from, mask, step, link_var) };
     }
-    match from.len() {
-        1 => masked_links_avx512::<1, false>(y, yi, from, mask, step, &[]),
-        2 => masked_links_avx512::<2, false>(y, yi, from, mask, step, &[]),
-        3 => masked_links_avx512::<3, false>(y, yi, from, mask, step, &[]),
-        4 => masked_links_avx512::<4, false>(y, yi, from, mask, step, &[]),
-        5 => masked_links_avx512::<5, false>(y, yi, from, mask, step, &[]),
-        6 => masked_links_avx512::<6, false>(y, yi, from, mask, step, &[]),
-        7 => masked_links_avx512::<7, false>(y, yi, from, mask, step, &[]),
-        8 => masked_links_avx512::<8, false>(y, yi, from, mask, step, &[]),
-        _ => masked_links_avx512::<0, false>(y, yi, from, mask, step, &[]),
+    // SAFETY: as above.
+    unsafe {
+        match from.len() {
+            1 => masked_links_avx512::<1, false>(y, yi, from, mask, step, &[]),
+            2 => masked_links_avx512::<2, false>(y, yi, from, mask, step, &[]),
+            3 => masked_links_avx512::<3, false>(y, yi, from, mask, step, &[]),
+            4 => masked_links_avx512::<4, false>(y, yi, from, mask, step, &[]),
+            5 => masked_links_avx512::<5, false>(y, yi, from, mask, step, &[]),
+            6 => masked_links_avx512::<6, false>(y, yi, from, mask, step, &[]),
+            7 => masked_links_avx512::<7, false>(y, yi, from, mask, step, &[]),
+            8 => masked_links_avx512::<8, false>(y, yi, from, mask, step, &[]),
+            _ => masked_links_avx512::<0, false>(y, yi, from, mask, step, &[]),
+        }
     }
 }
