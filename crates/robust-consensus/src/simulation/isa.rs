@@ -400,10 +400,10 @@ pub(super) unsafe fn dropout_multi_avx2<const M: usize>(
     let mut acc: [[__m256d; 2]; M] = std::array::from_fn(|_| [_mm256_setzero_pd(); 2]);
     for &j in from {
         let yj = &y[j as usize * M..(j as usize + 1) * M];
-        let r = rng.next_u32();
+        // SAFETY: this function is compiled for AVX2.
+        let r = unsafe { rng.next_u32_avx2() };
         let g: [__m256d; 2] = std::array::from_fn(|h| {
-            let rh = unsafe { _mm256_loadu_si256(r.as_ptr().add(4 * h).cast()) };
-            _mm256_and_pd(_mm256_castsi256_pd(_mm256_cmpgt_epi64(threshold, rh)), one)
+            _mm256_and_pd(_mm256_castsi256_pd(_mm256_cmpgt_epi64(threshold, r[h])), one)
         });
         for p in 0..M {
             for h in 0..2 {

@@ -421,11 +421,11 @@ impl Simulator {
             return self.lane_multi_dims::<WIDE, AVX2>(p);
         }
         match self.n {
-            1 => self.lane_pass_impl::<WIDE, 1>(p),
-            2 => self.lane_pass_impl::<WIDE, 2>(p),
-            3 => self.lane_pass_impl::<WIDE, 3>(p),
-            4 => self.lane_pass_impl::<WIDE, 4>(p),
-            _ => self.lane_pass_impl::<WIDE, 0>(p),
+            1 => self.lane_pass_impl::<WIDE, AVX2, 1>(p),
+            2 => self.lane_pass_impl::<WIDE, AVX2, 2>(p),
+            3 => self.lane_pass_impl::<WIDE, AVX2, 3>(p),
+            4 => self.lane_pass_impl::<WIDE, AVX2, 4>(p),
+            _ => self.lane_pass_impl::<WIDE, AVX2, 0>(p),
         }
     }
 
@@ -436,7 +436,10 @@ impl Simulator {
     /// agents, in chunks of [`CHUNK`] whose normals are drawn together.
     /// `NS` is the state dimension when known at compile time, or 0.
     #[inline(always)]
-    pub(super) fn lane_pass_impl<const WIDE: bool, const NS: usize>(&self, p: Part<'_>) -> lanes::V {
+    pub(super) fn lane_pass_impl<const WIDE: bool, const AVX2: bool, const NS: usize>(
+        &self,
+        p: Part<'_>,
+    ) -> lanes::V {
         use lanes::LANES;
         let n = if NS > 0 { NS } else { self.n };
         let (a_mat, b_col, ak) = (&self.a[..n * n], &self.b[..n], &self.ak[..n]);
@@ -604,6 +607,21 @@ impl Simulator {
                     (Kernel::Dropout, None) if WIDE => {
                         // SAFETY: `WIDE` is set only by `lane_pass_avx512`.
                         u = unsafe { dropout_links_avx512(y, &self.in_from[s..e], i, threshold, rng) };
+                    }
+                    #[cfg(target_arch = "x86_64")]
+                    (Kernel::Dropout, None) if AVX2 => {
+                        // SAFETY: `AVX2` is set only by `lane_pass_avx2`,
+                        // which this pass is inlined into.
+                        unsafe {
+                            isa::dropout_multi_avx2::<1>(
+                                y,
+                                &self.in_from[s..e],
+                                i,
+                                threshold,
+                                rng,
+                                std::slice::from_mut(&mut u),
+                            )
+                        };
                     }
                     (Kernel::Dropout, None) => {
                         for &j in &self.in_from[s..e] {

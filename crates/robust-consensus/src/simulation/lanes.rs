@@ -151,6 +151,35 @@ unsafe fn xoshiro_avx512(s: &mut [std::arch::x86_64::__m512i; 4]) -> std::arch::
     }
 }
 
+/// One xoshiro256++ step of four lanes' generators in AVX2 registers (the
+/// state words as four vectors, as in [`xoshiro_avx512`]; the rotations
+/// by two shifts): the output, and `s` advanced.
+///
+/// # Safety
+/// The caller must be compiled for AVX2 (the intrinsics are inlined into
+/// it).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn xoshiro_avx2(s: &mut [std::arch::x86_64::__m256i; 4]) -> std::arch::x86_64::__m256i {
+    use std::arch::x86_64::*;
+    let [s0, s1, s2, s3] = *s;
+    // SAFETY: AVX2 is there (the contract).
+    unsafe {
+        let t0 = _mm256_add_epi64(s0, s3);
+        let rot = _mm256_or_si256(_mm256_slli_epi64::<23>(t0), _mm256_srli_epi64::<41>(t0));
+        let b = _mm256_add_epi64(rot, s0);
+        let t = _mm256_slli_epi64::<17>(s1);
+        let s2 = _mm256_xor_si256(s2, s0);
+        let s3 = _mm256_xor_si256(s3, s1);
+        let s1 = _mm256_xor_si256(s1, s2);
+        let s0 = _mm256_xor_si256(s0, s3);
+        let s2 = _mm256_xor_si256(s2, t);
+        let s3 = _mm256_or_si256(_mm256_slli_epi64::<45>(s3), _mm256_srli_epi64::<19>(s3));
+        *s = [s0, s1, s2, s3];
+        b
+    }
+}
+
 impl LaneRng {
     /// Whether two generators are in the same state (the cached halves
     /// aside).
@@ -247,6 +276,52 @@ impl LaneRng {
             _mm512_storeu_si512(self.half.as_mut_ptr().cast(), _mm512_srli_epi64::<32>(b));
             self.have_half = true;
             _mm512_and_si512(b, _mm512_set1_epi64(0xffff_ffff))
+        }
+    }
+
+    /// [`LaneRng::next_u32`] in two AVX2 registers (lanes 0–3, then 4–7):
+    /// the same draws, each half's state words stepped as four vectors
+    /// ([`xoshiro_avx2`]). The portable loop over the lanes, compiled for
+    /// AVX2, stepped the generators in general registers and built the
+    /// comparisons' masks byte by byte.
+    ///
+    /// # Safety
+    /// The caller must be compiled for AVX2 (the intrinsics are inlined
+    /// into it).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(super) unsafe fn next_u32_avx2(&mut self) -> [std::arch::x86_64::__m256i; 2] {
+        use std::arch::x86_64::*;
+        // SAFETY: AVX2 is there (the contract); four of the 8 contiguous
+        // u64 of a state word or of `half` from `4h ≤ 4`, accessed
+        // unaligned. (Loops, not closures: a closure would not be compiled
+        // for AVX2.)
+        unsafe {
+            let mut out = [_mm256_setzero_si256(); 2];
+            if self.have_half {
+                self.have_half = false;
+                for (h, o) in out.iter_mut().enumerate() {
+                    *o = _mm256_loadu_si256(self.half.as_ptr().add(4 * h).cast());
+                }
+                return out;
+            }
+            for (h, o) in out.iter_mut().enumerate() {
+                let mut st = [_mm256_setzero_si256(); 4];
+                for (v, w) in st.iter_mut().zip(&self.s) {
+                    *v = _mm256_loadu_si256(w.as_ptr().add(4 * h).cast());
+                }
+                let b = xoshiro_avx2(&mut st);
+                for (w, v) in self.s.iter_mut().zip(st) {
+                    _mm256_storeu_si256(w.as_mut_ptr().add(4 * h).cast(), v);
+                }
+                _mm256_storeu_si256(
+                    self.half.as_mut_ptr().add(4 * h).cast(),
+                    _mm256_srli_epi64::<32>(b),
+                );
+                *o = _mm256_and_si256(b, _mm256_set1_epi64x(0xffff_ffff));
+            }
+            self.have_half = true;
+            out
         }
     }
 
