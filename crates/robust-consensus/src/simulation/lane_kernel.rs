@@ -561,18 +561,11 @@ impl Simulator {
                     }
                     #[cfg(target_arch = "x86_64")]
                     (Kernel::Dropout, Some(step)) if WIDE => {
+                        let (from, mk) = (&self.in_from[s..e], &mask[s..e]);
+                        let u = std::slice::from_mut(&mut u);
                         // SAFETY: `WIDE` is set only by `lane_pass_avx512`,
                         // which this pass is inlined into.
-                        u = unsafe {
-                            modes::dropout_modes_links_avx512(
-                                y,
-                                &self.in_from[s..e],
-                                &mask[s..e],
-                                step,
-                                i,
-                                rng,
-                            )
-                        };
+                        unsafe { modes::dropout_modes_links_avx512::<1>(y, from, mk, step, i, rng, u) };
                     }
                     (Kernel::Dropout, Some(step)) => {
                         for (&j, &mk) in self.in_from[s..e].iter().zip(&mask[s..e]) {

@@ -325,6 +325,15 @@ impl Simulator {
                             _ => lanes::aggregated_multi(y, m, from, var, zq, i, &mut u[..m]),
                         }
                     }
+                    #[cfg(target_arch = "x86_64")]
+                    (Kernel::Dropout, Some(step)) if WIDE && MS > 0 => {
+                        let (from, mk) = (&self.in_from[s..e], &mask[s..e]);
+                        // SAFETY: `WIDE` is set only by `lane_pass_avx512`,
+                        // which this pass is inlined into.
+                        unsafe {
+                            modes::dropout_modes_links_avx512::<MS>(y, from, mk, step, i, rng, &mut u[..m])
+                        };
+                    }
                     (Kernel::Dropout, Some(step)) => {
                         // One draw per union link; delivered in lane `l` when
                         // lane `l`'s mode has the link and the draw is below

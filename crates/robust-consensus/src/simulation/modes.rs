@@ -589,46 +589,54 @@ pub(super) unsafe fn mixed_links_avx512(
     }
 }
 
-/// The dropout links of a one-input agent `i` under switching in AVX-512
-/// registers: per union link one 32-bit uniform per lane
-/// ([`lanes::LaneRng::next_u32_avx512`]), delivered in lane `l` when lane
-/// `l`'s mode has the link and the draw is below that mode's threshold,
-/// `u ← u + g·(yᵢ − yⱼ)` with `g` 1 or 0: the operations of the generic
-/// loop of [`Simulator::lane_pass_impl`] in the same order, so the same
-/// bits.
+/// The dropout links of agent `i` (`M` inputs, `y` of agent `j` at
+/// `y[j·M..(j + 1)·M]`) under switching in AVX-512 registers: per union
+/// link one 32-bit uniform per lane ([`lanes::LaneRng::next_u32_avx512`]),
+/// delivered in lane `l` when lane `l`'s mode has the link and the draw is
+/// below that mode's threshold, `uₚ ← uₚ + g·(yᵢₚ − yⱼₚ)` with `g` 1 or 0
+/// from `u = 0`: the operations of the generic loops of
+/// [`Simulator::lane_pass_impl`] and [`Simulator::lane_pass_multi`] in the
+/// same order, so the same bits. Writes `u` (`M` entries).
 ///
 /// # Safety
 /// The caller must be compiled for AVX-512F (the intrinsics are inlined
 /// into it).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-pub(super) unsafe fn dropout_modes_links_avx512(
+#[allow(clippy::too_many_arguments)] // the pieces of one agent's draw
+pub(super) unsafe fn dropout_modes_links_avx512<const M: usize>(
     y: &[lanes::V],
     from: &[u32],
     mask: &[u8],
     step: &LaneStep,
     i: usize,
     rng: &mut lanes::LaneRng,
-) -> lanes::V {
+    u: &mut [lanes::V],
+) {
     use std::arch::x86_64::*;
+    let (own, u) = (&y[i * M..(i + 1) * M], &mut u[..M]);
     // SAFETY (the whole body): as for `mixed_links_avx512`.
     unsafe {
-        let yi = _mm512_loadu_pd(y[i].as_ptr());
         let threshold = _mm512_loadu_si512(step.threshold.as_ptr().cast());
         let one = _mm512_set1_pd(1.0);
-        let mut u = _mm512_setzero_pd();
+        let mut yi = [_mm512_setzero_pd(); M];
+        for (v, o) in yi.iter_mut().zip(own) {
+            *v = _mm512_loadu_pd(o.as_ptr());
+        }
+        let mut acc = [_mm512_setzero_pd(); M];
         for (&j, &mk) in from.iter().zip(mask) {
+            let yj = &y[j as usize * M..(j as usize + 1) * M];
             let k: __mmask8 = step.lanes[mk as usize];
             let delivered = _mm512_mask_cmplt_epu64_mask(k, rng.next_u32_avx512(), threshold);
             let g = _mm512_maskz_mov_pd(delivered, one);
-            u = _mm512_add_pd(
-                u,
-                _mm512_mul_pd(g, _mm512_sub_pd(yi, _mm512_loadu_pd(y[j as usize].as_ptr()))),
-            );
+            for p in 0..M {
+                let c = _mm512_sub_pd(yi[p], _mm512_loadu_pd(yj[p].as_ptr()));
+                acc[p] = _mm512_add_pd(acc[p], _mm512_mul_pd(g, c));
+            }
         }
-        let mut out = [0.0; lanes::LANES];
-        _mm512_storeu_pd(out.as_mut_ptr(), u);
-        out
+        for (o, v) in u.iter_mut().zip(acc) {
+            _mm512_storeu_pd(o.as_mut_ptr(), v);
+        }
     }
 }
 
