@@ -60,6 +60,9 @@ fn simulation(c: &mut Criterion) {
         // The same with a dropout regime in the thinner ring (mixed kinds:
         // the lanes add by each run's mode's kind).
         "markov/bench-ring-mixed",
+        // Multi-input agents switching between dropout modes (the lanes'
+        // draws masked by each run's mode).
+        "markov/bench-drones-dropout-switching",
     ] {
         let s = Scenario::from_file(&examples().join(format!("{name}.toml"))).unwrap();
         let d = analyze_with(&s, no_exact()).unwrap().1;
